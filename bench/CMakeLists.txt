@@ -1,0 +1,12 @@
+# Google Benchmark programs: bench/bench_*.cpp, one executable each.
+file(GLOB bench_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench_*.cpp)
+foreach(src ${bench_srcs})
+  get_filename_component(name ${src} NAME_WE)
+  add_executable(${name} ${src})
+  target_link_libraries(${name} PRIVATE omniloc_localization benchmark::benchmark)
+  if(TARGET Eigen3::Eigen)
+    target_link_libraries(${name} PRIVATE Eigen3::Eigen)
+    target_compile_definitions(${name} PRIVATE OMNILOC_HAVE_EIGEN=1)
+  endif()
+  set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+endforeach()

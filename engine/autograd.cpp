@@ -1,0 +1,95 @@
+#include "engine/autograd.h"
+
+#include <stdexcept>
+#include <unordered_set>
+
+namespace omniloc {
+
+namespace {
+
+struct TapeEntry {
+  const char* name;
+  std::vector<Tensor> inputs;
+  Tensor output;
+  BackwardFn backward;
+};
+
+thread_local bool t_grad_enabled = true;
+thread_local std::vector<TapeEntry> t_tape;
+
+}  // namespace
+
+bool grad_mode_enabled() { return t_grad_enabled; }
+
+NoGradGuard::NoGradGuard() : previous_(t_grad_enabled) { t_grad_enabled = false; }
+NoGradGuard::~NoGradGuard() { t_grad_enabled = previous_; }
+
+bool any_requires_grad(std::initializer_list<const Tensor*> inputs) {
+  if (!t_grad_enabled) return false;
+  for (const Tensor* t : inputs)
+    if (t && t->defined() && t->requires_grad()) return true;
+  return false;
+}
+
+bool any_requires_grad(const std::vector<Tensor>& inputs) {
+  if (!t_grad_enabled) return false;
+  for (const Tensor& t : inputs)
+    if (t.defined() && t.requires_grad()) return true;
+  return false;
+}
+
+void record_op(const char* name, std::vector<Tensor> inputs, const Tensor& output, BackwardFn backward) {
+  if (!t_grad_enabled) return;
+  Tensor out = output;
+  out.set_requires_grad(true);
+  t_tape.push_back(TapeEntry{name, std::move(inputs), out, std::move(backward)});
+}
+
+void accumulate_grad(const Tensor& t, const Tensor& g) {
+  if (!t.defined() || !t.requires_grad() || !g.defined()) return;
+  if (t.shape() != g.shape())
+    throw std::logic_error("accumulate_grad: gradient shape " + shape_to_string(g.shape()) + " for tensor " +
+                           shape_to_string(t.shape()));
+  Tensor current = t.grad();
+  if (!current.defined()) {
+    Tensor copy = g.is_contiguous() ? g.clone() : g.contiguous().clone();
+    const_cast<Tensor&>(t).set_grad(copy);
+    return;
+  }
+  const Tensor src = g.is_contiguous() ? g : g.clone();
+  float* dst = current.data();
+  const float* s = src.data();
+  const int64_t n = current.numel();
+  for (int64_t i = 0; i < n; ++i) dst[i] += s[i];
+}
+
+void backward(const Tensor& root, const Tensor& grad_root) {
+  if (!root.defined()) throw std::invalid_argument("backward: undefined root tensor");
+  if (!root.requires_grad())
+    throw std::invalid_argument("backward: the root does not require grad (was it computed under NoGradGuard?)");
+  Tensor seed = grad_root;
+  if (!seed.defined()) {
+    if (root.numel() != 1)
+      throw std::invalid_argument("backward: root of shape " + shape_to_string(root.shape()) +
+                                  " needs an explicit gradient");
+    seed = Tensor::ones(root.shape());
+  }
+  // Take the tape so that ops recorded by closures (none today) cannot invalidate our iteration.
+  std::vector<TapeEntry> tape = std::move(t_tape);
+  t_tape.clear();
+  NoGradGuard no_grad;
+  accumulate_grad(root, seed);
+  for (size_t i = tape.size(); i-- > 0;) {
+    TapeEntry& e = tape[i];
+    const Tensor g = e.output.grad();
+    if (g.defined()) e.backward(g);
+    // Like PyTorch, non-leaf tensors do not keep their gradient: freeing it here bounds backward's memory.
+    e.output.impl()->grad = Tensor();
+    e = TapeEntry{};
+  }
+}
+
+void clear_tape() { t_tape.clear(); }
+size_t tape_size() { return t_tape.size(); }
+
+}  // namespace omniloc

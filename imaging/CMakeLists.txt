@@ -1,0 +1,7 @@
+omniloc_module(omniloc_imaging imaging DEPS omniloc_engine)
+if(TARGET omniloc_imaging AND NOT OMNILOC_IMAGING_INTERFACE)
+  get_target_property(kind omniloc_imaging TYPE)
+  if(kind STREQUAL "STATIC_LIBRARY")
+    target_include_directories(omniloc_imaging PRIVATE /usr/include/stb)
+  endif()
+endif()

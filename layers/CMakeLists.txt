@@ -1,0 +1,1 @@
+omniloc_module(omniloc_layers layers DEPS omniloc_engine)

@@ -1,0 +1,119 @@
+#include "layers/module.h"
+
+#include <set>
+#include <sstream>
+#include <stdexcept>
+
+namespace omniloc {
+
+namespace {
+std::string join(const std::string& prefix, const std::string& name) {
+  return prefix.empty() ? name : prefix + "." + name;
+}
+}  // namespace
+
+void Module::register_parameter(const std::string& name, Tensor& t) { parameters_.emplace_back(name, &t); }
+void Module::register_buffer(const std::string& name, Tensor& t) { buffers_.emplace_back(name, &t); }
+void Module::register_module(const std::string& name, Module& m) { children_.emplace_back(name, &m); }
+
+std::vector<std::pair<std::string, Tensor*>> Module::named_parameters(const std::string& prefix) {
+  std::vector<std::pair<std::string, Tensor*>> out;
+  for (auto& [n, t] : parameters_) out.emplace_back(join(prefix, n), t);
+  for (auto& [n, m] : children_) {
+    auto sub = m->named_parameters(join(prefix, n));
+    out.insert(out.end(), sub.begin(), sub.end());
+  }
+  return out;
+}
+
+std::vector<std::pair<std::string, Tensor*>> Module::named_buffers(const std::string& prefix) {
+  std::vector<std::pair<std::string, Tensor*>> out;
+  for (auto& [n, t] : buffers_) out.emplace_back(join(prefix, n), t);
+  for (auto& [n, m] : children_) {
+    auto sub = m->named_buffers(join(prefix, n));
+    out.insert(out.end(), sub.begin(), sub.end());
+  }
+  return out;
+}
+
+std::vector<std::pair<std::string, Tensor*>> Module::named_tensors(const std::string& prefix) {
+  std::vector<std::pair<std::string, Tensor*>> out;
+  for (auto& [n, t] : parameters_) out.emplace_back(join(prefix, n), t);
+  for (auto& [n, t] : buffers_) out.emplace_back(join(prefix, n), t);
+  for (auto& [n, m] : children_) {
+    auto sub = m->named_tensors(join(prefix, n));
+    out.insert(out.end(), sub.begin(), sub.end());
+  }
+  return out;
+}
+
+std::vector<std::pair<std::string, Module*>> Module::named_modules(const std::string& prefix) {
+  std::vector<std::pair<std::string, Module*>> out{{prefix, this}};
+  for (auto& [n, m] : children_) {
+    auto sub = m->named_modules(join(prefix, n));
+    out.insert(out.end(), sub.begin(), sub.end());
+  }
+  return out;
+}
+
+std::vector<Tensor> Module::parameters() {
+  std::vector<Tensor> out;
+  for (auto& [n, t] : named_parameters()) out.push_back(*t);
+  return out;
+}
+
+void Module::load_state_dict(const std::map<std::string, Tensor>& state, bool strict) {
+  auto mine = named_tensors();
+  std::set<std::string> known;
+  std::vector<std::string> missing, mismatched, unexpected;
+  for (auto& [name, t] : mine) {
+    known.insert(name);
+    auto it = state.find(name);
+    if (it == state.end()) {
+      if (strict) missing.push_back(name);
+      continue;
+    }
+    if (it->second.shape() != t->shape())
+      mismatched.push_back(name + " (expected " + shape_to_string(t->shape()) + ", got " +
+                           shape_to_string(it->second.shape()) + ")");
+  }
+  for (auto& [name, t] : state)
+    if (!known.count(name)) unexpected.push_back(name);
+  if (!missing.empty() || !mismatched.empty() || !unexpected.empty()) {
+    std::ostringstream os;
+    os << "state_dict does not match the model:";
+    auto list = [&](const char* what, const std::vector<std::string>& v) {
+      if (v.empty()) return;
+      os << "\n  " << v.size() << " " << what << ":";
+      for (size_t i = 0; i < v.size() && i < 20; ++i) os << "\n    " << v[i];
+      if (v.size() > 20) os << "\n    ... and " << (v.size() - 20) << " more";
+    };
+    list("missing keys", missing);
+    list("unexpected keys", unexpected);
+    list("shape mismatches", mismatched);
+    throw std::invalid_argument(os.str());
+  }
+  for (auto& [name, t] : mine) {
+    auto it = state.find(name);
+    if (it != state.end()) t->copy_(it->second);
+  }
+  on_mode_change();
+}
+
+std::map<std::string, Tensor> Module::state_dict() {
+  std::map<std::string, Tensor> out;
+  for (auto& [name, t] : named_tensors()) out.emplace(name, *t);
+  return out;
+}
+
+void Module::train(bool on) {
+  training_ = on;
+  for (auto& [n, m] : children_) m->train(on);
+  on_mode_change();
+}
+
+void Module::zero_grad() {
+  for (auto& [n, t] : named_parameters()) t->zero_grad();
+}
+
+}  // namespace omniloc

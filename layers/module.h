@@ -1,0 +1,64 @@
+// The base of every layer, block and backbone: named parameters, buffers and children, as torch.nn.Module.
+//
+// A module registers its members under torchvision's names, so named_tensors() yields exactly the keys of
+// torchvision's state_dict, in the same order (own parameters, own buffers, then children in registration
+// order), and a checkpoint maps one to one:
+//
+//   class Bottleneck : public Module {
+//     Conv2d conv1; BatchNorm2d bn1; ...
+//     Bottleneck(...) { register_module("conv1", conv1); register_module("bn1", bn1); ... }
+//   };
+//
+// Members are owned by the subclass (plain members or unique_ptrs); the registry holds non-owning pointers,
+// so a Module is neither copyable nor movable.
+#pragma once
+
+#include <map>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "engine/tensor.h"
+
+namespace omniloc {
+
+class Module {
+ public:
+  Module() = default;
+  virtual ~Module() = default;
+  Module(const Module&) = delete;
+  Module& operator=(const Module&) = delete;
+
+  // Dotted names as in torchvision's state_dict ("layer3.35.bn2.running_var").
+  std::vector<std::pair<std::string, Tensor*>> named_parameters(const std::string& prefix = "");
+  std::vector<std::pair<std::string, Tensor*>> named_buffers(const std::string& prefix = "");
+  std::vector<std::pair<std::string, Tensor*>> named_tensors(const std::string& prefix = "");  // state_dict order
+  std::vector<std::pair<std::string, Module*>> named_modules(const std::string& prefix = "");  // self first
+  std::vector<Tensor> parameters();
+
+  // Copies values in by name. Every key must exist with the right shape; with `strict`, every tensor of the
+  // module must be given too. Errors list every missing, unexpected and mis-shaped key.
+  void load_state_dict(const std::map<std::string, Tensor>& state, bool strict = true);
+  std::map<std::string, Tensor> state_dict();
+
+  void train(bool on = true);  // sets the mode of this module and every child
+  void eval() { train(false); }
+  bool is_training() const { return training_; }
+
+  void zero_grad();  // drops the gradients of all parameters
+
+ protected:
+  void register_parameter(const std::string& name, Tensor& t);
+  void register_buffer(const std::string& name, Tensor& t);
+  void register_module(const std::string& name, Module& m);
+  // Called by train(); override to react (e.g. drop folded inference weights).
+  virtual void on_mode_change() {}
+
+ private:
+  std::vector<std::pair<std::string, Tensor*>> parameters_;
+  std::vector<std::pair<std::string, Tensor*>> buffers_;
+  std::vector<std::pair<std::string, Module*>> children_;
+  bool training_ = true;
+};
+
+}  // namespace omniloc

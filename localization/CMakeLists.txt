@@ -1,0 +1,1 @@
+omniloc_module(omniloc_localization localization DEPS omniloc_models omniloc_converter omniloc_imaging)

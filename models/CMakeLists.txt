@@ -1,0 +1,1 @@
+omniloc_module(omniloc_models models DEPS omniloc_layers)

@@ -1,0 +1,22 @@
+# One GoogleTest executable per module folder (tests/<module>/*.cpp), sharing tests/common.
+include(GoogleTest)
+file(GLOB common_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/common/*.cpp)
+add_library(omniloc_test_common STATIC ${common_srcs})
+target_include_directories(omniloc_test_common PUBLIC ${CMAKE_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(omniloc_test_common PUBLIC omniloc_localization GTest::gtest)
+target_compile_definitions(omniloc_test_common PUBLIC
+  OMNILOC_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
+  OMNILOC_TEST_PY_DIR="${CMAKE_CURRENT_SOURCE_DIR}/python"
+  OMNILOC_TEST_TMP="${CMAKE_BINARY_DIR}/test_tmp"
+  OMNILOC_BIN="$<TARGET_FILE:omniloc>")
+
+foreach(module engine layers models weights_converter imaging localization tools)
+  file(GLOB test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/*.cpp)
+  if(test_srcs)
+    add_executable(test_${module} ${test_srcs})
+    target_link_libraries(test_${module} PRIVATE omniloc_test_common GTest::gtest_main)
+    add_dependencies(test_${module} omniloc)
+    gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900
+      WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
+  endif()
+endforeach()

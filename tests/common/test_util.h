@@ -1,0 +1,38 @@
+// Shared test helpers: running the PyTorch oracle, temporary folders, and the one tolerance rule.
+#pragma once
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "engine/tensor.h"
+
+namespace omniloc::test {
+
+// A fresh, empty folder under the build tree's test_tmp/, unique per test (named after it).
+std::string temp_dir(const std::string& tag = "");
+
+// Runs `/usr/bin/python3 tests/python/<script> args...`; fails the test (with the script's output) on a
+// non-zero exit. Returns the script's standard output.
+std::string run_python(const std::string& script, const std::vector<std::string>& args);
+// True if /usr/bin/python3 can import torch and torchvision (the oracle). Tests that need it fail, not skip,
+// when it is missing: the oracle is a declared test dependency.
+bool have_torch();
+
+// Runs the omniloc CLI built in this tree; returns its exit code and fills `output` (stdout + stderr).
+int run_omniloc(const std::vector<std::string>& args, std::string* output = nullptr);
+
+// |a - b| <= atol + rtol * |b| element-wise (b is the reference). Reports the worst element.
+::testing::AssertionResult all_close(const std::vector<float>& actual, const std::vector<float>& expected,
+                                     double atol, double rtol);
+::testing::AssertionResult all_close(const Tensor& actual, const Tensor& expected, double atol, double rtol);
+// max |a - b| <= tol * max(1, max |b|): the backbones' rule (a relative tolerance on the output's scale).
+::testing::AssertionResult close_to_scale(const Tensor& actual, const Tensor& expected, double tol);
+
+std::vector<uint8_t> read_file_bytes(const std::string& path);
+void write_file_bytes(const std::string& path, const std::vector<uint8_t>& bytes);
+
+}  // namespace omniloc::test

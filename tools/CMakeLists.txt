@@ -1,0 +1,5 @@
+# The one CLI: every tools/cmd_*.cpp registers a subcommand with tools/cli.h; main.cpp dispatches.
+file(GLOB cli_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cmd_*.cpp ${CMAKE_CURRENT_SOURCE_DIR}/cli*.cpp)
+add_executable(omniloc ${CMAKE_CURRENT_SOURCE_DIR}/main.cpp ${cli_srcs})
+target_link_libraries(omniloc PRIVATE omniloc_localization)
+set_target_properties(omniloc PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)

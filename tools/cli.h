@@ -1,0 +1,61 @@
+// The omniloc command line: each tools/cmd_<name>.cpp defines one subcommand and registers it with
+//   static const omniloc::cli::Command kCommand{{ .name = "flops", .summary = "...", .usage = "...",
+//                                                .run = run_flops }};
+// Arguments are parsed with ArgParser, which rejects unknown options with a clear message.
+#pragma once
+
+#include <functional>
+#include <map>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace omniloc::cli {
+
+// Thrown for bad arguments: main() prints the message and the command's usage and exits with 2.
+class UsageError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct CommandSpec {
+  std::string name;
+  std::string summary;  // one line, for `omniloc --help`
+  std::string usage;    // full help text, for `omniloc NAME --help`
+  std::function<int(const std::vector<std::string>& args)> run;  // args exclude the command name
+};
+
+struct Command {
+  explicit Command(CommandSpec spec);
+};
+
+const std::map<std::string, CommandSpec>& commands();
+
+// --key value / --key=value options, --flag switches and positionals.
+class ArgParser {
+ public:
+  // `options` take a value, `flags` do not. Names are given without the leading dashes.
+  ArgParser(const std::vector<std::string>& args, const std::vector<std::string>& options,
+            const std::vector<std::string>& flags = {});
+
+  bool has(const std::string& name) const;
+  std::string get(const std::string& name, const std::string& fallback) const;
+  std::string required(const std::string& name) const;
+  std::optional<std::string> optional(const std::string& name) const;
+  int get_int(const std::string& name, int fallback) const;
+  int64_t get_int64(const std::string& name, int64_t fallback) const;
+  double get_double(const std::string& name, double fallback) const;
+  bool flag(const std::string& name) const;
+  const std::vector<std::string>& positionals() const { return positionals_; }
+
+ private:
+  std::map<std::string, std::string> values_;
+  std::vector<std::string> flags_set_;
+  std::vector<std::string> positionals_;
+};
+
+// Applies --threads (if given) to the engine's thread count.
+void apply_threads(const ArgParser& args);
+
+}  // namespace omniloc::cli

@@ -1,0 +1,1 @@
+omniloc_module(omniloc_converter weights_converter DEPS omniloc_models)
