@@ -1,0 +1,16 @@
+// `omniloc bench`: whole-backbone timing with random weights, or `omniloc bench gemm` for the SGEMM kernel.
+#include <string>
+
+#include "tools/bench_modes.h"
+#include "tools/cli.h"
+
+namespace {
+int run_bench(const std::vector<std::string>& args) {
+  if (!args.empty() && args[0] == "gemm") return omniloc::cli::run_bench_gemm({args.begin() + 1, args.end()});
+  return omniloc::cli::run_bench_model(args);
+}
+const omniloc::cli::Command kBench{{"bench", "time a backbone with random weights, or the SGEMM kernel",
+                                    std::string(omniloc::cli::kBenchModelUsage) + "\n\n" +
+                                        omniloc::cli::kBenchGemmUsage,
+                                    run_bench}};
+}  // namespace
