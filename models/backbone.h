@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "engine/random.h"
 #include "engine/tensor.h"
 #include "layers/module.h"
 
@@ -34,6 +35,14 @@ class Backbone : public Module {
   virtual void reset_classifier(uint64_t seed) = 0;
   // The state_dict prefix of the last classifier layer, e.g. "fc" or "classifier.3".
   virtual std::string classifier_prefix() const = 0;
+
+  // The one random stream of the network's Dropout and StochasticDepth layers in training mode: layers draw
+  // from random(), and the trainer reseeds it every epoch, so training is deterministic for a seed.
+  Rng& random() { return rng_; }
+  void set_random_seed(uint64_t seed) { rng_.seed_with(seed); }
+
+ private:
+  Rng rng_{0x0d0e};
 };
 
 struct BackboneInfo {
