@@ -97,7 +97,7 @@ void Module::load_state_dict(const std::map<std::string, Tensor>& state, bool st
     auto it = state.find(name);
     if (it != state.end()) t->copy_(it->second);
   }
-  on_mode_change();
+  weights_changed();
 }
 
 std::map<std::string, Tensor> Module::state_dict() {
@@ -110,6 +110,10 @@ void Module::train(bool on) {
   training_ = on;
   for (auto& [n, m] : children_) m->train(on);
   on_mode_change();
+}
+
+void Module::weights_changed() {
+  for (auto& [n, m] : named_modules()) m->on_mode_change();
 }
 
 void Module::zero_grad() {

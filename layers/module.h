@@ -47,11 +47,17 @@ class Module {
 
   void zero_grad();  // drops the gradients of all parameters
 
+  // Tells every module that parameter or buffer values changed behind its back (an optimiser step, a manual
+  // copy), so cached derived data (eval-mode BN-folded weights) is recomputed. train(), eval() and
+  // load_state_dict() do this themselves.
+  void weights_changed();
+
  protected:
   void register_parameter(const std::string& name, Tensor& t);
   void register_buffer(const std::string& name, Tensor& t);
   void register_module(const std::string& name, Module& m);
-  // Called by train(); override to react (e.g. drop folded inference weights).
+  // Called by train(), load_state_dict() and weights_changed() on every module of the tree; override to
+  // react (e.g. drop folded inference weights).
   virtual void on_mode_change() {}
 
  private:

@@ -1,0 +1,27 @@
+// The activations the backbones use, as an enum (for layers that take one as an option: Conv2dNormActivation,
+// SqueezeExcitation) and as a parameter-free Layer (for Sequentials that list them, e.g. AlexNet's ReLUs).
+#pragma once
+
+#include <string>
+
+#include "layers/layer.h"
+
+namespace omniloc {
+
+enum class Activation { None, ReLU, Hardswish, Hardsigmoid, SiLU, Sigmoid, GELU };
+
+const char* activation_name(Activation a);
+// x unchanged for Activation::None; otherwise the engine's op (recorded for autograd like any op).
+Tensor apply_activation(Activation a, const Tensor& x);
+
+class ActivationLayer : public Layer {
+ public:
+  explicit ActivationLayer(Activation kind) : kind_(kind) {}
+  Tensor forward(const Tensor& x) override { return apply_activation(kind_, x); }
+  Activation kind() const { return kind_; }
+
+ private:
+  Activation kind_;
+};
+
+}  // namespace omniloc

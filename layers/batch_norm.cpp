@@ -1,0 +1,54 @@
+#include "layers/batch_norm.h"
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#include "engine/ops.h"
+
+namespace omniloc {
+
+BatchNorm2d::BatchNorm2d(int64_t channels, const BatchNormConfig& config) : channels_(channels), config_(config) {
+  if (channels <= 0) throw std::invalid_argument("BatchNorm2d: bad channel count " + std::to_string(channels));
+  weight = Tensor::ones({channels}).set_requires_grad(true);
+  bias = Tensor::zeros({channels}).set_requires_grad(true);
+  running_mean = Tensor::zeros({channels});
+  running_var = Tensor::ones({channels});
+  num_batches_tracked = Tensor::zeros({});
+  register_parameter("weight", weight);
+  register_parameter("bias", bias);
+  register_buffer("running_mean", running_mean);
+  register_buffer("running_var", running_var);
+  register_buffer("num_batches_tracked", num_batches_tracked);
+}
+
+Tensor BatchNorm2d::forward(const Tensor& x) {
+  if (x.dim() < 2 || x.size(1) != channels_)
+    throw std::invalid_argument("BatchNorm2d(" + std::to_string(channels_) + "): input of shape " +
+                                shape_to_string(x.shape()));
+  if (is_training()) num_batches_tracked.data()[0] += 1.0f;
+  return ops::batch_norm(x, weight, bias, running_mean, running_var,
+                         {.training = is_training(), .momentum = config_.momentum, .eps = config_.eps});
+}
+
+void BatchNorm2d::reset_default() {
+  weight.fill_(1.0f);
+  bias.fill_(0.0f);
+  running_mean.fill_(0.0f);
+  running_var.fill_(1.0f);
+  num_batches_tracked.fill_(0.0f);
+}
+
+void BatchNorm2d::folded_scale_shift(std::vector<float>& scale, std::vector<float>& shift) const {
+  Tensor w = weight.contiguous(), b = bias.contiguous(), m = running_mean.contiguous(),
+         v = running_var.contiguous();
+  scale.resize(channels_);
+  shift.resize(channels_);
+  for (int64_t c = 0; c < channels_; ++c) {
+    const double s = static_cast<double>(w.data()[c]) / std::sqrt(static_cast<double>(v.data()[c]) + config_.eps);
+    scale[c] = static_cast<float>(s);
+    shift[c] = static_cast<float>(static_cast<double>(b.data()[c]) - static_cast<double>(m.data()[c]) * s);
+  }
+}
+
+}  // namespace omniloc

@@ -1,0 +1,68 @@
+#include "layers/cn_block.h"
+
+#include <stdexcept>
+#include <string>
+
+#include "engine/ops.h"
+#include "layers/activation.h"
+#include "layers/layer_trace.h"
+
+namespace omniloc {
+
+Tensor Permute::forward(const Tensor& x) { return ops::permute(x, dims_); }
+
+CNBlock::CNBlock(const CNBlockConfig& config, Rng& rng)
+    : stochastic_depth(config.stochastic_depth_prob, rng), config_(config) {
+  const int64_t dim = config.dim;
+  if (dim <= 0) throw std::invalid_argument("CNBlock: bad dim " + std::to_string(dim));
+  layer_scale = Tensor::full({dim, 1, 1}, config.layer_scale);
+  layer_scale.set_requires_grad(true);
+  register_parameter("layer_scale", layer_scale);
+  block.add<Conv2d>(Conv2dConfig{.in_channels = dim, .out_channels = dim, .kernel_h = 7, .kernel_w = 7,
+                                 .padding = 3, .groups = static_cast<int>(dim), .bias = true});
+  block.add<Permute>(std::vector<int64_t>{0, 2, 3, 1});
+  block.add<LayerNorm>(dim, 1e-6f);
+  block.add<Linear>(dim, 4 * dim);
+  block.add<ActivationLayer>(Activation::GELU);
+  block.add<Linear>(4 * dim, dim);
+  block.add<Permute>(std::vector<int64_t>{0, 3, 1, 2});
+  register_module("block", block);
+  register_module("stochastic_depth", stochastic_depth);
+}
+
+namespace {
+// A Linear over channels of an NCHW tensor: the 1x1 convolution with weight [out, in] viewed as [out, in, 1, 1].
+Tensor linear_over_channels(Linear& fc, const Tensor& x) {
+  Tensor y;
+  if (layer_trace::shape_only()) {
+    y = Tensor::zeros({x.size(0), fc.out_features(), x.size(2), x.size(3)});
+  } else {
+    Tensor w = ops::reshape(fc.weight, {fc.out_features(), fc.in_features(), 1, 1});
+    y = ops::conv2d(x, w, fc.bias, {});
+  }
+  layer_trace::record_linear(fc, x, y, fc.weight, fc.bias.defined());
+  return y;
+}
+}  // namespace
+
+Tensor CNBlock::forward(const Tensor& x) {
+  if (x.dim() != 4 || x.size(1) != config_.dim)
+    throw std::invalid_argument("CNBlock(" + std::to_string(config_.dim) + "): input of shape " +
+                                shape_to_string(x.shape()) + ", expected [N, " + std::to_string(config_.dim) +
+                                ", H, W]");
+  Tensor h = dwconv().forward(x);
+  h = norm().forward_channels(h);
+  h = linear_over_channels(pwconv1(), h);
+  Tensor g = ops::gelu(h);
+  layer_trace::record_layer(block[4], "GELU", h, g);
+  h = linear_over_channels(pwconv2(), g);
+  Tensor scaled = ops::mul(h, layer_scale);
+  return ops::add(stochastic_depth.forward(scaled), x);
+}
+
+Tensor CNBlock::forward_reference(const Tensor& x) {
+  Tensor scaled = ops::mul(layer_scale, block.forward(x));
+  return ops::add(stochastic_depth.forward(scaled), x);
+}
+
+}  // namespace omniloc

@@ -1,0 +1,48 @@
+#include "layers/conv2d.h"
+
+#include <stdexcept>
+#include <string>
+
+#include "layers/init.h"
+
+namespace omniloc {
+
+Conv2d::Conv2d(const Conv2dConfig& config) : config_(config) {
+  if (config.in_channels <= 0 || config.out_channels <= 0 || config.kernel_h <= 0 || config.kernel_w <= 0 ||
+      config.stride <= 0 || config.dilation <= 0 || config.groups <= 0 || config.in_channels % config.groups ||
+      config.out_channels % config.groups)
+    throw std::invalid_argument("Conv2d: bad configuration in=" + std::to_string(config.in_channels) +
+                                " out=" + std::to_string(config.out_channels) +
+                                " groups=" + std::to_string(config.groups));
+  const int pad_h = config.padding >= 0 ? config.padding : (config.kernel_h - 1) / 2 * config.dilation;
+  const int pad_w = config.padding >= 0 ? config.padding : (config.kernel_w - 1) / 2 * config.dilation;
+  config_.padding = pad_h == pad_w ? pad_h : config.padding;
+  options_ = ops::Conv2dOptions{.stride_h = config.stride, .stride_w = config.stride, .pad_h = pad_h,
+                                .pad_w = pad_w, .dilation_h = config.dilation, .dilation_w = config.dilation,
+                                .groups = config.groups};
+  weight = Tensor::zeros({config.out_channels, config.in_channels / config.groups, config.kernel_h, config.kernel_w});
+  weight.set_requires_grad(true);
+  register_parameter("weight", weight);
+  if (config.bias) {
+    bias = Tensor::zeros({config.out_channels});
+    bias.set_requires_grad(true);
+    register_parameter("bias", bias);
+  }
+  Rng rng(0);
+  reset_default(rng);
+}
+
+Tensor Conv2d::forward(const Tensor& x) { return forward_with(x, weight, bias); }
+
+Tensor Conv2d::forward_with(const Tensor& x, const Tensor& w, const Tensor& b) const {
+  if (x.dim() != 4 || x.size(1) != config_.in_channels)
+    throw std::invalid_argument("Conv2d(" + std::to_string(config_.in_channels) + " -> " +
+                                std::to_string(config_.out_channels) + "): input of shape " +
+                                shape_to_string(x.shape()) + ", expected [N, " +
+                                std::to_string(config_.in_channels) + ", H, W]");
+  return ops::conv2d(x, w, b, options_);
+}
+
+void Conv2d::reset_default(Rng& rng) { init::torch_default_(weight, config_.bias ? &bias : nullptr, rng); }
+
+}  // namespace omniloc

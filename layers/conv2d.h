@@ -1,0 +1,39 @@
+// nn.Conv2d: parameters "weight" [out, in/groups, kh, kw] and, when `bias`, "bias" [out].
+#pragma once
+
+#include "engine/ops.h"
+#include "engine/random.h"
+#include "layers/layer.h"
+
+namespace omniloc {
+
+struct Conv2dConfig {
+  int64_t in_channels = 0, out_channels = 0;
+  int kernel_h = 1, kernel_w = 1;
+  int stride = 1;
+  int padding = -1;  // -1: torchvision's "same-ish" default (k - 1) / 2 * dilation
+  int dilation = 1;
+  int groups = 1;
+  bool bias = true;
+};
+
+class Conv2d : public Layer {
+ public:
+  explicit Conv2d(const Conv2dConfig& config);
+  Tensor forward(const Tensor& x) override;
+  // Runs the convolution with other weights of this layer's geometry (the BN-folded ones in eval mode).
+  Tensor forward_with(const Tensor& x, const Tensor& weight, const Tensor& bias) const;
+  void reset_default(Rng& rng);  // nn.Conv2d.reset_parameters
+
+  const Conv2dConfig& config() const { return config_; }
+  const ops::Conv2dOptions& options() const { return options_; }
+
+  Tensor weight;
+  Tensor bias;  // undefined without bias
+
+ private:
+  Conv2dConfig config_;
+  ops::Conv2dOptions options_;
+};
+
+}  // namespace omniloc

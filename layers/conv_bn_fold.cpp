@@ -1,0 +1,52 @@
+#include "layers/conv_bn_fold.h"
+
+#include <stdexcept>
+#include <vector>
+
+#include "engine/autograd.h"
+
+namespace omniloc {
+
+bool ConvBnFold::can_fold(const Tensor& x, const Conv2d& conv, const BatchNorm2d& bn) {
+  if (bn.is_training()) return false;
+  return !any_requires_grad({&x, &conv.weight, &conv.bias, &bn.weight, &bn.bias});
+}
+
+void ConvBnFold::compute(const Conv2d& conv, const BatchNorm2d& bn) {
+  if (conv.config().out_channels != bn.channels())
+    throw std::invalid_argument("ConvBnFold: conv has " + std::to_string(conv.config().out_channels) +
+                                " outputs but the BatchNorm " + std::to_string(bn.channels()) + " channels");
+  std::vector<float> scale, shift;
+  bn.folded_scale_shift(scale, shift);
+  const Tensor w = conv.weight.contiguous();
+  weight_ = Tensor::empty(w.shape());
+  bias_ = Tensor::empty({bn.channels()});
+  const int64_t per_out = w.numel() / w.size(0);
+  const float* src = w.data();
+  float* dst = weight_.data();
+  const Tensor b = conv.bias.defined() ? conv.bias.contiguous() : Tensor();
+  for (int64_t co = 0; co < w.size(0); ++co) {
+    for (int64_t i = 0; i < per_out; ++i) dst[co * per_out + i] = src[co * per_out + i] * scale[co];
+    const float conv_bias = b.defined() ? b.data()[co] : 0.0f;
+    bias_.data()[co] = conv_bias * scale[co] + shift[co];
+  }
+  valid_ = true;
+}
+
+const Tensor& ConvBnFold::folded_weight(const Conv2d& conv, const BatchNorm2d& bn) {
+  if (!valid_) compute(conv, bn);
+  return weight_;
+}
+
+const Tensor& ConvBnFold::folded_bias(const Conv2d& conv, const BatchNorm2d& bn) {
+  if (!valid_) compute(conv, bn);
+  return bias_;
+}
+
+Tensor ConvBnFold::forward(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn) {
+  if (!can_fold(x, conv, bn)) return bn.forward(const_cast<Conv2d&>(conv).forward(x));
+  if (!valid_) compute(conv, bn);
+  return conv.forward_with(x, weight_, bias_);
+}
+
+}  // namespace omniloc

@@ -1,0 +1,33 @@
+// Folding an eval-mode BatchNorm into the convolution before it:
+//   bn(conv(x)) = conv(x; W * scale[co], b * scale + shift)   with scale = gamma / sqrt(var + eps),
+//                                                             shift = beta - mean * scale.
+// The folded weights are computed once and cached; the owner calls invalidate() from on_mode_change()
+// (train(), load_state_dict() and Module::weights_changed() all reach it).
+// Folding is used only when nothing must be recorded for autograd (eval mode and no input or parameter that
+// requires grad under grad mode); otherwise the two ops run as written, so gradients stay exact.
+#pragma once
+
+#include "layers/batch_norm.h"
+#include "layers/conv2d.h"
+
+namespace omniloc {
+
+class ConvBnFold {
+ public:
+  // conv then bn, folded when allowed (see above), unfolded otherwise.
+  Tensor forward(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn);
+  // The folded weight [Cout, Cin/G, kh, kw] and bias [Cout] (computes them if needed).
+  const Tensor& folded_weight(const Conv2d& conv, const BatchNorm2d& bn);
+  const Tensor& folded_bias(const Conv2d& conv, const BatchNorm2d& bn);
+  void invalidate() { valid_ = false; }
+  bool valid() const { return valid_; }
+
+  static bool can_fold(const Tensor& x, const Conv2d& conv, const BatchNorm2d& bn);
+
+ private:
+  void compute(const Conv2d& conv, const BatchNorm2d& bn);
+  Tensor weight_, bias_;
+  bool valid_ = false;
+};
+
+}  // namespace omniloc

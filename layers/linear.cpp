@@ -1,0 +1,36 @@
+#include "layers/linear.h"
+
+#include <stdexcept>
+#include <string>
+
+#include "engine/ops.h"
+#include "layers/init.h"
+
+namespace omniloc {
+
+Linear::Linear(int64_t in_features, int64_t out_features, bool with_bias) : in_(in_features), out_(out_features) {
+  if (in_features <= 0 || out_features <= 0)
+    throw std::invalid_argument("Linear: bad size " + std::to_string(in_features) + " -> " +
+                                std::to_string(out_features));
+  weight = Tensor::zeros({out_features, in_features});
+  weight.set_requires_grad(true);
+  register_parameter("weight", weight);
+  if (with_bias) {
+    bias = Tensor::zeros({out_features});
+    bias.set_requires_grad(true);
+    register_parameter("bias", bias);
+  }
+  Rng rng(0);
+  reset_default(rng);
+}
+
+Tensor Linear::forward(const Tensor& x) {
+  if (x.dim() < 1 || x.size(-1) != in_)
+    throw std::invalid_argument("Linear(" + std::to_string(in_) + " -> " + std::to_string(out_) +
+                                "): input of shape " + shape_to_string(x.shape()));
+  return ops::linear(x, weight, bias);
+}
+
+void Linear::reset_default(Rng& rng) { init::torch_default_(weight, bias.defined() ? &bias : nullptr, rng); }
+
+}  // namespace omniloc

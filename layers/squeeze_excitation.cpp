@@ -1,0 +1,23 @@
+#include "layers/squeeze_excitation.h"
+
+#include "engine/ops.h"
+
+namespace omniloc {
+
+SqueezeExcitation::SqueezeExcitation(const SqueezeExcitationConfig& c)
+    : fc1(Conv2dConfig{.in_channels = c.channels, .out_channels = c.squeeze_channels, .bias = true}),
+      fc2(Conv2dConfig{.in_channels = c.squeeze_channels, .out_channels = c.channels, .bias = true}),
+      config_(c) {
+  register_module("fc1", fc1);
+  register_module("fc2", fc2);
+}
+
+Tensor SqueezeExcitation::scale(const Tensor& x) {
+  Tensor s = ops::adaptive_avg_pool2d(x, 1, 1);
+  s = apply_activation(config_.activation, fc1.forward(s));
+  return apply_activation(config_.gate, fc2.forward(s));
+}
+
+Tensor SqueezeExcitation::forward(const Tensor& x) { return ops::mul(x, scale(x)); }
+
+}  // namespace omniloc
