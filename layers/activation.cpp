@@ -1,6 +1,7 @@
 #include "layers/activation.h"
 
 #include "engine/ops.h"
+#include "layers/layer_trace.h"
 
 namespace omniloc {
 
@@ -15,6 +16,25 @@ const char* activation_name(Activation a) {
     case Activation::GELU: return "gelu";
   }
   return "?";
+}
+
+const char* activation_type_name(Activation a) {
+  switch (a) {
+    case Activation::None: return "Identity";
+    case Activation::ReLU: return "ReLU";
+    case Activation::Hardswish: return "Hardswish";
+    case Activation::Hardsigmoid: return "Hardsigmoid";
+    case Activation::SiLU: return "SiLU";
+    case Activation::Sigmoid: return "Sigmoid";
+    case Activation::GELU: return "GELU";
+  }
+  return "?";
+}
+
+Tensor apply_activation(Activation a, const Tensor& x, const Module& owner) {
+  Tensor y = apply_activation(a, x);
+  if (a != Activation::None) layer_trace::record_layer(owner, activation_type_name(a), x, y);
+  return y;
 }
 
 Tensor apply_activation(Activation a, const Tensor& x) {

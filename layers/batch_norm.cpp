@@ -5,6 +5,7 @@
 #include <string>
 
 #include "engine/ops.h"
+#include "layers/layer_trace.h"
 
 namespace omniloc {
 
@@ -27,8 +28,10 @@ Tensor BatchNorm2d::forward(const Tensor& x) {
     throw std::invalid_argument("BatchNorm2d(" + std::to_string(channels_) + "): input of shape " +
                                 shape_to_string(x.shape()));
   if (is_training()) num_batches_tracked.data()[0] += 1.0f;
-  return ops::batch_norm(x, weight, bias, running_mean, running_var,
-                         {.training = is_training(), .momentum = config_.momentum, .eps = config_.eps});
+  Tensor y = ops::batch_norm(x, weight, bias, running_mean, running_var,
+                             {.training = is_training(), .momentum = config_.momentum, .eps = config_.eps});
+  layer_trace::record_layer(*this, "BatchNorm2d", x, y);
+  return y;
 }
 
 void BatchNorm2d::reset_default() {

@@ -4,6 +4,7 @@
 #include <string>
 
 #include "layers/init.h"
+#include "layers/layer_trace.h"
 
 namespace omniloc {
 
@@ -40,7 +41,16 @@ Tensor Conv2d::forward_with(const Tensor& x, const Tensor& w, const Tensor& b) c
                                 std::to_string(config_.out_channels) + "): input of shape " +
                                 shape_to_string(x.shape()) + ", expected [N, " +
                                 std::to_string(config_.in_channels) + ", H, W]");
-  return ops::conv2d(x, w, b, options_);
+  const auto& o = options_;
+  if (layer_trace::shape_only()) {  // the FLOP counter's dry run: the shape without the kernel
+    Tensor y = Tensor::zeros(layer_trace::conv2d_output_shape(x.shape(), weight.shape(), o.stride_h, o.stride_w,
+                                                              o.pad_h, o.pad_w, o.dilation_h, o.dilation_w));
+    layer_trace::record_conv(*this, x, y, weight, o.groups, config_.bias);
+    return y;
+  }
+  Tensor y = ops::conv2d(x, w, b, o);
+  layer_trace::record_conv(*this, x, y, weight, o.groups, config_.bias);
+  return y;
 }
 
 void Conv2d::reset_default(Rng& rng) { init::torch_default_(weight, config_.bias ? &bias : nullptr, rng); }

@@ -21,7 +21,7 @@ Conv2dNormActivation::Conv2dNormActivation(const ConvNormActConfig& config)
 
 Tensor Conv2dNormActivation::forward(const Tensor& x) {
   Tensor y = bn_ ? fold_.forward(x, conv_, *bn_) : conv_.forward(x);
-  return apply_activation(config_.activation, y);
+  return apply_activation(config_.activation, y, *this);
 }
 
 }  // namespace omniloc

@@ -4,6 +4,7 @@
 #include <string>
 
 #include "engine/ops.h"
+#include "layers/layer_trace.h"
 
 namespace omniloc {
 
@@ -15,8 +16,9 @@ void Dropout::set_p(float p) {
 }
 
 Tensor Dropout::forward(const Tensor& x) {
-  if (!is_training() || p_ == 0.0f) return x;
-  return ops::dropout(x, p_, true, *rng_);
+  Tensor y = (!is_training() || p_ == 0.0f) ? x : ops::dropout(x, p_, true, *rng_);
+  layer_trace::record_layer(*this, "Dropout", x, y);
+  return y;
 }
 
 }  // namespace omniloc

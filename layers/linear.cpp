@@ -5,6 +5,7 @@
 
 #include "engine/ops.h"
 #include "layers/init.h"
+#include "layers/layer_trace.h"
 
 namespace omniloc {
 
@@ -28,7 +29,16 @@ Tensor Linear::forward(const Tensor& x) {
   if (x.dim() < 1 || x.size(-1) != in_)
     throw std::invalid_argument("Linear(" + std::to_string(in_) + " -> " + std::to_string(out_) +
                                 "): input of shape " + shape_to_string(x.shape()));
-  return ops::linear(x, weight, bias);
+  if (layer_trace::shape_only()) {
+    Shape s = x.shape();
+    s.back() = out_;
+    Tensor y = Tensor::zeros(s);
+    layer_trace::record_linear(*this, x, y, weight, bias.defined());
+    return y;
+  }
+  Tensor y = ops::linear(x, weight, bias);
+  layer_trace::record_linear(*this, x, y, weight, bias.defined());
+  return y;
 }
 
 void Linear::reset_default(Rng& rng) { init::torch_default_(weight, bias.defined() ? &bias : nullptr, rng); }

@@ -10,7 +10,7 @@ class MaxPool2d : public Layer {
  public:
   // Square kernel; stride defaults to the kernel as in PyTorch.
   MaxPool2d(int kernel, int stride, int padding = 0, bool ceil_mode = false);
-  Tensor forward(const Tensor& x) override { return ops::max_pool2d(x, options_); }
+  Tensor forward(const Tensor& x) override;
   const ops::MaxPool2dOptions& options() const { return options_; }
 
  private:
@@ -20,7 +20,7 @@ class MaxPool2d : public Layer {
 class AdaptiveAvgPool2d : public Layer {
  public:
   AdaptiveAvgPool2d(int64_t out_h, int64_t out_w) : out_h_(out_h), out_w_(out_w) {}
-  Tensor forward(const Tensor& x) override { return ops::adaptive_avg_pool2d(x, out_h_, out_w_); }
+  Tensor forward(const Tensor& x) override;
   int64_t out_h() const { return out_h_; }
   int64_t out_w() const { return out_w_; }
 

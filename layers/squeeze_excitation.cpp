@@ -1,6 +1,7 @@
 #include "layers/squeeze_excitation.h"
 
 #include "engine/ops.h"
+#include "layers/layer_trace.h"
 
 namespace omniloc {
 
@@ -14,8 +15,9 @@ SqueezeExcitation::SqueezeExcitation(const SqueezeExcitationConfig& c)
 
 Tensor SqueezeExcitation::scale(const Tensor& x) {
   Tensor s = ops::adaptive_avg_pool2d(x, 1, 1);
-  s = apply_activation(config_.activation, fc1.forward(s));
-  return apply_activation(config_.gate, fc2.forward(s));
+  layer_trace::record_layer(*this, "AdaptiveAvgPool2d", x, s);
+  s = apply_activation(config_.activation, fc1.forward(s), *this);
+  return apply_activation(config_.gate, fc2.forward(s), *this);
 }
 
 Tensor SqueezeExcitation::forward(const Tensor& x) { return ops::mul(x, scale(x)); }
