@@ -34,7 +34,9 @@ find_package(Eigen3 3.3 NO_MODULE)
 # Per-ISA translation units: a source named *_avx2.cpp or *_avx512.cpp gets that ISA's flags and nothing else
 # does, so the binary runs on any x86-64 and picks its kernels at start-up (engine/kernels/cpu_features.h).
 set(OMNILOC_AVX2_FLAGS -mavx2 -mfma -mf16c)
-set(OMNILOC_AVX512_FLAGS -mavx2 -mfma -mf16c -mavx512f -mavx512bw -mavx512vl -mavx512dq -mavx512bf16)
+# GCC 12 warns falsely inside its own avx512fintrin.h (_mm512_undefined_*): silenced for these files only.
+set(OMNILOC_AVX512_FLAGS -mavx2 -mfma -mf16c -mavx512f -mavx512bw -mavx512vl -mavx512dq -mavx512bf16
+    -Wno-maybe-uninitialized)
 function(omniloc_isa_flags)
   foreach(src ${ARGN})
     if(src MATCHES "_avx512\\.cpp$")
