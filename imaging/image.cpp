@@ -1,0 +1,201 @@
+// Image decode/encode (stb, hardened) and conversion to network input tensors.
+#include "imaging/image.h"
+
+#include <algorithm>
+#include <cctype>
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <memory>
+
+#include "imaging/stb_config.h"
+
+namespace omniloc {
+
+namespace {
+
+[[noreturn]] void fail(const std::string& name, const std::string& problem) {
+  throw ImageError("image '" + name + "': " + problem);
+}
+
+void check_writable_image(const Image& image, const std::string& path) {
+  if (image.width <= 0 || image.height <= 0)
+    fail(path, "cannot write an empty image (" + std::to_string(image.width) + "x" + std::to_string(image.height) + ")");
+  if (image.channels != 1 && image.channels != 3 && image.channels != 4)
+    fail(path, "cannot write " + std::to_string(image.channels) + " channels (1, 3 or 4 supported)");
+  if (image.pixels.size() != static_cast<size_t>(image.width) * image.height * image.channels)
+    fail(path, "pixel buffer holds " + std::to_string(image.pixels.size()) + " bytes, expected " +
+                   std::to_string(static_cast<size_t>(image.width) * image.height * image.channels));
+  if (image.width > 16384 || image.height > 16384) fail(path, "too large to encode (max 16384 per side)");
+}
+
+void append_bytes(void* context, void* data, int size) {
+  auto* out = static_cast<std::vector<uint8_t>*>(context);
+  const auto* bytes = static_cast<const uint8_t*>(data);
+  out->insert(out->end(), bytes, bytes + size);
+}
+
+void write_bytes(const std::string& path, const std::vector<uint8_t>& bytes) {
+  std::unique_ptr<FILE, int (*)(FILE*)> f(std::fopen(path.c_str(), "wb"), std::fclose);
+  if (!f) fail(path, std::string("cannot open for writing: ") + std::strerror(errno));
+  if (std::fwrite(bytes.data(), 1, bytes.size(), f.get()) != bytes.size())
+    fail(path, std::string("write failed: ") + std::strerror(errno));
+  if (std::fclose(f.release()) != 0) fail(path, std::string("close failed: ") + std::strerror(errno));
+}
+
+std::string lower_extension(const std::string& path) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  return ext;
+}
+
+}  // namespace
+
+Image Image::blank(int width, int height, int channels, uint8_t value) {
+  if (width < 0 || height < 0 || channels <= 0)
+    throw std::invalid_argument("Image::blank: bad size " + std::to_string(width) + "x" + std::to_string(height) +
+                                "x" + std::to_string(channels));
+  Image image;
+  image.width = width;
+  image.height = height;
+  image.channels = channels;
+  image.pixels.assign(static_cast<size_t>(width) * height * channels, value);
+  return image;
+}
+
+Image decode_image(const uint8_t* data, size_t size, const std::string& name) {
+  return decode_image(data, size, name, DecodeLimits{});
+}
+
+Image decode_image(const uint8_t* data, size_t size, const std::string& name, const DecodeLimits& limits) {
+  if (size == 0 || data == nullptr) fail(name, "empty file");
+  if (size > limits.max_file_bytes)
+    fail(name, "file of " + std::to_string(size) + " bytes exceeds the cap of " + std::to_string(limits.max_file_bytes));
+  if (size > static_cast<size_t>(INT32_MAX)) fail(name, "file too large for the decoder");
+  const int len = static_cast<int>(size);
+  int w = 0, h = 0, comp = 0;
+  // Only the header is read here, so a bomb is refused before any pixel memory is allocated.
+  if (!stbi_info_from_memory(data, len, &w, &h, &comp)) {
+    const char* reason = stbi_failure_reason();
+    fail(name, std::string("not a readable JPEG or PNG (") + (reason ? reason : "unknown format") + ")");
+  }
+  if (w <= 0 || h <= 0) fail(name, "zero-sized image " + std::to_string(w) + "x" + std::to_string(h));
+  if (w > limits.max_side || h > limits.max_side)
+    fail(name, "dimensions " + std::to_string(w) + "x" + std::to_string(h) + " exceed the cap of " +
+                   std::to_string(limits.max_side) + " per side");
+  if (static_cast<int64_t>(w) * h > limits.max_pixels)
+    fail(name, "dimensions " + std::to_string(w) + "x" + std::to_string(h) + " exceed the cap of " +
+                   std::to_string(limits.max_pixels) + " pixels");
+  if (comp < 1 || comp > 4) fail(name, "unsupported channel count " + std::to_string(comp));
+  // stbi_load_* converts 16-bit PNG samples to 8 bits (high byte) and grey/RGBA to the 3 channels we ask for.
+  int dw = 0, dh = 0, dcomp = 0;
+  std::unique_ptr<stbi_uc, void (*)(void*)> pixels(stbi_load_from_memory(data, len, &dw, &dh, &dcomp, 3),
+                                                   stbi_image_free);
+  if (!pixels) {
+    const char* reason = stbi_failure_reason();
+    fail(name, std::string("corrupt or truncated (") + (reason ? reason : "decoder failed") + ")");
+  }
+  if (dw != w || dh != h) fail(name, "decoded size differs from the header");
+  Image image;
+  image.width = w;
+  image.height = h;
+  image.channels = 3;
+  image.pixels.assign(pixels.get(), pixels.get() + static_cast<size_t>(w) * h * 3);
+  return image;
+}
+
+Image read_image(const std::string& path) { return read_image(path, DecodeLimits{}); }
+
+Image read_image(const std::string& path, const DecodeLimits& limits) {
+  std::error_code ec;
+  const auto status = std::filesystem::status(path, ec);
+  if (ec || !std::filesystem::exists(status)) fail(path, "no such file");
+  if (!std::filesystem::is_regular_file(status)) fail(path, "not a regular file");
+  const auto file_size = std::filesystem::file_size(path, ec);
+  if (ec) fail(path, "cannot read the size: " + ec.message());
+  if (file_size == 0) fail(path, "empty file");
+  if (file_size > limits.max_file_bytes)
+    fail(path, "file of " + std::to_string(file_size) + " bytes exceeds the cap of " +
+                   std::to_string(limits.max_file_bytes));
+  std::unique_ptr<FILE, int (*)(FILE*)> f(std::fopen(path.c_str(), "rb"), std::fclose);
+  if (!f) fail(path, std::string("cannot open: ") + std::strerror(errno));
+  std::vector<uint8_t> bytes(static_cast<size_t>(file_size));
+  const size_t got = std::fread(bytes.data(), 1, bytes.size(), f.get());
+  if (got != bytes.size()) fail(path, "short read (" + std::to_string(got) + " of " + std::to_string(bytes.size()) + " bytes)");
+  return decode_image(bytes.data(), bytes.size(), path, limits);
+}
+
+std::vector<uint8_t> encode_png(const Image& image) {
+  check_writable_image(image, "<png>");
+  std::vector<uint8_t> out;
+  if (!stbi_write_png_to_func(append_bytes, &out, image.width, image.height, image.channels, image.pixels.data(),
+                              image.width * image.channels))
+    fail("<png>", "PNG encoding failed");
+  return out;
+}
+
+std::vector<uint8_t> encode_jpeg(const Image& image, int quality) {
+  check_writable_image(image, "<jpeg>");
+  if (image.channels == 4) {
+    // JPEG has no alpha: stb would drop it anyway, say so by converting explicitly.
+    Image rgb = Image::blank(image.width, image.height, 3);
+    for (size_t i = 0, n = static_cast<size_t>(image.width) * image.height; i < n; ++i)
+      std::memcpy(&rgb.pixels[i * 3], &image.pixels[i * 4], 3);
+    return encode_jpeg(rgb, quality);
+  }
+  std::vector<uint8_t> out;
+  if (!stbi_write_jpg_to_func(append_bytes, &out, image.width, image.height, image.channels, image.pixels.data(),
+                              std::clamp(quality, 1, 100)))
+    fail("<jpeg>", "JPEG encoding failed");
+  return out;
+}
+
+void write_png(const std::string& path, const Image& image) {
+  check_writable_image(image, path);
+  write_bytes(path, encode_png(image));
+}
+
+void write_jpeg(const std::string& path, const Image& image, int quality) {
+  check_writable_image(image, path);
+  write_bytes(path, encode_jpeg(image, quality));
+}
+
+void write_image(const std::string& path, const Image& image) {
+  const std::string ext = lower_extension(path);
+  if (ext == ".png") return write_png(path, image);
+  if (ext == ".jpg" || ext == ".jpeg") return write_jpeg(path, image);
+  fail(path, "unknown image extension '" + ext + "' (use .png, .jpg or .jpeg)");
+}
+
+namespace {
+constexpr float kImageNetMean[3] = {0.485f, 0.456f, 0.406f};
+constexpr float kImageNetStd[3] = {0.229f, 0.224f, 0.225f};
+}  // namespace
+
+void image_to_tensor_into(const Image& image, Normalization norm, float* out) {
+  if (image.channels != 3)
+    throw ImageError("image_to_tensor: expected 3 channels, got " + std::to_string(image.channels));
+  if (image.pixels.size() != static_cast<size_t>(image.width) * image.height * 3)
+    throw ImageError("image_to_tensor: pixel buffer size does not match " + std::to_string(image.width) + "x" +
+                     std::to_string(image.height));
+  const size_t plane = static_cast<size_t>(image.width) * image.height;
+  const uint8_t* px = image.pixels.data();
+  for (int c = 0; c < 3; ++c) {
+    float* dst = out + c * plane;
+    if (norm == Normalization::ImageNet) {
+      const float mean = kImageNetMean[c], stddev = kImageNetStd[c];
+      for (size_t i = 0; i < plane; ++i) dst[i] = (static_cast<float>(px[i * 3 + c]) / 255.0f - mean) / stddev;
+    } else {
+      for (size_t i = 0; i < plane; ++i) dst[i] = static_cast<float>(px[i * 3 + c]) / 255.0f;
+    }
+  }
+}
+
+Tensor image_to_tensor(const Image& image, Normalization norm) {
+  Tensor t = Tensor::empty({3, image.height, image.width});
+  image_to_tensor_into(image, norm, t.data());
+  return t;
+}
+
+}  // namespace omniloc

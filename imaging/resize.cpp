@@ -1,0 +1,81 @@
+// Bilinear resize (PyTorch align_corners=False convention) and crop.
+#include "imaging/resize.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <string>
+
+namespace omniloc {
+
+namespace {
+
+// For each output coordinate: the two input taps and the weight of the second one.
+struct Taps {
+  std::vector<int> lo, hi;
+  std::vector<float> frac;
+};
+
+Taps bilinear_taps(int in_size, int out_size) {
+  Taps t;
+  t.lo.resize(out_size);
+  t.hi.resize(out_size);
+  t.frac.resize(out_size);
+  const float scale = static_cast<float>(in_size) / static_cast<float>(out_size);
+  for (int o = 0; o < out_size; ++o) {
+    float src = (static_cast<float>(o) + 0.5f) * scale - 0.5f;
+    if (src < 0.0f) src = 0.0f;  // PyTorch clamps the left edge; the right edge is handled by hi below
+    int lo = static_cast<int>(src);
+    if (lo > in_size - 1) lo = in_size - 1;
+    t.lo[o] = lo;
+    t.hi[o] = std::min(lo + 1, in_size - 1);
+    t.frac[o] = src - static_cast<float>(lo);
+  }
+  return t;
+}
+
+}  // namespace
+
+Image resize_bilinear(const Image& image, int width, int height) {
+  if (width <= 0 || height <= 0)
+    throw std::invalid_argument("resize_bilinear: target size " + std::to_string(width) + "x" +
+                                std::to_string(height) + " must be positive");
+  if (image.width <= 0 || image.height <= 0)
+    throw std::invalid_argument("resize_bilinear: empty source image");
+  if (width == image.width && height == image.height) return image;
+  const int c = image.channels;
+  const Taps tx = bilinear_taps(image.width, width);
+  const Taps ty = bilinear_taps(image.height, height);
+  Image out = Image::blank(width, height, c);
+  for (int y = 0; y < height; ++y) {
+    const uint8_t* r0 = image.at(0, ty.lo[y]);
+    const uint8_t* r1 = image.at(0, ty.hi[y]);
+    const float fy = ty.frac[y];
+    uint8_t* dst = out.at(0, y);
+    for (int x = 0; x < width; ++x) {
+      const int a = tx.lo[x] * c, b = tx.hi[x] * c;
+      const float fx = tx.frac[x];
+      for (int k = 0; k < c; ++k) {
+        // Same order as PyTorch's separable form: along x in each row, then along y.
+        const float top = (1.0f - fx) * r0[a + k] + fx * r0[b + k];
+        const float bottom = (1.0f - fx) * r1[a + k] + fx * r1[b + k];
+        const float v = (1.0f - fy) * top + fy * bottom;
+        dst[x * c + k] = static_cast<uint8_t>(std::clamp(std::lround(v), 0L, 255L));
+      }
+    }
+  }
+  return out;
+}
+
+Image crop(const Image& image, int x, int y, int width, int height) {
+  if (width <= 0 || height <= 0 || x < 0 || y < 0 || x > image.width - width || y > image.height - height)
+    throw std::invalid_argument("crop: window " + std::to_string(width) + "x" + std::to_string(height) + " at (" +
+                                std::to_string(x) + "," + std::to_string(y) + ") does not fit in a " +
+                                std::to_string(image.width) + "x" + std::to_string(image.height) + " image");
+  Image out = Image::blank(width, height, image.channels);
+  const size_t row = static_cast<size_t>(width) * image.channels;
+  for (int r = 0; r < height; ++r) std::memcpy(out.at(0, r), image.at(x, y + r), row);
+  return out;
+}
+
+}  // namespace omniloc

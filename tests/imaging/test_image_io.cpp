@@ -1,0 +1,162 @@
+// Decode/encode round trips, channel conversion and the hardening of decode_image against bad input.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+
+#include "common/test_util.h"
+#include "imaging/image.h"
+#include "png_builder.h"
+
+namespace omniloc {
+namespace {
+
+Image gradient_image(int w, int h) {
+  Image im = Image::blank(w, h);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      uint8_t* p = im.at(x, y);
+      p[0] = static_cast<uint8_t>(x * 255 / std::max(1, w - 1));
+      p[1] = static_cast<uint8_t>(y * 255 / std::max(1, h - 1));
+      p[2] = static_cast<uint8_t>((x + y) * 7 % 256);
+    }
+  return im;
+}
+
+// Expects an ImageError whose message contains every fragment.
+void expect_image_error(const std::function<void()>& f, const std::vector<std::string>& fragments) {
+  try {
+    f();
+    ADD_FAILURE() << "no ImageError thrown";
+  } catch (const ImageError& e) {
+    for (const auto& s : fragments) EXPECT_NE(std::string(e.what()).find(s), std::string::npos) << e.what();
+  }
+}
+
+TEST(ImageIo, PngRoundTripIsExact) {
+  const std::string dir = test::temp_dir();
+  const Image im = gradient_image(37, 11);
+  write_png(dir + "/a.png", im);
+  const Image back = read_image(dir + "/a.png");
+  EXPECT_EQ(back.width, 37);
+  EXPECT_EQ(back.height, 11);
+  EXPECT_EQ(back.channels, 3);
+  EXPECT_EQ(back.pixels, im.pixels);
+  write_image(dir + "/b.PNG", im);
+  EXPECT_EQ(read_image(dir + "/b.PNG").pixels, im.pixels);
+}
+
+TEST(ImageIo, JpegRoundTripIsClose) {
+  // JPEG is lossy: on a smooth gradient at quality 95 the mean error stays well under 2 grey levels
+  // (measured ~0.6); a broken encoder or channel swap gives tens.
+  const std::string dir = test::temp_dir();
+  Image im = Image::blank(64, 32);
+  for (int y = 0; y < 32; ++y)
+    for (int x = 0; x < 64; ++x) {
+      uint8_t* p = im.at(x, y);
+      p[0] = static_cast<uint8_t>(x * 4);
+      p[1] = static_cast<uint8_t>(y * 8);
+      p[2] = static_cast<uint8_t>(128);
+    }
+  write_image(dir + "/a.jpeg", im);
+  const Image back = read_image(dir + "/a.jpeg");
+  ASSERT_EQ(back.width, 64);
+  ASSERT_EQ(back.height, 32);
+  double err = 0;
+  for (size_t i = 0; i < im.pixels.size(); ++i) err += std::abs(int(back.pixels[i]) - int(im.pixels[i]));
+  EXPECT_LT(err / im.pixels.size(), 2.0);
+}
+
+TEST(ImageIo, GreyAndAlphaBecomeRgb) {
+  const Image grey = [] {
+    Image g = Image::blank(3, 2, 1);
+    for (int i = 0; i < 6; ++i) g.pixels[i] = static_cast<uint8_t>(40 * i);
+    return g;
+  }();
+  const Image from_grey = decode_image(encode_png(grey).data(), encode_png(grey).size(), "grey");
+  ASSERT_EQ(from_grey.channels, 3);
+  for (int i = 0; i < 6; ++i)
+    for (int c = 0; c < 3; ++c) EXPECT_EQ(from_grey.pixels[i * 3 + c], 40 * i);
+  Image rgba = Image::blank(2, 1, 4);
+  rgba.pixels = {10, 20, 30, 0, 40, 50, 60, 255};
+  const auto png = encode_png(rgba);
+  const Image from_rgba = decode_image(png.data(), png.size(), "rgba");
+  EXPECT_EQ(from_rgba.pixels, (std::vector<uint8_t>{10, 20, 30, 40, 50, 60}));  // alpha dropped, not composited
+  test::PngSpec ga{.width = 2, .height = 1, .bit_depth = 8, .color_type = 4, .samples = {7, 255, 9, 0}};
+  const auto ga_png = test::build_png(ga);
+  EXPECT_EQ(decode_image(ga_png.data(), ga_png.size(), "ga").pixels, (std::vector<uint8_t>{7, 7, 7, 9, 9, 9}));
+}
+
+TEST(ImageIo, SixteenBitPngKeepsTheHighByte) {
+  test::PngSpec spec{.width = 2, .height = 1, .bit_depth = 16, .color_type = 2,
+                     .samples = {0x12, 0x34, 0xab, 0xcd, 0xff, 0xff, 0x00, 0x80, 0x7f, 0xff, 0x01, 0x00}};
+  const auto png = test::build_png(spec);
+  const Image im = decode_image(png.data(), png.size(), "16bit");
+  EXPECT_EQ(im.pixels, (std::vector<uint8_t>{0x12, 0xab, 0xff, 0x00, 0x7f, 0x01}));
+}
+
+TEST(ImageIo, BadInputGivesImageErrorNamingTheFile) {
+  const std::string dir = test::temp_dir();
+  const auto png = encode_png(gradient_image(16, 16));
+  const auto jpeg = encode_jpeg(gradient_image(16, 16), 90);
+  // Empty, missing, directory, text.
+  test::write_file_bytes(dir + "/empty.png", {});
+  expect_image_error([&] { read_image(dir + "/empty.png"); }, {"empty.png", "empty"});
+  expect_image_error([&] { read_image(dir + "/missing.png"); }, {"missing.png", "no such file"});
+  expect_image_error([&] { read_image(dir); }, {"not a regular file"});
+  const std::string text = "hello, this is not an image at all\n";
+  test::write_file_bytes(dir + "/text.jpg", std::vector<uint8_t>(text.begin(), text.end()));
+  expect_image_error([&] { read_image(dir + "/text.jpg"); }, {"text.jpg", "not a readable JPEG or PNG"});
+  // Truncated at many points: never a crash, always an ImageError (or, for a cut inside trailing chunks, a
+  // valid decode of the same size).
+  for (const auto* bytes : {&png, &jpeg}) {
+    for (size_t cut = 1; cut < bytes->size(); cut += 7) {
+      try {
+        const Image im = decode_image(bytes->data(), cut, "cut");
+        EXPECT_EQ(im.width, 16);
+      } catch (const ImageError& e) {
+        EXPECT_NE(std::string(e.what()).find("'cut'"), std::string::npos);
+      }
+    }
+  }
+  // A forged header: the PNG's IHDR says 20000 x 16 (over the per-side cap) or 10000 x 10000 (100 Mpixel,
+  // over the pixel cap); refused from the header, before any allocation.
+  auto forge = [&](uint32_t w, uint32_t h) {
+    std::vector<uint8_t> f = png;
+    for (int i = 0; i < 4; ++i) {
+      f[16 + i] = static_cast<uint8_t>(w >> (24 - 8 * i));
+      f[20 + i] = static_cast<uint8_t>(h >> (24 - 8 * i));
+    }
+    return f;
+  };
+  const auto wide = forge(20000, 16);
+  expect_image_error([&] { decode_image(wide.data(), wide.size(), "wide.png"); }, {"wide.png"});
+  const auto huge = forge(10000, 10000);
+  expect_image_error([&] { decode_image(huge.data(), huge.size(), "huge.png"); }, {"huge.png", "pixels"});
+  // Valid header, corrupt body.
+  std::vector<uint8_t> corrupt = png;
+  for (size_t i = 40; i < corrupt.size() - 12; ++i) corrupt[i] ^= 0x5a;
+  expect_image_error([&] { decode_image(corrupt.data(), corrupt.size(), "corrupt.png"); }, {"corrupt.png"});
+  // The file-size cap is checked before reading.
+  test::write_file_bytes(dir + "/ok.png", png);
+  expect_image_error([&] { read_image(dir + "/ok.png", DecodeLimits{.max_file_bytes = 10}); }, {"exceeds the cap"});
+  // Unknown extension on write.
+  expect_image_error([&] { write_image(dir + "/x.bmp", gradient_image(2, 2)); }, {"x.bmp", "extension"});
+}
+
+TEST(ImageIo, ImageToTensorMatchesToTensorAndNormalize) {
+  Image im = Image::blank(2, 1);
+  im.pixels = {0, 128, 255, 51, 102, 204};
+  const Tensor t = image_to_tensor(im);
+  ASSERT_EQ(t.shape(), (Shape{3, 1, 2}));
+  EXPECT_EQ(t.to_vector(), (std::vector<float>{0.0f, 51 / 255.0f, 128 / 255.0f, 102 / 255.0f, 1.0f, 204 / 255.0f}));
+  const Tensor n = image_to_tensor(im, Normalization::ImageNet);
+  // Same float32 operations as torchvision, so exact equality is the right check.
+  EXPECT_EQ(n.at({0, 0, 0}), (0.0f / 255.0f - 0.485f) / 0.229f);
+  EXPECT_EQ(n.at({1, 0, 1}), (102.0f / 255.0f - 0.456f) / 0.224f);
+  EXPECT_EQ(n.at({2, 0, 0}), (255.0f / 255.0f - 0.406f) / 0.225f);
+  EXPECT_THROW(image_to_tensor(Image::blank(2, 2, 1)), ImageError);
+}
+
+}  // namespace
+}  // namespace omniloc
