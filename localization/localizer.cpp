@@ -1,0 +1,112 @@
+#include "localization/localizer.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <stdexcept>
+
+#include "engine/autograd.h"
+#include "imaging/resize.h"
+
+namespace omniloc {
+
+namespace {
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+}  // namespace
+
+std::string model_fingerprint(Backbone& net) {
+  uint64_t h = fnv1a64(net.arch().data(), net.arch().size());
+  for (auto& [name, t] : net.named_tensors()) {
+    h = fnv1a64(name.data(), name.size(), h);
+    const Tensor c = t->contiguous();
+    h = fnv1a64(c.data(), sizeof(float) * static_cast<size_t>(c.numel()), h);
+  }
+  char buf[17];
+  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
+  return buf;
+}
+
+BackboneOutput describe_batch(Backbone& net, const Tensor& batch) {
+  NoGradGuard no_grad;
+  return net.forward(batch);
+}
+
+Localizer::Localizer(const std::string& model_path, const std::string& map_path, LocalizerOptions options)
+    : Localizer(load_model(model_path), VisualMap::load(map_path), options) {}
+
+Localizer::Localizer(LoadedModel model, VisualMap map, LocalizerOptions options)
+    : model_(std::move(model)), map_(std::move(map)), options_(options) {
+  if (!model_.net) throw std::invalid_argument("Localizer: no model");
+  model_.net->eval();
+  if (map_.arch() != model_.meta.arch)
+    throw std::invalid_argument("the map was built with a " + map_.arch() + " model, this model is " +
+                                model_.meta.arch);
+  const std::string fp = model_fingerprint(*model_.net);
+  if (map_.model_fingerprint() != fp)
+    throw std::invalid_argument("the map was built with another model (fingerprint " + map_.model_fingerprint() +
+                                ", this model " + fp + "): rebuild it with `omniloc map`");
+  if (map_.descriptor_size() != model_.net->descriptor_size())
+    throw std::invalid_argument("map descriptor size " + std::to_string(map_.descriptor_size()) +
+                                " != model descriptor size " + std::to_string(model_.net->descriptor_size()));
+  if (map_.room_names().size() != static_cast<size_t>(model_.net->num_classes()))
+    throw std::invalid_argument("the map has " + std::to_string(map_.room_names().size()) + " rooms, the model " +
+                                std::to_string(model_.net->num_classes()) + " classes");
+  input_ = Tensor::empty({1, 3, model_.meta.input_height, model_.meta.input_width});
+}
+
+Normalization Localizer::normalization() const {
+  return model_.meta.normalization == "imagenet" ? Normalization::ImageNet : Normalization::None;
+}
+
+Localization Localizer::localize(const Image& panorama) {
+  const int w = model_.meta.input_width, h = model_.meta.input_height;
+  const Image* src = &panorama;
+  if (panorama.width != w || panorama.height != h) {
+    resized_ = resize_bilinear(panorama, w, h);
+    src = &resized_;
+  }
+  image_to_tensor_into(*src, normalization(), input_.data());
+  return localize_tensor(input_.view({3, h, w}));
+}
+
+Localization Localizer::localize_tensor(const Tensor& x) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const Tensor batch = x.dim() == 3 ? x.contiguous().view({1, x.size(0), x.size(1), x.size(2)}) : x;
+  if (batch.dim() != 4 || batch.size(0) != 1 || batch.size(1) != 3 || batch.size(2) != model_.meta.input_height ||
+      batch.size(3) != model_.meta.input_width)
+    throw std::invalid_argument("localize: expected one image of shape [3, " +
+                                std::to_string(model_.meta.input_height) + ", " +
+                                std::to_string(model_.meta.input_width) + "], got " + shape_to_string(x.shape()));
+  const BackboneOutput out = describe_batch(*model_.net, batch);
+  Localization r;
+  r.network_ms = ms_since(t0);
+
+  const auto t1 = std::chrono::steady_clock::now();
+  const int64_t c = out.logits.size(1);
+  const float* logits = out.logits.data();
+  const float top = *std::max_element(logits, logits + c);
+  r.probabilities.resize(c);
+  double z = 0;
+  for (int64_t i = 0; i < c; ++i) z += std::exp(static_cast<double>(logits[i]) - top);
+  for (int64_t i = 0; i < c; ++i) r.probabilities[i] = static_cast<float>(std::exp(logits[i] - top) / z);
+  r.room = static_cast<int>(std::max_element(logits, logits + c) - logits);
+  r.probability = r.probabilities[r.room];
+  r.room_name = r.room < static_cast<int>(map_.room_names().size()) ? map_.room_names()[r.room] : "";
+  MapMatch m = map_.nearest(out.descriptor.data(), options_.global_search ? -1 : r.room);
+  // A room with no map images (possible with a map built from a subset) falls back to the whole map.
+  if (m.index < 0) m = map_.nearest(out.descriptor.data(), -1);
+  if (m.index >= 0) {
+    const MapEntry& e = map_.entries()[m.index];
+    r.map_index = m.index;
+    r.map_image = e.image;
+    r.x = e.x;
+    r.y = e.y;
+    r.distance = m.distance;
+  }
+  r.search_ms = ms_since(t1);
+  return r;
+}
+
+}  // namespace omniloc
