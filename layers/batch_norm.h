@@ -27,6 +27,8 @@ class BatchNorm2d : public Layer {
 
   int64_t channels() const { return channels_; }
   const BatchNormConfig& config() const { return config_; }
+  // For BatchNorm recalibration (localization/trainer.cpp): a cumulative average sets 1/(k+1) per batch.
+  void set_momentum(float momentum) { config_.momentum = momentum; }
   int64_t batches_tracked() const { return static_cast<int64_t>(num_batches_tracked.item()); }
 
   Tensor weight, bias, running_mean, running_var, num_batches_tracked;
