@@ -1,16 +1,297 @@
-// Dispatch for sgemm. The fast kernels live in gemm_avx2.cpp / gemm_avx512.cpp (their own ISA flags).
-#include "engine/kernels/gemm.h"
+// The SGEMM driver, ISA-neutral: argument checks, the GotoBLAS/BLIS loop nest (NC columns of B, KC deep,
+// MC rows of A), packing into micro-panels, the OpenMP split, and the pre-packed A operand. The register-tiled
+// micro-kernels live in gemm_scalar.cpp / gemm_avx2.cpp / gemm_avx512.cpp (each with its own ISA flags) behind
+// gemm_microkernel.h. Loop nest per thread, innermost last:
+//   jc (NC cols) -> pc (KC deep: pack B panel) -> ic (MC rows: pack A block) -> jr (NR) -> ir (MR): micro-kernel
+#include <omp.h>
 
+#include <algorithm>
+#include <cstdlib>
+#include <cstring>
+#include <new>
 #include <stdexcept>
+#include <string>
 
 #include "engine/kernels/cpu_features.h"
+#include "engine/kernels/gemm.h"
+#include "engine/kernels/gemm_microkernel.h"
+#include "engine/threading.h"
 
 namespace omniloc::kernels {
 
-void sgemm(const GemmShape& s, float alpha, const float* a, const float* b, float beta, float* c) {
-  if (s.m < 0 || s.n < 0 || s.k < 0) throw std::invalid_argument("sgemm: negative dimension");
+using gemm_detail::MicroKernel;
+using gemm_detail::TileStore;
+
+struct PackedAAccess {
+  static const float* panels(const PackedA& p) { return p.panels_.get(); }
+  static int64_t kc(const PackedA& p) { return p.kc_; }
+};
+
+namespace {
+
+const MicroKernel& micro_kernel_for(Isa isa) {
+  switch (isa) {
+    case Isa::Avx512: return gemm_detail::avx512_micro_kernel();
+    case Isa::Avx2: return gemm_detail::avx2_micro_kernel();
+    case Isa::Scalar: break;
+  }
+  return gemm_detail::scalar_micro_kernel();
+}
+
+int64_t round_up(int64_t x, int64_t to) { return (x + to - 1) / to * to; }
+
+// Per-thread packing scratch, 64-byte aligned, grown on demand and reused across calls (OpenMP keeps its
+// worker threads, so this is one allocation per thread in steady state).
+class ScratchBuffer {
+ public:
+  ~ScratchBuffer() { std::free(data_); }
+  float* get(int64_t floats) {
+    if (floats > capacity_) {
+      std::free(data_);
+      const size_t bytes = static_cast<size_t>(round_up(floats, 16)) * sizeof(float);
+      data_ = static_cast<float*>(std::aligned_alloc(64, bytes));
+      if (!data_) throw std::bad_alloc();
+      capacity_ = floats;
+    }
+    return data_;
+  }
+
+ private:
+  float* data_ = nullptr;
+  int64_t capacity_ = 0;
+};
+
+// One GEMM problem as the loop nest sees it. A is either raw (a, trans_a, lda) or pre-packed (a_packed: K
+// blocks of kc, each holding every MR-row panel of the whole M, see pack_a_panels).
+struct Problem {
+  const MicroKernel* kernel;
+  int64_t m, n, k, kc;
+  float alpha, beta;
+  const float* a;
+  bool trans_a;
+  int64_t lda;
+  const float* a_packed;
+  const float* b;
+  bool trans_b;
+  int64_t ldb;
+  float* c;
+  int64_t ldc;
+  GemmEpilogue epilogue;
+};
+
+// op(A)[i0 : i0+rows, p0 : p0+kc] into ceil(rows/MR) panels of kc x MR, zero-padded past the last row.
+void pack_a_panels(const float* a, bool trans_a, int64_t lda, int64_t i0, int64_t rows, int64_t p0, int64_t kc,
+                   int mr, float* dst) {
+  for (int64_t r = 0; r < rows; r += mr, dst += mr * kc) {
+    const int live = static_cast<int>(std::min<int64_t>(mr, rows - r));
+    if (trans_a) {
+      for (int64_t p = 0; p < kc; ++p) {
+        const float* src = a + (p0 + p) * lda + i0 + r;
+        float* out = dst + p * mr;
+        for (int i = 0; i < live; ++i) out[i] = src[i];
+        for (int i = live; i < mr; ++i) out[i] = 0.0f;
+      }
+    } else {
+      for (int i = 0; i < live; ++i) {
+        const float* src = a + (i0 + r + i) * lda + p0;
+        for (int64_t p = 0; p < kc; ++p) dst[p * mr + i] = src[p];
+      }
+      for (int i = live; i < mr; ++i)
+        for (int64_t p = 0; p < kc; ++p) dst[p * mr + i] = 0.0f;
+    }
+  }
+}
+
+// op(B)[p0 : p0+kc, j0 : j0+cols] into ceil(cols/NR) panels of kc x NR, zero-padded past the last column.
+void pack_b_panels(const float* b, bool trans_b, int64_t ldb, int64_t p0, int64_t kc, int64_t j0, int64_t cols,
+                   int nr, float* dst) {
+  for (int64_t q = 0; q < cols; q += nr, dst += nr * kc) {
+    const int live = static_cast<int>(std::min<int64_t>(nr, cols - q));
+    if (trans_b) {
+      for (int j = 0; j < live; ++j) {
+        const float* src = b + (j0 + q + j) * ldb + p0;
+        for (int64_t p = 0; p < kc; ++p) dst[p * nr + j] = src[p];
+      }
+      for (int j = live; j < nr; ++j)
+        for (int64_t p = 0; p < kc; ++p) dst[p * nr + j] = 0.0f;
+    } else {
+      for (int64_t p = 0; p < kc; ++p) {
+        const float* src = b + (p0 + p) * ldb + j0 + q;
+        float* out = dst + p * nr;
+        std::memcpy(out, src, sizeof(float) * live);
+        for (int j = live; j < nr; ++j) out[j] = 0.0f;
+      }
+    }
+  }
+}
+
+// C[m0:m1, n0:n1] on the calling thread. m0 is a multiple of MR when A is pre-packed.
+void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64_t n1) {
+  static thread_local ScratchBuffer a_scratch, b_scratch;
+  const MicroKernel& mk = *pr.kernel;
+  const int64_t mc_max = mk.blocks.mc, nc_max = mk.blocks.nc, kc_max = pr.kc;
+  float* b_buf = b_scratch.get(kc_max * round_up(std::min(nc_max, n1 - n0), mk.nr));
+  float* a_buf = pr.a_packed ? nullptr : a_scratch.get(kc_max * round_up(std::min(mc_max, m1 - m0), mk.mr));
+  const int64_t m_padded = round_up(pr.m, mk.mr);
+  for (int64_t jc = n0; jc < n1; jc += nc_max) {
+    const int64_t nc = std::min(nc_max, n1 - jc);
+    for (int64_t pc = 0; pc < pr.k; pc += kc_max) {
+      const int64_t kc = std::min(kc_max, pr.k - pc);
+      const bool last_k = pc + kc >= pr.k;
+      pack_b_panels(pr.b, pr.trans_b, pr.ldb, pc, kc, jc, nc, mk.nr, b_buf);
+      for (int64_t ic = m0; ic < m1; ic += mc_max) {
+        const int64_t mc = std::min(mc_max, m1 - ic);
+        const float* a_block;
+        if (pr.a_packed) {
+          a_block = pr.a_packed + pc * m_padded + ic * kc;
+        } else {
+          pack_a_panels(pr.a, pr.trans_a, pr.lda, ic, mc, pc, kc, mk.mr, a_buf);
+          a_block = a_buf;
+        }
+        for (int64_t jr = 0; jr < nc; jr += mk.nr) {
+          const int nr = static_cast<int>(std::min<int64_t>(mk.nr, nc - jr));
+          const float* b_panel = b_buf + jr * kc;
+          for (int64_t ir = 0; ir < mc; ir += mk.mr) {
+            const int mr = static_cast<int>(std::min<int64_t>(mk.mr, mc - ir));
+            TileStore store;
+            store.alpha = pr.alpha;
+            store.beta = pc == 0 ? pr.beta : 1.0f;
+            if (last_k) {
+              if (pr.epilogue.row_bias) store.row_bias = pr.epilogue.row_bias + ic + ir;
+              if (pr.epilogue.col_bias) store.col_bias = pr.epilogue.col_bias + jc + jr;
+              store.relu = pr.epilogue.activation == GemmActivation::Relu;
+            }
+            mk.run(kc, a_block + ir * kc, b_panel, pr.c + (ic + ir) * pr.ldc + jc + jr, pr.ldc, mr, nr, store);
+          }
+        }
+      }
+    }
+  }
+}
+
+// K == 0: op(A)op(B) is all zeros, only beta*C and the epilogue remain.
+void scale_only(const Problem& pr) {
+  for (int64_t i = 0; i < pr.m; ++i)
+    for (int64_t j = 0; j < pr.n; ++j) {
+      float& out = pr.c[i * pr.ldc + j];
+      float v = pr.beta == 0.0f ? 0.0f : pr.beta * out;
+      if (pr.epilogue.row_bias) v += pr.epilogue.row_bias[i];
+      if (pr.epilogue.col_bias) v += pr.epilogue.col_bias[j];
+      if (pr.epilogue.activation == GemmActivation::Relu && v < 0.0f) v = 0.0f;
+      out = v;
+    }
+}
+
+// Below this many multiply-adds a problem runs on one thread: waking a second costs a few microseconds,
+// about what 2^21 FMAs take on one core (measured with bench_gemm, docs/gemm.md).
+constexpr int64_t kSerialBelowMacs = int64_t(1) << 21;
+
+// Splits C over threads along one dimension: along N when A is the smaller operand (each thread packs all
+// of A and its share of B), along M otherwise; shares are whole micro-tiles so no tile straddles threads.
+void run_parallel(const Problem& pr) {
+  const MicroKernel& mk = *pr.kernel;
+  int threads = 1;
+  if (!omp_in_parallel() && pr.m * pr.n * pr.k >= kSerialBelowMacs) threads = num_threads();
+  const bool split_n = pr.m <= pr.n;
+  const int64_t unit = split_n ? mk.nr : mk.mr;
+  const int64_t extent = split_n ? pr.n : pr.m;
+  const int64_t units = (extent + unit - 1) / unit;
+  threads = static_cast<int>(std::max<int64_t>(1, std::min<int64_t>(threads, units)));
+  if (threads == 1) {
+    run_tile_range(pr, 0, pr.m, 0, pr.n);
+    return;
+  }
+#pragma omp parallel num_threads(threads)
+  {
+    const int t = omp_get_thread_num();
+    const int64_t lo = std::min(extent, units * t / threads * unit);
+    const int64_t hi = std::min(extent, units * (t + 1) / threads * unit);
+    if (lo < hi) {
+      if (split_n) run_tile_range(pr, 0, pr.m, lo, hi);
+      else run_tile_range(pr, lo, hi, 0, pr.n);
+    }
+  }
+}
+
+void check_operand(const char* what, const void* ptr, int64_t rows, int64_t cols, int64_t ld) {
+  if (rows == 0 || cols == 0) return;
+  if (!ptr) throw std::invalid_argument(std::string("sgemm: ") + what + " is null for a " + std::to_string(rows) +
+                                        "x" + std::to_string(cols) + " operand");
+  if (ld < cols)
+    throw std::invalid_argument(std::string("sgemm: leading dimension of ") + what + " is " + std::to_string(ld) +
+                                ", less than its row width " + std::to_string(cols));
+}
+
+void check_shape(const GemmShape& s) {
+  if (s.m < 0 || s.n < 0 || s.k < 0)
+    throw std::invalid_argument("sgemm: negative dimension (m=" + std::to_string(s.m) + ", n=" +
+                                std::to_string(s.n) + ", k=" + std::to_string(s.k) + ")");
+}
+
+void run(Problem& pr) {
+  if (pr.m == 0 || pr.n == 0) return;
+  if (pr.k == 0) return scale_only(pr);
+  run_parallel(pr);
+}
+
+}  // namespace
+
+void sgemm(const GemmShape& s, float alpha, const float* a, const float* b, float beta, float* c,
+           const GemmEpilogue& epilogue) {
+  check_shape(s);
   if (s.m == 0 || s.n == 0) return;
-  gemm_reference<float>(s, alpha, a, b, beta, c);
+  if (s.k > 0) {
+    check_operand("A", a, s.trans_a ? s.k : s.m, s.trans_a ? s.m : s.k, s.lda);
+    check_operand("B", b, s.trans_b ? s.n : s.k, s.trans_b ? s.k : s.n, s.ldb);
+  }
+  check_operand("C", c, s.m, s.n, s.ldc);
+  const MicroKernel& mk = micro_kernel_for(active_isa());
+  Problem pr{&mk,  s.m,       s.n, s.k, mk.blocks.kc, alpha, beta, a,     s.trans_a, s.lda,
+             nullptr, b,      s.trans_b,           s.ldb, c,         s.ldc, epilogue};
+  run(pr);
+}
+
+void sgemm(const GemmShape& s, float alpha, const float* a, const float* b, float beta, float* c) {
+  sgemm(s, alpha, a, b, beta, c, GemmEpilogue{});
+}
+
+// Layout: for each K block pc (of kc, the last one shorter), every MR-row panel of the whole M, each kc x MR;
+// block pc starts at pc * round_up(M, MR), panel r of it at + r * MR * kc.
+PackedA pack_a(const PackAShape& shape, const float* a) {
+  if (shape.m < 0 || shape.k < 0)
+    throw std::invalid_argument("pack_a: negative dimension (m=" + std::to_string(shape.m) + ", k=" +
+                                std::to_string(shape.k) + ")");
+  check_operand("A", a, shape.trans_a ? shape.k : shape.m, shape.trans_a ? shape.m : shape.k, shape.lda);
+  const Isa isa = active_isa();
+  const MicroKernel& mk = micro_kernel_for(isa);
+  const int64_t m_padded = round_up(shape.m, mk.mr);
+  const int64_t floats = std::max<int64_t>(1, m_padded * shape.k);
+  float* data = static_cast<float*>(std::aligned_alloc(64, static_cast<size_t>(round_up(floats, 16)) * 4));
+  if (!data) throw std::bad_alloc();
+  PackedA out;
+  out.panels_ = std::shared_ptr<const float>(data, [](const float* p) { std::free(const_cast<float*>(p)); });
+  out.m_ = shape.m;
+  out.k_ = shape.k;
+  out.kc_ = mk.blocks.kc;
+  out.isa_ = isa;
+  for (int64_t pc = 0; pc < shape.k; pc += out.kc_) {
+    const int64_t kc = std::min(out.kc_, shape.k - pc);
+    pack_a_panels(a, shape.trans_a, shape.lda, 0, shape.m, pc, kc, mk.mr, data + pc * m_padded);
+  }
+  return out;
+}
+
+void sgemm_packed_a(const PackedA& a, const PackedGemmShape& s, float alpha, const float* b, float beta, float* c,
+                    const GemmEpilogue& epilogue) {
+  if (a.empty()) throw std::invalid_argument("sgemm_packed_a: the PackedA is empty (default-constructed)");
+  if (s.n < 0) throw std::invalid_argument("sgemm_packed_a: negative n=" + std::to_string(s.n));
+  if (a.m() == 0 || s.n == 0) return;
+  if (a.k() > 0) check_operand("B", b, s.trans_b ? s.n : a.k(), s.trans_b ? a.k() : s.n, s.ldb);
+  check_operand("C", c, a.m(), s.n, s.ldc);
+  const MicroKernel& mk = micro_kernel_for(a.isa());
+  Problem pr{&mk,    a.m(), s.n,       a.k(), PackedAAccess::kc(a), alpha, beta, nullptr, false, 0,
+             PackedAAccess::panels(a), b,     s.trans_b, s.ldb, c,     s.ldc, epilogue};
+  run(pr);
 }
 
 }  // namespace omniloc::kernels

@@ -2,9 +2,23 @@
 // op(A) is A, or A^T when trans_a (then A is stored [K, M] with leading dimension lda).
 // sgemm() dispatches on kernels::active_isa() to a packed, cache-blocked, register-tiled kernel and
 // threads over OpenMP (engine/threading.h). gemm_reference() is the plain triple loop, kept as the oracle.
+//
+// Beyond the plain call, two things the conv layers want (docs/gemm.md has the design and the figures):
+//   * an epilogue applied while C is still in registers: C = act(alpha*op(A)op(B) + beta*C + bias), with a
+//     per-row bias (conv: one per output channel, A = W[Cout, Cin*kh*kw]) or a per-column bias (linear layer
+//     Y[batch, out] = X * W^T: one per output feature), and activation none or relu;
+//   * a pre-packed A operand: pack_a() once (e.g. conv weights at load time), then sgemm_packed_a() for every
+//     image, skipping the A packing.
+//       PackedA w = pack_a({.m = cout, .k = cin * 9, .lda = cin * 9}, weights);
+//       sgemm_packed_a(w, {.n = hw, .ldb = hw, .ldc = hw}, 1.0f, cols, 0.0f, out, {.row_bias = bias});
+// beta == 0 means "C is output only": its old contents are never read (NaN there does not propagate).
+// sgemm may be called from inside the caller's own OpenMP parallel region: it then runs on that one thread.
 #pragma once
 
 #include <cstdint>
+#include <memory>
+
+#include "engine/kernels/cpu_features.h"
 
 namespace omniloc::kernels {
 
@@ -15,6 +29,56 @@ struct GemmShape {
 };
 
 void sgemm(const GemmShape& s, float alpha, const float* a, const float* b, float beta, float* c);
+
+enum class GemmActivation { None, Relu };
+
+// Applied in this order after alpha*AB + beta*C: + row_bias[i], + col_bias[j], then the activation.
+struct GemmEpilogue {
+  const float* row_bias = nullptr;  // [M] or null
+  const float* col_bias = nullptr;  // [N] or null
+  GemmActivation activation = GemmActivation::None;
+};
+
+void sgemm(const GemmShape& s, float alpha, const float* a, const float* b, float beta, float* c,
+           const GemmEpilogue& epilogue);
+
+// The A operand, op(A)[M, K], packed once into the micro-kernel's panel order for the ISA active when
+// pack_a() ran (sgemm_packed_a() then uses that ISA's kernel, whatever is active later). Immutable and cheap
+// to copy (the panels are shared).
+struct PackAShape {
+  int64_t m = 0, k = 0;
+  bool trans_a = false;  // A stored [K, M]
+  int64_t lda = 0;
+};
+
+class PackedA {
+ public:
+  PackedA() = default;
+  int64_t m() const { return m_; }
+  int64_t k() const { return k_; }
+  Isa isa() const { return isa_; }
+  bool empty() const { return !panels_; }
+
+ private:
+  friend PackedA pack_a(const PackAShape& shape, const float* a);
+  friend struct PackedAAccess;
+  std::shared_ptr<const float> panels_;
+  int64_t m_ = 0, k_ = 0;
+  int64_t kc_ = 0;  // K block the panels were cut with
+  Isa isa_ = Isa::Scalar;
+};
+
+PackedA pack_a(const PackAShape& shape, const float* a);
+
+// The rest of the problem for a packed A: op(B)[K, N] and C[M, N] (M, K come from the PackedA).
+struct PackedGemmShape {
+  int64_t n = 0;
+  bool trans_b = false;  // B stored [N, K]
+  int64_t ldb = 0, ldc = 0;
+};
+
+void sgemm_packed_a(const PackedA& a, const PackedGemmShape& s, float alpha, const float* b, float beta, float* c,
+                    const GemmEpilogue& epilogue = {});
 
 // Convenience: no transposes, tight leading dimensions.
 inline void sgemm(int64_t m, int64_t n, int64_t k, const float* a, const float* b, float* c, float beta = 0.0f) {

@@ -1,0 +1,288 @@
+// SGEMM: every ISA kernel against gemm_reference. On small-integer inputs (values in -4..4, alpha 2, beta 0.5)
+// every product and partial sum is exactly representable in float, so whatever order a kernel sums in, the
+// result must EQUAL the reference bit for bit. Random floats are checked against a double reference within the
+// classical summation bound.
+#include <gtest/gtest.h>
+#include <omp.h>
+
+#include <cmath>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "engine/kernels/cpu_features.h"
+#include "engine/kernels/gemm.h"
+#include "engine/random.h"
+#include "engine/threading.h"
+
+namespace omniloc::kernels {
+namespace {
+
+constexpr float kSentinel = 777.25f;  // fills the padding past each row of C: must survive untouched
+
+struct Case {
+  int64_t m, n, k;
+  bool trans_a = false, trans_b = false;
+  int64_t pad = 0;  // added to every leading dimension
+  float alpha = 1.0f, beta = 0.0f;
+  bool nan_c = false;  // C starts as NaN (only meaningful with beta == 0)
+};
+
+std::string describe(const Case& c) {
+  return std::to_string(c.m) + "x" + std::to_string(c.n) + "x" + std::to_string(c.k) + (c.trans_a ? " At" : "") +
+         (c.trans_b ? " Bt" : "") + " pad " + std::to_string(c.pad) + " alpha " + std::to_string(c.alpha) +
+         " beta " + std::to_string(c.beta) + (c.nan_c ? " nanC" : "");
+}
+
+// The awkward shapes: 1x1x1; one less, equal and one more than each kernel's tile (scalar 4x8, AVX2 6x16,
+// AVX-512 14x32); K = 1; K beyond the K block (256 / 384); M beyond the M block; N beyond the N block; sizes
+// large enough to be threaded (>= 2^21 multiply-adds), split along N and along M.
+std::vector<Case> integer_cases() {
+  std::vector<Case> shapes = {
+      {1, 1, 1},      {3, 7, 2},      {4, 8, 4},     {5, 9, 1},     {5, 15, 3},     {6, 16, 6},
+      {7, 17, 5},     {13, 31, 7},    {14, 32, 8},   {15, 33, 9},   {28, 64, 1},    {29, 65, 385},
+      {17, 33, 65},   {100, 1, 300},  {1, 100, 300}, {400, 70, 100}, {3, 4100, 5},  {257, 129, 513},
+      {130, 2000, 9}, {2000, 13, 90},
+  };
+  std::vector<Case> out;
+  for (const Case& s : shapes) {
+    out.push_back(s);
+    Case t = s;
+    t.trans_a = true;
+    t.alpha = 2.0f;
+    t.beta = 0.5f;
+    out.push_back(t);
+    t = s;
+    t.trans_b = true;
+    t.pad = 3;
+    t.nan_c = true;
+    out.push_back(t);
+    t = s;
+    t.trans_a = t.trans_b = true;
+    t.pad = 17;
+    t.alpha = -1.0f;
+    t.beta = 1.0f;
+    out.push_back(t);
+  }
+  return out;
+}
+
+struct Operands {
+  GemmShape shape;
+  std::vector<float> a, b, c;
+};
+
+Operands make_operands(const Case& cs, Rng& rng, bool integers) {
+  Operands o;
+  GemmShape& s = o.shape;
+  s = GemmShape{cs.m, cs.n, cs.k, cs.trans_a, cs.trans_b, 0, 0, 0};
+  s.lda = (cs.trans_a ? cs.m : cs.k) + cs.pad;
+  s.ldb = (cs.trans_b ? cs.k : cs.n) + cs.pad;
+  s.ldc = cs.n + cs.pad;
+  auto value = [&] { return integers ? float(rng.uniform_int(9) - 4) : rng.uniform(-1.0f, 1.0f); };
+  o.a.resize(static_cast<size_t>((cs.trans_a ? cs.k : cs.m) * s.lda));
+  o.b.resize(static_cast<size_t>((cs.trans_b ? cs.n : cs.k) * s.ldb));
+  o.c.resize(static_cast<size_t>(cs.m * s.ldc));
+  for (float& v : o.a) v = value();
+  for (float& v : o.b) v = value();
+  for (int64_t i = 0; i < cs.m; ++i)
+    for (int64_t j = 0; j < s.ldc; ++j)
+      o.c[i * s.ldc + j] = j >= cs.n ? kSentinel : cs.nan_c ? std::numeric_limits<float>::quiet_NaN() : value();
+  return o;
+}
+
+// Exact comparison of the whole C buffer, padding included; reports the first mismatch.
+::testing::AssertionResult exactly_equal(const std::vector<float>& got, const std::vector<float>& want,
+                                         int64_t ldc) {
+  for (size_t i = 0; i < got.size(); ++i) {
+    const bool same = got[i] == want[i] || (std::isnan(got[i]) && std::isnan(want[i]));
+    if (!same)
+      return ::testing::AssertionFailure() << "C[" << i / ldc << "," << i % ldc << "] = " << got[i] << ", expected "
+                                           << want[i];
+  }
+  return ::testing::AssertionSuccess();
+}
+
+class GemmPerIsa : public ::testing::TestWithParam<Isa> {};
+
+TEST_P(GemmPerIsa, IntegerInputsMatchReferenceExactly) {
+  ScopedIsa isa(GetParam());
+  Rng rng(11);
+  for (int threads : {1, 2}) {
+    ScopedNumThreads nt(threads);
+    for (const Case& cs : integer_cases()) {
+      Operands o = make_operands(cs, rng, true);
+      std::vector<float> want = o.c;
+      gemm_reference<float>(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, want.data());
+      sgemm(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, o.c.data());
+      ASSERT_TRUE(exactly_equal(o.c, want, o.shape.ldc)) << describe(cs) << ", " << threads << " threads";
+    }
+  }
+}
+
+// Random floats in [-1, 1): |C - C_exact| <= 2 * K * eps_float * sum_p |a_ip b_pj| (+ the same for the beta
+// term), the textbook bound gamma_K for any summation order, doubled for the alpha/beta roundings.
+TEST_P(GemmPerIsa, RandomFloatsWithinSummationBound) {
+  ScopedIsa isa(GetParam());
+  Rng rng(12);
+  const double eps = std::numeric_limits<float>::epsilon() / 2;
+  for (int threads : {1, 2}) {
+    ScopedNumThreads nt(threads);
+    for (Case cs : {Case{37, 45, 29}, Case{129, 257, 777, true, false, 2, 1.5f, 0.25f},
+                    Case{300, 200, 400, false, true, 0, 1.0f, 1.0f}, Case{64, 1000, 96}}) {
+      Operands o = make_operands(cs, rng, false);
+      const GemmShape& s = o.shape;
+      std::vector<float> got = o.c;
+      sgemm(s, cs.alpha, o.a.data(), o.b.data(), cs.beta, got.data());
+      std::vector<double> ad(o.a.begin(), o.a.end()), bd(o.b.begin(), o.b.end()), cd(o.c.begin(), o.c.end());
+      std::vector<double> abs_a(ad.size()), abs_b(bd.size()), bound(cd.size(), 0.0);
+      for (size_t i = 0; i < ad.size(); ++i) abs_a[i] = std::fabs(ad[i]);
+      for (size_t i = 0; i < bd.size(); ++i) abs_b[i] = std::fabs(bd[i]);
+      gemm_reference<double>(s, cs.alpha, ad.data(), bd.data(), cs.beta, cd.data());
+      gemm_reference<double>(s, std::fabs(cs.alpha), abs_a.data(), abs_b.data(), 0.0, bound.data());
+      for (int64_t i = 0; i < cs.m; ++i)
+        for (int64_t j = 0; j < cs.n; ++j) {
+          const size_t at = static_cast<size_t>(i * s.ldc + j);
+          const double tol = 2.0 * (cs.k + 2) * eps * (bound[at] + std::fabs(cs.beta * o.c[at])) + 1e-30;
+          ASSERT_LE(std::fabs(got[at] - cd[at]), tol) << describe(cs) << " at " << i << "," << j;
+        }
+    }
+  }
+}
+
+// Bias per row or column and relu, applied after alpha*AB + beta*C: integer inputs, so exact.
+TEST_P(GemmPerIsa, EpilogueBiasAndReluExact) {
+  ScopedIsa isa(GetParam());
+  Rng rng(13);
+  for (int threads : {1, 2}) {
+    ScopedNumThreads nt(threads);
+    for (Case cs : {Case{15, 33, 9, false, false, 1, 1.0f, 0.0f, true}, Case{257, 129, 513, true, true, 0, 2.0f, 0.5f},
+                    Case{5, 7, 0, false, false, 0, 1.0f, 0.5f}, Case{130, 2000, 9}}) {
+      for (int mode = 0; mode < 4; ++mode) {
+        Operands o = make_operands(cs, rng, true);
+        std::vector<float> row_bias(cs.m), col_bias(cs.n);
+        for (float& v : row_bias) v = float(rng.uniform_int(9) - 4);
+        for (float& v : col_bias) v = float(rng.uniform_int(9) - 4);
+        GemmEpilogue ep;
+        if (mode & 1) ep.row_bias = row_bias.data();
+        if (mode & 2) ep.col_bias = col_bias.data();
+        ep.activation = mode == 0 || mode == 3 ? GemmActivation::Relu : GemmActivation::None;
+        std::vector<float> want = o.c;
+        gemm_reference<float>(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, want.data());
+        for (int64_t i = 0; i < cs.m; ++i)
+          for (int64_t j = 0; j < cs.n; ++j) {
+            float& w = want[i * o.shape.ldc + j];
+            if (ep.row_bias) w += row_bias[i];
+            if (ep.col_bias) w += col_bias[j];
+            if (ep.activation == GemmActivation::Relu && w < 0) w = 0;
+          }
+        sgemm(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, o.c.data(), ep);
+        ASSERT_TRUE(exactly_equal(o.c, want, o.shape.ldc)) << describe(cs) << " epilogue mode " << mode;
+      }
+    }
+  }
+}
+
+// Pre-packed A: the same integer cases through pack_a + sgemm_packed_a, with and without an epilogue.
+TEST_P(GemmPerIsa, PackedAMatchesReferenceExactly) {
+  ScopedIsa isa(GetParam());
+  Rng rng(14);
+  for (int threads : {1, 2}) {
+    ScopedNumThreads nt(threads);
+    for (const Case& cs : integer_cases()) {
+      Operands o = make_operands(cs, rng, true);
+      const GemmShape& s = o.shape;
+      std::vector<float> bias(cs.m);
+      for (float& v : bias) v = float(rng.uniform_int(9) - 4);
+      const bool with_epilogue = cs.trans_b;
+      std::vector<float> want = o.c;
+      gemm_reference<float>(s, cs.alpha, o.a.data(), o.b.data(), cs.beta, want.data());
+      if (with_epilogue)
+        for (int64_t i = 0; i < cs.m; ++i)
+          for (int64_t j = 0; j < cs.n; ++j) want[i * s.ldc + j] = std::max(0.0f, want[i * s.ldc + j] + bias[i]);
+      const PackedA packed = pack_a({.m = cs.m, .k = cs.k, .trans_a = cs.trans_a, .lda = s.lda}, o.a.data());
+      EXPECT_EQ(packed.isa(), GetParam());
+      GemmEpilogue ep;
+      if (with_epilogue) ep = {.row_bias = bias.data(), .activation = GemmActivation::Relu};
+      sgemm_packed_a(packed, {.n = cs.n, .trans_b = cs.trans_b, .ldb = s.ldb, .ldc = s.ldc}, cs.alpha, o.b.data(),
+                     cs.beta, o.c.data(), ep);
+      ASSERT_TRUE(exactly_equal(o.c, want, s.ldc)) << describe(cs) << ", packed, " << threads << " threads";
+    }
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Isas, GemmPerIsa, ::testing::ValuesIn(supported_isas()),
+                         [](const ::testing::TestParamInfo<Isa>& info) { return std::string(isa_name(info.param)); });
+
+// A PackedA keeps the ISA it was packed for: still right after the active ISA changes.
+TEST(Gemm, PackedAUsesItsOwnIsaAfterSwitching) {
+  Rng rng(15);
+  Operands o = make_operands(Case{45, 70, 400}, rng, true);
+  const GemmShape& s = o.shape;
+  std::vector<float> want = o.c;
+  gemm_reference<float>(s, 1.0f, o.a.data(), o.b.data(), 0.0f, want.data());
+  PackedA packed;
+  {
+    ScopedIsa isa(best_supported_isa());
+    packed = pack_a({.m = s.m, .k = s.k, .lda = s.lda}, o.a.data());
+  }
+  ScopedIsa isa(Isa::Scalar);
+  sgemm_packed_a(packed, {.n = s.n, .ldb = s.ldb, .ldc = s.ldc}, 1.0f, o.b.data(), 0.0f, o.c.data());
+  EXPECT_TRUE(exactly_equal(o.c, want, s.ldc));
+}
+
+// Callers may run sgemm per batch item inside their own parallel loop: it must run serially there and agree.
+TEST(Gemm, InsideCallersParallelRegion) {
+  Rng rng(16);
+  ScopedNumThreads nt(2);
+  std::vector<Operands> batch;
+  std::vector<std::vector<float>> want;
+  for (int b = 0; b < 4; ++b) {
+    batch.push_back(make_operands(Case{200, 150, 120}, rng, true));
+    want.push_back(batch.back().c);
+    gemm_reference<float>(batch[b].shape, 1.0f, batch[b].a.data(), batch[b].b.data(), 0.0f, want[b].data());
+  }
+#pragma omp parallel for num_threads(2)
+  for (int b = 0; b < 4; ++b)
+    sgemm(batch[b].shape, 1.0f, batch[b].a.data(), batch[b].b.data(), 0.0f, batch[b].c.data());
+  for (int b = 0; b < 4; ++b) EXPECT_TRUE(exactly_equal(batch[b].c, want[b], batch[b].shape.ldc)) << b;
+}
+
+TEST(Gemm, ConvenienceOverloadAndZeroSizes) {
+  const std::vector<float> a = {1, 2, 3, 4, 5, 6}, b = {1, 0, -1, 2, 1, 0};  // A 2x3, B 3x2
+  std::vector<float> c(4, kSentinel);
+  sgemm(2, 2, 3, a.data(), b.data(), c.data());
+  EXPECT_EQ(c, (std::vector<float>{2, 4, 5, 10}));  // [1 2 3; 4 5 6] * [1 0; -1 2; 1 0]
+  std::vector<float> untouched(4, kSentinel);
+  sgemm(GemmShape{0, 2, 3, false, false, 3, 2, 2}, 1.0f, a.data(), b.data(), 0.0f, untouched.data());
+  sgemm(GemmShape{2, 0, 3, false, false, 3, 1, 1}, 1.0f, a.data(), b.data(), 0.0f, untouched.data());
+  EXPECT_EQ(untouched, std::vector<float>(4, kSentinel));
+  // K = 0: the product is empty, C = beta * C.
+  std::vector<float> c2 = {2, 4, 6, 8};
+  sgemm(GemmShape{2, 2, 0, false, false, 1, 2, 2}, 1.0f, nullptr, nullptr, 0.5f, c2.data());
+  EXPECT_EQ(c2, (std::vector<float>{1, 2, 3, 4}));
+}
+
+TEST(Gemm, BadArgumentsThrowWithContext) {
+  std::vector<float> buf(64, 0.0f);
+  const float* p = buf.data();
+  EXPECT_THROW(sgemm(GemmShape{-1, 2, 2, false, false, 2, 2, 2}, 1.0f, p, p, 0.0f, buf.data()),
+               std::invalid_argument);
+  EXPECT_THROW(sgemm(GemmShape{2, 2, 3, false, false, 2, 2, 2}, 1.0f, p, p, 0.0f, buf.data()),
+               std::invalid_argument);  // lda 2 < K 3
+  EXPECT_THROW(sgemm(GemmShape{2, 3, 2, false, false, 2, 3, 2}, 1.0f, p, p, 0.0f, buf.data()),
+               std::invalid_argument);  // ldc 2 < N 3
+  EXPECT_THROW(sgemm(GemmShape{2, 2, 2, false, false, 2, 2, 2}, 1.0f, nullptr, p, 0.0f, buf.data()),
+               std::invalid_argument);
+  EXPECT_THROW(sgemm_packed_a(PackedA{}, {.n = 2, .ldb = 2, .ldc = 2}, 1.0f, p, 0.0f, buf.data()),
+               std::invalid_argument);
+  try {
+    sgemm(GemmShape{2, 2, 3, false, false, 2, 3, 2}, 1.0f, p, p, 0.0f, buf.data());
+    FAIL() << "no exception";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("leading dimension of A"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace omniloc::kernels
