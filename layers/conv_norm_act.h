@@ -19,7 +19,7 @@ struct ConvNormActConfig {
   int dilation = 1;
   int padding = -1;  // -1: (kernel - 1) / 2 * dilation
   bool norm = true;
-  BatchNormConfig bn;
+  BatchNormConfig bn = {};
   Activation activation = Activation::ReLU;
 };
 

@@ -39,4 +39,8 @@ LoadedModel load_model(const std::string& path);
 // Writes atomically (temporary file, then rename).
 void save_model(const std::string& path, Backbone& net, const ModelMetadata& meta);
 
+// The __metadata__ strings <-> ModelMetadata (validated; errors name `path`). Unknown keys go to/come from extra.
+ModelMetadata parse_model_metadata(const std::map<std::string, std::string>& meta, const std::string& path);
+std::map<std::string, std::string> model_metadata_strings(const ModelMetadata& meta);
+
 }  // namespace omniloc

@@ -23,7 +23,7 @@ Conv2dConfig conv1x1(int64_t in, int64_t out) {
 std::unique_ptr<Conv2dNormActivation> make_downsample(int64_t in, int64_t out, int stride) {
   if (stride == 1 && in == out) return nullptr;
   return std::make_unique<Conv2dNormActivation>(ConvNormActConfig{.in_channels = in, .out_channels = out,
-                                                                  .kernel = 1, .stride = stride, .padding = 0, .bn = {},
+                                                                  .kernel = 1, .stride = stride, .padding = 0,
                                                                   .activation = Activation::None});
 }
 
