@@ -28,6 +28,9 @@ struct RawTensor {
   // float32 copy of the values (F32, F16, BF16, F64, integer types converted); throws for BOOL.
   Tensor to_float_tensor() const;
   static RawTensor from_tensor(const Tensor& t);  // F32
+  // F32, F16, BF16 or F64 (rounded to nearest even); throws SafetensorsError for other dtypes.
+  static RawTensor from_tensor(const Tensor& t, DType dtype);
+  int64_t numel() const;
 };
 
 struct SafetensorsFile {
@@ -41,6 +44,20 @@ class SafetensorsError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// The dtype spelled as in safetensors ("F32", ...); throws SafetensorsError for an unknown spelling.
+DType dtype_from_name(const std::string& name);
+
+// IEEE binary16 and bfloat16 conversions (round to nearest even; NaN stays NaN, overflow becomes infinity).
+float half_to_float(uint16_t h);
+uint16_t float_to_half(float f);
+float bfloat16_to_float(uint16_t b);
+uint16_t float_to_bfloat16(float f);
+
+// Byte size of `shape` x dtype, or throws SafetensorsError (`what` names the tensor) on a negative dimension
+// or when the product does not fit in int64.
+uint64_t checked_byte_size(const Shape& shape, DType dtype, const std::string& what);
+
+// The file is memory-mapped while parsing, so a large file is held in memory once (as the RawTensors).
 SafetensorsFile read_safetensors(const std::string& path);
 SafetensorsFile parse_safetensors(const uint8_t* data, size_t size, const std::string& name_for_errors);
 // Writes to path + ".tmp" then renames, so a crash never leaves a half-written file under `path`.
