@@ -40,6 +40,20 @@ const MicroKernel& micro_kernel_for(Isa isa) {
 
 int64_t round_up(int64_t x, int64_t to) { return (x + to - 1) / to * to; }
 
+// K is cut into equal blocks of at most blocks.kc (a multiple of 8). Few, long K blocks matter more than an
+// L1-resident B micro-panel here: each extra K block is another read-modify-write pass over C, which measured
+// 10-15 % slower at 1024^3 on Zen 5 (docs/gemm.md).
+int64_t k_block(const MicroKernel& mk, int64_t k) {
+  const int64_t blocks = std::max<int64_t>(1, (k + mk.blocks.kc - 1) / mk.blocks.kc);
+  return std::max<int64_t>(1, round_up((k + blocks - 1) / blocks, 8));
+}
+
+// As many MR-row panels as keep the MC x KC block of A near its L2 budget.
+int64_t m_block(const MicroKernel& mk, int64_t kc) {
+  const int64_t rows = mk.blocks.a_block_bytes / static_cast<int64_t>(sizeof(float)) / kc;
+  return std::max<int64_t>(mk.mr, rows / mk.mr * mk.mr);
+}
+
 // Per-thread packing scratch, 64-byte aligned, grown on demand and reused across calls (OpenMP keeps its
 // worker threads, so this is one allocation per thread in steady state).
 class ScratchBuffer {
@@ -129,7 +143,7 @@ void pack_b_panels(const float* b, bool trans_b, int64_t ldb, int64_t p0, int64_
 void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64_t n1) {
   static thread_local ScratchBuffer a_scratch, b_scratch;
   const MicroKernel& mk = *pr.kernel;
-  const int64_t mc_max = mk.blocks.mc, nc_max = mk.blocks.nc, kc_max = pr.kc;
+  const int64_t mc_max = m_block(mk, pr.kc), nc_max = mk.blocks.nc, kc_max = pr.kc;
   float* b_buf = b_scratch.get(kc_max * round_up(std::min(nc_max, n1 - n0), mk.nr));
   float* a_buf = pr.a_packed ? nullptr : a_scratch.get(kc_max * round_up(std::min(mc_max, m1 - m0), mk.mr));
   const int64_t m_padded = round_up(pr.m, mk.mr);
@@ -246,7 +260,7 @@ void sgemm(const GemmShape& s, float alpha, const float* a, const float* b, floa
   }
   check_operand("C", c, s.m, s.n, s.ldc);
   const MicroKernel& mk = micro_kernel_for(active_isa());
-  Problem pr{&mk,  s.m,       s.n, s.k, mk.blocks.kc, alpha, beta, a,     s.trans_a, s.lda,
+  Problem pr{&mk,  s.m,       s.n, s.k, k_block(mk, s.k), alpha, beta, a,     s.trans_a, s.lda,
              nullptr, b,      s.trans_b,           s.ldb, c,         s.ldc, epilogue};
   run(pr);
 }
@@ -272,7 +286,7 @@ PackedA pack_a(const PackAShape& shape, const float* a) {
   out.panels_ = std::shared_ptr<const float>(data, [](const float* p) { std::free(const_cast<float*>(p)); });
   out.m_ = shape.m;
   out.k_ = shape.k;
-  out.kc_ = mk.blocks.kc;
+  out.kc_ = k_block(mk, shape.k);
   out.isa_ = isa;
   for (int64_t pc = 0; pc < shape.k; pc += out.kc_) {
     const int64_t kc = std::min(out.kc_, shape.k - pc);

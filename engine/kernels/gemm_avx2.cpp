@@ -64,7 +64,7 @@ void tile_6x16(int64_t kc, const float* a, const float* b, float* c, int64_t ldc
 }  // namespace avx2
 
 const MicroKernel& avx2_micro_kernel() {
-  static const MicroKernel k{avx2::kMr, avx2::kNr, BlockSizes{.mc = 6 * 24, .kc = 256, .nc = 4096}, avx2::tile_6x16};
+  static const MicroKernel k{avx2::kMr, avx2::kNr, BlockSizes{.a_block_bytes = 256 << 10, .kc = 512, .nc = 4096}, avx2::tile_6x16};
   return k;
 }
 

@@ -3,6 +3,8 @@
 // operands), 28 FMAs. 28 accumulators + 2 B registers + 1 broadcast fit the 32 zmm registers, and 28
 // independent FMA chains cover Zen 5's 2 FMA pipes x 4-cycle latency several times over.
 #include <immintrin.h>
+#include <cstdio>
+#include <cstdlib>
 
 #include "engine/kernels/gemm_microkernel.h"
 
@@ -10,7 +12,11 @@ namespace omniloc::kernels::gemm_detail {
 namespace avx512 {
 namespace {
 
-constexpr int kMr = 14, kNr = 32;
+#ifndef OMNILOC_TILE_MR
+#define OMNILOC_TILE_MR 14
+#define OMNILOC_TILE_NV 2
+#endif
+constexpr int kMr = OMNILOC_TILE_MR, kNv = OMNILOC_TILE_NV, kNr = 16 * kNv;
 
 inline __m512 finish(const TileStore& s, __m512 acc, const float* c, __mmask16 mask, float row_bias,
                      const float* col_bias) {
@@ -18,38 +24,55 @@ inline __m512 finish(const TileStore& s, __m512 acc, const float* c, __mmask16 m
   if (s.beta != 0.0f) v = _mm512_fmadd_ps(_mm512_set1_ps(s.beta), _mm512_maskz_loadu_ps(mask, c), v);
   if (s.row_bias) v = _mm512_add_ps(v, _mm512_set1_ps(row_bias));
   if (col_bias) v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, col_bias));
-  if (s.relu) v = _mm512_max_ps(_mm512_setzero_ps(), v);  // second operand returned on NaN: NaN stays NaN
+  // relu as a blend on v < 0 (false for NaN, so NaN stays NaN, as torch.relu)
+  if (s.relu) v = _mm512_mask_blend_ps(_mm512_cmp_ps_mask(v, _mm512_setzero_ps(), _CMP_LT_OQ), v, _mm512_setzero_ps());
   return v;
 }
 
-void tile_14x32(int64_t kc, const float* a, const float* b, float* c, int64_t ldc, int mr, int nr,
-                const TileStore& s) {
-  __m512 c0[kMr], c1[kMr];
-#pragma GCC unroll 14
-  for (int i = 0; i < kMr; ++i) c0[i] = c1[i] = _mm512_setzero_ps();
-  for (int64_t p = 0; p < kc; ++p) {
-    _mm_prefetch(reinterpret_cast<const char*>(b + 8 * kNr), _MM_HINT_T0);
-    const __m512 b0 = _mm512_load_ps(b);
-    const __m512 b1 = _mm512_load_ps(b + 16);
-#pragma GCC unroll 14
-    for (int i = 0; i < kMr; ++i) {
-      const __m512 av = _mm512_set1_ps(a[i]);
-      c0[i] = _mm512_fmadd_ps(av, b0, c0[i]);
-      c1[i] = _mm512_fmadd_ps(av, b1, c1[i]);
-    }
-    a += kMr;
-    b += kNr;
+// An MR x (16*NV) tile: MR rows of NV zmm accumulators.
+template <int MR, int NV>
+void tile(int64_t kc, const float* a, const float* b, float* c, int64_t ldc, int mr, int nr, const TileStore& s) {
+  constexpr int NR = 16 * NV;
+  __m512 acc[MR][NV];
+#pragma GCC unroll 16
+  for (int i = 0; i < MR; ++i) {
+#pragma GCC unroll 4
+    for (int v = 0; v < NV; ++v) acc[i][v] = _mm512_setzero_ps();
+    // The C tile is only touched after the K loop: start its (strided, likely missing) lines now.
+    _mm_prefetch(reinterpret_cast<const char*>(c + i * ldc), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(c + i * ldc + NR - 1), _MM_HINT_T0);
   }
-  const __mmask16 m0 = nr >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << nr) - 1u);
-  const __mmask16 m1 = nr >= 32 ? __mmask16(0xFFFF) : nr <= 16 ? __mmask16(0) : __mmask16((1u << (nr - 16)) - 1u);
-  const float* cb = s.col_bias;
-#pragma GCC unroll 14
-  for (int i = 0; i < kMr; ++i) {
+#pragma GCC unroll 2
+  for (int64_t p = 0; p < kc; ++p) {
+    _mm_prefetch(reinterpret_cast<const char*>(b + 8 * NR), _MM_HINT_T0);
+    __m512 bv[NV];
+#pragma GCC unroll 4
+    for (int v = 0; v < NV; ++v) bv[v] = _mm512_load_ps(b + 16 * v);
+#pragma GCC unroll 16
+    for (int i = 0; i < MR; ++i) {
+      const __m512 av = _mm512_set1_ps(a[i]);
+#pragma GCC unroll 4
+      for (int v = 0; v < NV; ++v) acc[i][v] = _mm512_fmadd_ps(av, bv[v], acc[i][v]);
+    }
+    a += MR;
+    b += NR;
+  }
+  __mmask16 mask[NV];
+#pragma GCC unroll 4
+  for (int v = 0; v < NV; ++v) {
+    const int live = nr - 16 * v;
+    mask[v] = live >= 16 ? __mmask16(0xFFFF) : live <= 0 ? __mmask16(0) : __mmask16((1u << live) - 1u);
+  }
+#pragma GCC unroll 16
+  for (int i = 0; i < MR; ++i) {
     if (i >= mr) break;
     float* row = c + i * ldc;
     const float rb = s.row_bias ? s.row_bias[i] : 0.0f;
-    _mm512_mask_storeu_ps(row, m0, finish(s, c0[i], row, m0, rb, cb));
-    if (m1) _mm512_mask_storeu_ps(row + 16, m1, finish(s, c1[i], row + 16, m1, rb, cb ? cb + 16 : nullptr));
+#pragma GCC unroll 4
+    for (int v = 0; v < NV; ++v)
+      if (mask[v])
+        _mm512_mask_storeu_ps(row + 16 * v, mask[v],
+                              finish(s, acc[i][v], row + 16 * v, mask[v], rb, s.col_bias ? s.col_bias + 16 * v : nullptr));
   }
 }
 
@@ -59,8 +82,13 @@ void tile_14x32(int64_t kc, const float* a, const float* b, float* c, int64_t ld
 const MicroKernel& avx512_micro_kernel() {
   // A block 14*24 x 384 floats = 516 KiB of the 1 MiB L2; B micro-panel 384 x 32 floats = 48 KiB streams
   // through L1 (tuned by bench, see docs/gemm.md).
-  static const MicroKernel k{avx512::kMr, avx512::kNr, BlockSizes{.mc = 14 * 24, .kc = 384, .nc = 4096},
-                             avx512::tile_14x32};
+  static const MicroKernel k = [] {
+    MicroKernel mk{avx512::kMr, avx512::kNr, BlockSizes{.a_block_bytes = 448 << 10, .kc = 1024, .nc = 4096},
+                   avx512::tile<avx512::kMr, avx512::kNv>};
+    if (const char* e = std::getenv("OMNILOC_GEMM_TUNE"))
+      std::sscanf(e, "%ld,%ld,%ld", &mk.blocks.a_block_bytes, &mk.blocks.kc, &mk.blocks.nc);
+    return mk;
+  }();
   return k;
 }
 

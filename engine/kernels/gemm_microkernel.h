@@ -25,8 +25,10 @@ struct TileStore {
 using MicroKernelFn = void (*)(int64_t kc, const float* a_panel, const float* b_panel, float* c, int64_t ldc,
                                int mr, int nr, const TileStore& store);
 
+// KC is the largest K block (K is cut into equal blocks no longer than it); MC follows from KC so the A block
+// MC x KC stays near a_block_bytes (in L2); NC bounds the packed B panel KC x NC (in L3).
 struct BlockSizes {
-  int64_t mc, kc, nc;  // A block MC x KC (kept in L2), B panel KC x NC (L3), B micro-panel KC x NR (L1)
+  int64_t a_block_bytes, kc, nc;
 };
 
 struct MicroKernel {

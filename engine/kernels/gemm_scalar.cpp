@@ -27,7 +27,7 @@ void scalar_tile(int64_t kc, const float* a, const float* b, float* c, int64_t l
 }  // namespace
 
 const MicroKernel& scalar_micro_kernel() {
-  static const MicroKernel k{kMr, kNr, BlockSizes{.mc = 128, .kc = 256, .nc = 2048}, scalar_tile};
+  static const MicroKernel k{kMr, kNr, BlockSizes{.a_block_bytes = 256 << 10, .kc = 512, .nc = 4096}, scalar_tile};
   return k;
 }
 
