@@ -2,7 +2,8 @@
 include(GoogleTest)
 file(GLOB common_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/common/*.cpp)
 add_library(omniloc_test_common STATIC ${common_srcs})
-target_include_directories(omniloc_test_common PUBLIC ${CMAKE_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR})
+target_include_directories(omniloc_test_common PUBLIC ${CMAKE_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}
+  ${CMAKE_CURRENT_SOURCE_DIR}/common)
 target_link_libraries(omniloc_test_common PUBLIC omniloc_localization GTest::gtest)
 target_compile_definitions(omniloc_test_common PUBLIC
   OMNILOC_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
