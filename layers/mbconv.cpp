@@ -10,7 +10,7 @@
 
 namespace omniloc {
 
-int64_t make_divisible(double v, int64_t divisor) {
+int64_t adjust_channels(double v, int64_t divisor) {
   int64_t rounded = std::max<int64_t>(divisor, static_cast<int64_t>(v + divisor / 2.0) / divisor * divisor);
   if (static_cast<double>(rounded) < 0.9 * v) rounded += divisor;
   return rounded;
@@ -38,7 +38,7 @@ Tensor residual(const Tensor& branch, const Tensor& input, StochasticDepth& sd) 
 MBConv::MBConv(const MBConvConfig& c, Rng& rng) : stochastic_depth(c.stochastic_depth_prob, rng), config_(c) {
   check_config(c, "MBConv");
   use_residual_ = c.stride == 1 && c.in_channels == c.out_channels;
-  expanded_ = make_divisible(static_cast<double>(c.in_channels) * c.expand_ratio, 8);
+  expanded_ = adjust_channels(static_cast<double>(c.in_channels) * c.expand_ratio, 8);
   squeeze_ = std::max<int64_t>(1, c.in_channels / 4);  // from the block input, not the expanded width
   if (expanded_ != c.in_channels)
     block.add<Conv2dNormActivation>(cna(c.in_channels, expanded_, 1, 1, 1, Activation::SiLU, c.bn));
@@ -61,7 +61,7 @@ FusedMBConv::FusedMBConv(const MBConvConfig& c, Rng& rng)
     : stochastic_depth(c.stochastic_depth_prob, rng), config_(c) {
   check_config(c, "FusedMBConv");
   use_residual_ = c.stride == 1 && c.in_channels == c.out_channels;
-  expanded_ = make_divisible(static_cast<double>(c.in_channels) * c.expand_ratio, 8);
+  expanded_ = adjust_channels(static_cast<double>(c.in_channels) * c.expand_ratio, 8);
   if (expanded_ != c.in_channels) {
     block.add<Conv2dNormActivation>(cna(c.in_channels, expanded_, c.kernel, c.stride, 1, Activation::SiLU, c.bn));
     block.add<Conv2dNormActivation>(cna(expanded_, c.out_channels, 1, 1, 1, Activation::None, c.bn));

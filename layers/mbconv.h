@@ -9,7 +9,7 @@
 //   exp != in:  0  Conv2dNormActivation k x k stride s in -> exp, BN, SiLU;  1  1x1 exp -> out, BN
 //   exp == in:  0  Conv2dNormActivation k x k stride s in -> out, BN, SiLU   (no projection, no SE)
 // Both: out = input + StochasticDepth(block(input)) when stride 1 and in == out, else block(input).
-// exp = make_divisible(in * expand_ratio, 8), torchvision's _make_divisible.
+// exp = adjust_channels(in * expand_ratio, 8), torchvision's _make_divisible.
 #pragma once
 
 #include <cstdint>
@@ -22,9 +22,9 @@
 
 namespace omniloc {
 
-// torchvision.models._utils._make_divisible (min_value = divisor): round to the nearest multiple of divisor,
-// but never more than 10% below v.
-int64_t make_divisible(double v, int64_t divisor);
+// torchvision's _MBConvConfig.adjust_channels, i.e. _make_divisible(v, divisor) with min_value = divisor:
+// the nearest multiple of divisor, at least divisor, never more than 10% below v.
+int64_t adjust_channels(double v, int64_t divisor);
 
 struct MBConvConfig {
   double expand_ratio = 1.0;

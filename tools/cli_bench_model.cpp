@@ -1,10 +1,116 @@
-// Replaced by the backbones work (issue 3): this file only keeps the CLI linking until then.
-#include <stdexcept>
+// `omniloc bench --arch A ...`: whole-backbone inference timing with random weights (reset_parameters, no
+// file), in the spirit of ncnn's benchncnn: eval mode, no tape, warm-up runs, then timed runs; min / median /
+// max milliseconds, GFLOP/s = 2 x MACs / median, peak RSS (VmHWM) and the engine's storage high-water mark.
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
 
+#include "engine/autograd.h"
+#include "engine/kernels/cpu_features.h"
+#include "engine/random.h"
+#include "engine/threading.h"
+#include "models/backbone.h"
+#include "models/flops.h"
 #include "tools/bench_modes.h"
+#include "tools/cli.h"
 
 namespace omniloc::cli {
+
 const char* const kBenchModelUsage =
-    "usage: omniloc bench --arch A [--height 128 --width 512 --batch 1 --threads T] [--json]";
-int run_bench_model(const std::vector<std::string>&) { throw std::runtime_error("bench --arch is not built yet"); }
+    "usage: omniloc bench --arch A [--height 128 --width 512 --batch 1 --threads T --classes 9]\n"
+    "                     [--warmup 2 --runs 5 --seed 1] [--json]\n"
+    "  Times eval-mode forward passes of backbone A with random weights (no model file). Prints min / median /\n"
+    "  max ms, GFLOP/s (2 x conv+linear MACs / median) and peak memory (VmHWM and engine storage peak).";
+
+namespace {
+
+// Peak resident set size of this process in MiB, from /proc/self/status (VmHWM, in kB); -1 if unreadable.
+double peak_rss_mib() {
+  std::ifstream f("/proc/self/status");
+  std::string line;
+  while (std::getline(f, line))
+    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
+  return -1.0;
+}
+
+}  // namespace
+
+int run_bench_model(const std::vector<std::string>& args) {
+  ArgParser p(args, {"arch", "height", "width", "batch", "threads", "classes", "warmup", "runs", "seed"}, {"json"});
+  if (!p.positionals().empty()) throw UsageError("unexpected argument '" + p.positionals()[0] + "'");
+  const std::string arch = p.required("arch");
+  const int64_t height = p.get_int64("height", 128), width = p.get_int64("width", 512);
+  const int64_t batch = p.get_int64("batch", 1);
+  const int classes = p.get_int("classes", 9);
+  const int warmup = p.get_int("warmup", 2), runs = p.get_int("runs", 5);
+  const uint64_t seed = static_cast<uint64_t>(p.get_int64("seed", 1));
+  if (height <= 0 || width <= 0 || batch <= 0 || classes <= 0 || warmup < 0 || runs <= 0)
+    throw UsageError("--height, --width, --batch, --classes and --runs must be positive, --warmup >= 0");
+  apply_threads(p);
+
+  auto net = create_backbone(arch, classes);
+  net->reset_parameters(seed);
+  net->eval();
+  const FlopReport flops = analyze_flops(*net, {.batch = batch, .height = height, .width = width});
+
+  Rng rng(seed + 1);
+  const Tensor x = Tensor::uniform({batch, 3, height, width}, rng, 0.0f, 1.0f);
+  NoGradGuard no_grad;
+  for (int i = 0; i < warmup; ++i) net->forward(x);
+  reset_storage_peak();
+  std::vector<double> ms;
+  for (int i = 0; i < runs; ++i) {
+    const auto t0 = std::chrono::steady_clock::now();
+    BackboneOutput out = net->forward(x);
+    const auto t1 = std::chrono::steady_clock::now();
+    ms.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
+    if (!out.logits.defined()) throw std::runtime_error("bench: " + arch + " returned no logits");
+  }
+  std::vector<double> sorted = ms;
+  std::sort(sorted.begin(), sorted.end());
+  const double median = sorted.size() % 2 ? sorted[sorted.size() / 2]
+                                          : 0.5 * (sorted[sorted.size() / 2 - 1] + sorted[sorted.size() / 2]);
+  double mean = 0;
+  for (double v : ms) mean += v / static_cast<double>(ms.size());
+  const double gflops = 2.0 * static_cast<double>(flops.macs) / (median * 1e-3) / 1e9;
+  const double rss = peak_rss_mib();
+  const double storage_peak = static_cast<double>(storage_bytes_peak()) / (1024.0 * 1024.0);
+
+  if (p.flag("json")) {
+    nlohmann::ordered_json j;
+    j["arch"] = arch;
+    j["batch"] = batch;
+    j["height"] = height;
+    j["width"] = width;
+    j["threads"] = num_threads();
+    j["isa"] = kernels::isa_name(kernels::active_isa());
+    j["warmup"] = warmup;
+    j["runs"] = runs;
+    j["min_ms"] = sorted.front();
+    j["median_ms"] = median;
+    j["mean_ms"] = mean;
+    j["max_ms"] = sorted.back();
+    j["times_ms"] = ms;
+    j["macs"] = flops.macs;
+    j["gflops"] = gflops;
+    j["peak_rss_mb"] = rss;
+    j["storage_peak_mb"] = storage_peak;
+    std::printf("%s\n", j.dump().c_str());
+  } else {
+    std::printf("%s  batch %lld  input 3x%lldx%lld  threads %d  kernels %s\n", arch.c_str(),
+                static_cast<long long>(batch), static_cast<long long>(height), static_cast<long long>(width),
+                num_threads(), kernels::isa_name(kernels::active_isa()));
+    std::printf("  %d warm-up, %d timed runs: min %.2f ms  median %.2f ms  max %.2f ms  (mean %.2f)\n", warmup,
+                runs, sorted.front(), median, sorted.back(), mean);
+    std::printf("  %.2f GFLOP/s  (FLOPs = 2 x %.3f G conv+linear MACs, at the median)\n", gflops,
+                static_cast<double>(flops.macs) / 1e9);
+    std::printf("  peak RSS %.1f MiB, engine storage peak %.1f MiB (live + cached buffers)\n", rss, storage_peak);
+  }
+  return 0;
+}
+
 }  // namespace omniloc::cli
