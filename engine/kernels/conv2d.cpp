@@ -1,0 +1,231 @@
+// Convolution dispatch: picks the algorithm for a shape and runs the GEMM-based paths (the direct depthwise
+// kernels are in conv2d_depthwise*.cpp). docs/convolution.md has the measurements behind the choices.
+#include "engine/kernels/conv2d.h"
+
+#include <omp.h>
+
+#include <cstring>
+#include <sstream>
+#include <stdexcept>
+
+#include "engine/kernels/conv2d_depthwise.h"
+#include "engine/kernels/conv2d_im2col.h"
+#include "engine/kernels/conv2d_reference.h"
+#include "engine/kernels/cpu_features.h"
+#include "engine/kernels/gemm.h"
+#include "engine/tensor.h"
+
+namespace omniloc::kernels {
+
+// ---- geometry ---------------------------------------------------------------------------------------------
+
+std::string ConvGeometry::to_string() const {
+  std::ostringstream os;
+  os << "N=" << batch << " Cin=" << in_channels << " " << in_h << "x" << in_w << " -> Cout=" << out_channels
+     << " k" << kernel_h << "x" << kernel_w << " s" << stride_h << "x" << stride_w << " p" << pad_h << "x" << pad_w
+     << " d" << dilation_h << "x" << dilation_w << " g" << groups;
+  return os.str();
+}
+
+void ConvGeometry::validate() const {
+  auto fail = [&](const std::string& why) { throw std::invalid_argument("conv2d: " + why + " (" + to_string() + ")"); };
+  if (batch < 1 || in_channels < 1 || in_h < 1 || in_w < 1 || out_channels < 1) fail("sizes must be positive");
+  if (kernel_h < 1 || kernel_w < 1) fail("kernel size must be positive");
+  if (stride_h < 1 || stride_w < 1) fail("stride must be positive");
+  if (dilation_h < 1 || dilation_w < 1) fail("dilation must be positive");
+  if (pad_h < 0 || pad_w < 0) fail("padding must be non-negative");
+  if (groups < 1 || in_channels % groups || out_channels % groups)
+    fail("groups must divide both the input and the output channels");
+  if (in_h + 2 * pad_h < dilation_h * (kernel_h - 1) + 1 || in_w + 2 * pad_w < dilation_w * (kernel_w - 1) + 1)
+    fail("the (dilated) kernel is larger than the padded input");
+}
+
+const char* conv_algorithm_name(ConvAlgorithm a) {
+  switch (a) {
+    case ConvAlgorithm::Auto: return "auto";
+    case ConvAlgorithm::Reference: return "reference";
+    case ConvAlgorithm::Pointwise: return "pointwise";
+    case ConvAlgorithm::Im2colGemm: return "im2col_gemm";
+    case ConvAlgorithm::Depthwise: return "depthwise";
+  }
+  return "?";
+}
+
+ConvAlgorithm choose_conv_algorithm(const ConvGeometry& g) {
+  if (g.is_depthwise()) return ConvAlgorithm::Depthwise;
+  if (g.is_pointwise()) return ConvAlgorithm::Pointwise;
+  return ConvAlgorithm::Im2colGemm;
+}
+
+bool conv_algorithm_supports(ConvAlgorithm a, const ConvGeometry& g) {
+  switch (a) {
+    case ConvAlgorithm::Auto:
+    case ConvAlgorithm::Reference:
+    case ConvAlgorithm::Im2colGemm: return true;
+    case ConvAlgorithm::Pointwise: return g.is_pointwise();
+    case ConvAlgorithm::Depthwise: return g.is_depthwise();
+  }
+  return false;
+}
+
+namespace {
+
+ConvAlgorithm resolve(const ConvGeometry& g, ConvAlgorithm a) {
+  g.validate();
+  if (a == ConvAlgorithm::Auto) return choose_conv_algorithm(g);
+  if (!conv_algorithm_supports(a, g))
+    throw std::invalid_argument(std::string("conv2d: algorithm ") + conv_algorithm_name(a) +
+                                " cannot run " + g.to_string());
+  return a;
+}
+
+DepthwiseKernels depthwise_for_active_isa() {
+  switch (active_isa()) {
+    case Isa::Avx512: return depthwise_kernels_avx512();
+    case Isa::Avx2: return depthwise_kernels_avx2();
+    case Isa::Scalar: break;
+  }
+  return depthwise_kernels_scalar();
+}
+
+// A 1x1, stride-1, unpadded kernel reads the input planes as they are: no im2col panel needed.
+bool needs_no_panel(const ConvGeometry& g) {
+  return g.kernel_h == 1 && g.kernel_w == 1 && g.stride_h == 1 && g.stride_w == 1 && g.pad_h == 0 && g.pad_w == 0;
+}
+
+// y[n, oc] += bias[oc], then the activation, one output plane per task.
+void bias_activation(const ConvGeometry& g, const float* bias, ConvActivation act, float* y) {
+  if (!bias && act == ConvActivation::None) return;
+  const int64_t planes = g.batch * g.out_channels, hw = g.out_h() * g.out_w();
+#pragma omp parallel for schedule(static) if (!omp_in_parallel() && planes * hw > (1 << 15))
+  for (int64_t p = 0; p < planes; ++p) {
+    float* row = y + p * hw;
+    const float b = bias ? bias[p % g.out_channels] : 0.0f;
+    if (act == ConvActivation::Relu) {
+      for (int64_t i = 0; i < hw; ++i) {
+        const float v = row[i] + b;
+        row[i] = v > 0.0f ? v : 0.0f;
+      }
+    } else {
+      for (int64_t i = 0; i < hw; ++i) row[i] += b;
+    }
+  }
+}
+
+// ---- im2col + GEMM (Pointwise is the same with the input as the panel) -------------------------------------
+
+void gemm_forward(const ConvGeometry& g, const float* x, const float* w, float* y) {
+  const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
+  const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
+  const bool direct = needs_no_panel(g);
+  Storage col(direct ? 0 : static_cast<size_t>(k * hw_out));
+  for (int64_t n = 0; n < g.batch; ++n)
+    for (int64_t grp = 0; grp < g.groups; ++grp) {
+      const float* xg = x + (n * g.in_channels + grp * cin_g) * in_plane;
+      const float* panel = xg;
+      if (!direct) {
+        im2col(g, xg, col.data());
+        panel = col.data();
+      }
+      // Y_g [Cout_g, HoWo] = W_g [Cout_g, K] x panel [K, HoWo]
+      sgemm(GemmShape{cout_g, hw_out, k, false, false, k, hw_out, hw_out}, 1.0f, w + grp * cout_g * k, panel, 0.0f,
+            y + (n * g.out_channels + grp * cout_g) * hw_out);
+    }
+}
+
+void gemm_backward_input(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x) {
+  const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
+  const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
+  const bool direct = needs_no_panel(g);
+  Storage col(direct ? 0 : static_cast<size_t>(k * hw_out));
+  if (!direct) std::memset(grad_x, 0, sizeof(float) * g.batch * g.in_channels * in_plane);
+  for (int64_t n = 0; n < g.batch; ++n)
+    for (int64_t grp = 0; grp < g.groups; ++grp) {
+      float* gx = grad_x + (n * g.in_channels + grp * cin_g) * in_plane;
+      // panel [K, HoWo] = W_g^T x grad_Y_g   (W_g is stored [Cout_g, K], so op(A) = A^T with lda = K)
+      sgemm(GemmShape{k, hw_out, cout_g, true, false, k, hw_out, hw_out}, 1.0f, w + grp * cout_g * k,
+            grad_y + (n * g.out_channels + grp * cout_g) * hw_out, 0.0f, direct ? gx : col.data());
+      if (!direct) col2im_add(g, col.data(), gx);
+    }
+}
+
+void gemm_backward_weight(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w) {
+  const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
+  const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
+  const bool direct = needs_no_panel(g);
+  Storage col(direct ? 0 : static_cast<size_t>(k * hw_out));
+  for (int64_t n = 0; n < g.batch; ++n)
+    for (int64_t grp = 0; grp < g.groups; ++grp) {
+      const float* xg = x + (n * g.in_channels + grp * cin_g) * in_plane;
+      const float* panel = xg;
+      if (!direct) {
+        im2col(g, xg, col.data());
+        panel = col.data();
+      }
+      // grad_W_g [Cout_g, K] (+)= grad_Y_g [Cout_g, HoWo] x panel^T   (panel stored [K, HoWo]: ldb = HoWo)
+      sgemm(GemmShape{cout_g, k, hw_out, false, true, hw_out, hw_out, k}, 1.0f,
+            grad_y + (n * g.out_channels + grp * cout_g) * hw_out, panel, n == 0 ? 0.0f : 1.0f,
+            grad_w + grp * cout_g * k);
+    }
+}
+
+}  // namespace
+
+// ---- entry points -----------------------------------------------------------------------------------------
+
+void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
+                    ConvAlgorithm algo, ConvActivation act) {
+  switch (resolve(g, algo)) {
+    case ConvAlgorithm::Reference:
+      conv2d_forward_reference<float>(g, x, w, bias, y);
+      bias_activation(g, nullptr, act, y);
+      return;
+    case ConvAlgorithm::Depthwise:
+      depthwise_for_active_isa().forward(g, x, w, bias, y, act == ConvActivation::Relu);
+      return;
+    case ConvAlgorithm::Pointwise:
+    case ConvAlgorithm::Im2colGemm:
+    case ConvAlgorithm::Auto:
+      gemm_forward(g, x, w, y);
+      bias_activation(g, bias, act, y);
+      return;
+  }
+}
+
+void conv2d_backward_input(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x,
+                           ConvAlgorithm algo) {
+  switch (resolve(g, algo)) {
+    case ConvAlgorithm::Reference: conv2d_backward_input_reference<float>(g, grad_y, w, grad_x); return;
+    case ConvAlgorithm::Depthwise: depthwise_for_active_isa().backward_input(g, grad_y, w, grad_x); return;
+    case ConvAlgorithm::Pointwise:
+    case ConvAlgorithm::Im2colGemm:
+    case ConvAlgorithm::Auto: gemm_backward_input(g, grad_y, w, grad_x); return;
+  }
+}
+
+void conv2d_backward_weight(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w,
+                            ConvAlgorithm algo) {
+  switch (resolve(g, algo)) {
+    case ConvAlgorithm::Reference: conv2d_backward_weight_reference<float>(g, x, grad_y, grad_w); return;
+    case ConvAlgorithm::Depthwise: depthwise_for_active_isa().backward_weight(g, x, grad_y, grad_w); return;
+    case ConvAlgorithm::Pointwise:
+    case ConvAlgorithm::Im2colGemm:
+    case ConvAlgorithm::Auto: gemm_backward_weight(g, x, grad_y, grad_w); return;
+  }
+}
+
+void conv2d_backward_bias(const ConvGeometry& g, const float* grad_y, float* grad_b) {
+  g.validate();
+  const int64_t hw = g.out_h() * g.out_w();
+#pragma omp parallel for schedule(static) if (!omp_in_parallel() && g.batch * g.out_channels * hw > (1 << 15))
+  for (int64_t oc = 0; oc < g.out_channels; ++oc) {
+    float acc = 0.0f;
+    for (int64_t n = 0; n < g.batch; ++n) {
+      const float* row = grad_y + (n * g.out_channels + oc) * hw;
+      for (int64_t i = 0; i < hw; ++i) acc += row[i];
+    }
+    grad_b[oc] = acc;
+  }
+}
+
+}  // namespace omniloc::kernels

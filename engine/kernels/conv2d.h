@@ -1,0 +1,72 @@
+// 2-D convolution kernels on raw NCHW float buffers (the ops layer, engine/ops/conv2d.cpp, wraps them in
+// tensors and autograd). docs/convolution.md says which algorithm each shape takes and why.
+//
+//   kernels::ConvGeometry g{.batch = 1, .in_channels = 64, .in_h = 32, .in_w = 128, .out_channels = 64,
+//                           .kernel_h = 3, .kernel_w = 3, .pad_h = 1, .pad_w = 1};
+//   kernels::conv2d_forward(g, x, w, bias_or_null, y);       // y [N, Cout, Ho, Wo]
+//   kernels::conv2d_backward_input(g, grad_y, w, grad_x);    // grad_x [N, Cin, H, W]    (overwritten)
+//   kernels::conv2d_backward_weight(g, x, grad_y, grad_w);   // grad_w [Cout, Cin/G, Kh, Kw] (overwritten)
+//   kernels::conv2d_backward_bias(g, grad_y, grad_b);        // grad_b [Cout]            (overwritten)
+//
+// Weights are torch's [Cout, Cin/G, Kh, Kw]. Every entry point takes an optional algorithm so tests and
+// benchmarks can run each fast path against the scalar reference (conv2d_reference.h); Auto picks by shape.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+namespace omniloc::kernels {
+
+struct ConvGeometry {
+  int64_t batch = 1, in_channels = 1, in_h = 1, in_w = 1;
+  int64_t out_channels = 1, kernel_h = 1, kernel_w = 1;
+  int64_t stride_h = 1, stride_w = 1;
+  int64_t pad_h = 0, pad_w = 0;
+  int64_t dilation_h = 1, dilation_w = 1;
+  int64_t groups = 1;
+
+  int64_t out_h() const { return (in_h + 2 * pad_h - dilation_h * (kernel_h - 1) - 1) / stride_h + 1; }
+  int64_t out_w() const { return (in_w + 2 * pad_w - dilation_w * (kernel_w - 1) - 1) / stride_w + 1; }
+  int64_t in_per_group() const { return in_channels / groups; }
+  int64_t out_per_group() const { return out_channels / groups; }
+  int64_t kernel_area() const { return kernel_h * kernel_w; }
+  // Multiply-accumulates of one forward pass (the benchmark's 2 * MACs / time convention).
+  int64_t macs() const {
+    return batch * out_channels * out_h() * out_w() * in_per_group() * kernel_area();
+  }
+  bool is_depthwise() const { return groups == in_channels && out_channels == in_channels && groups > 1; }
+  bool is_pointwise() const {
+    return kernel_h == 1 && kernel_w == 1 && stride_h == 1 && stride_w == 1 && pad_h == 0 && pad_w == 0 &&
+           groups == 1;
+  }
+  // Throws std::invalid_argument naming the bad field unless every size is positive, the channels divide by
+  // the groups and the output is at least 1x1.
+  void validate() const;
+  std::string to_string() const;  // "N=1 Cin=64 32x128 -> Cout=64 k3x3 s1x1 p1x1 d1x1 g1"
+};
+
+enum class ConvAlgorithm {
+  Auto,        // choose_conv_algorithm()
+  Reference,   // conv2d_reference.h, the plain loops
+  Pointwise,   // 1x1 stride 1: Y[Cout, HW] = W[Cout, Cin] x X[Cin, HW] per image, straight into sgemm
+  Im2colGemm,  // per image and group: im2col panel, then one sgemm (any shape)
+  Depthwise,   // direct kernel vectorised along W (groups == Cin == Cout)
+};
+const char* conv_algorithm_name(ConvAlgorithm a);
+// The algorithm Auto runs for this shape.
+ConvAlgorithm choose_conv_algorithm(const ConvGeometry& g);
+// True if `a` can run this shape (Reference, Im2colGemm and Auto run any shape).
+bool conv_algorithm_supports(ConvAlgorithm a, const ConvGeometry& g);
+
+// Activation applied after the bias while the output is in cache (inference).
+enum class ConvActivation { None, Relu };
+
+void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
+                    ConvAlgorithm algo = ConvAlgorithm::Auto, ConvActivation act = ConvActivation::None);
+void conv2d_backward_input(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x,
+                           ConvAlgorithm algo = ConvAlgorithm::Auto);
+void conv2d_backward_weight(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w,
+                            ConvAlgorithm algo = ConvAlgorithm::Auto);
+void conv2d_backward_bias(const ConvGeometry& g, const float* grad_y, float* grad_b);
+
+}  // namespace omniloc::kernels

@@ -1,0 +1,28 @@
+// Scalar instantiation of the depthwise kernels (conv2d_depthwise_impl.h): one float per "vector".
+#include "engine/kernels/conv2d_depthwise.h"
+
+namespace omniloc::kernels {
+namespace {
+struct VecScalar {
+  using reg = float;
+  static constexpr int64_t width = 1;
+  static reg zero() { return 0.0f; }
+  static reg set1(float v) { return v; }
+  static reg loadu(const float* p) { return *p; }
+  static void storeu(float* p, reg v) { *p = v; }
+  static reg fmadd(reg a, reg b, reg c) { return a * b + c; }
+  static reg add(reg a, reg b) { return a + b; }
+  static reg max(reg a, reg b) { return a > b ? a : b; }
+  static float hsum(reg a) { return a; }
+};
+}  // namespace
+}  // namespace omniloc::kernels
+
+#include "engine/kernels/conv2d_depthwise_impl.h"
+
+namespace omniloc::kernels {
+DepthwiseKernels depthwise_kernels_scalar() {
+  return {depthwise_detail::forward<VecScalar>, depthwise_detail::backward_input<VecScalar>,
+          depthwise_detail::backward_weight<VecScalar>};
+}
+}  // namespace omniloc::kernels

@@ -1,0 +1,35 @@
+// AVX2 + FMA instantiation of the depthwise kernels (conv2d_depthwise_impl.h): 8 floats per vector.
+#include <immintrin.h>
+
+#include "engine/kernels/conv2d_depthwise.h"
+
+namespace omniloc::kernels {
+namespace {
+struct VecAvx2 {
+  using reg = __m256;
+  static constexpr int64_t width = 8;
+  static reg zero() { return _mm256_setzero_ps(); }
+  static reg set1(float v) { return _mm256_set1_ps(v); }
+  static reg loadu(const float* p) { return _mm256_loadu_ps(p); }
+  static void storeu(float* p, reg v) { _mm256_storeu_ps(p, v); }
+  static reg fmadd(reg a, reg b, reg c) { return _mm256_fmadd_ps(a, b, c); }
+  static reg add(reg a, reg b) { return _mm256_add_ps(a, b); }
+  static reg max(reg a, reg b) { return _mm256_max_ps(a, b); }
+  static float hsum(reg a) {
+    __m128 s = _mm_add_ps(_mm256_castps256_ps128(a), _mm256_extractf128_ps(a, 1));
+    s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+    s = _mm_add_ss(s, _mm_movehdup_ps(s));
+    return _mm_cvtss_f32(s);
+  }
+};
+}  // namespace
+}  // namespace omniloc::kernels
+
+#include "engine/kernels/conv2d_depthwise_impl.h"
+
+namespace omniloc::kernels {
+DepthwiseKernels depthwise_kernels_avx2() {
+  return {depthwise_detail::forward<VecAvx2>, depthwise_detail::backward_input<VecAvx2>,
+          depthwise_detail::backward_weight<VecAvx2>};
+}
+}  // namespace omniloc::kernels

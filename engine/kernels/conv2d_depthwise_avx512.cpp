@@ -1,0 +1,30 @@
+// AVX-512 instantiation of the depthwise kernels (conv2d_depthwise_impl.h): 16 floats per vector.
+#include <immintrin.h>
+
+#include "engine/kernels/conv2d_depthwise.h"
+
+namespace omniloc::kernels {
+namespace {
+struct VecAvx512 {
+  using reg = __m512;
+  static constexpr int64_t width = 16;
+  static reg zero() { return _mm512_setzero_ps(); }
+  static reg set1(float v) { return _mm512_set1_ps(v); }
+  static reg loadu(const float* p) { return _mm512_loadu_ps(p); }
+  static void storeu(float* p, reg v) { _mm512_storeu_ps(p, v); }
+  static reg fmadd(reg a, reg b, reg c) { return _mm512_fmadd_ps(a, b, c); }
+  static reg add(reg a, reg b) { return _mm512_add_ps(a, b); }
+  static reg max(reg a, reg b) { return _mm512_max_ps(a, b); }
+  static float hsum(reg a) { return _mm512_reduce_add_ps(a); }
+};
+}  // namespace
+}  // namespace omniloc::kernels
+
+#include "engine/kernels/conv2d_depthwise_impl.h"
+
+namespace omniloc::kernels {
+DepthwiseKernels depthwise_kernels_avx512() {
+  return {depthwise_detail::forward<VecAvx512>, depthwise_detail::backward_input<VecAvx512>,
+          depthwise_detail::backward_weight<VecAvx512>};
+}
+}  // namespace omniloc::kernels

@@ -1,0 +1,245 @@
+// The depthwise kernels, written once against a thin vector type V and instantiated per ISA in
+// conv2d_depthwise.cpp (scalar), conv2d_depthwise_avx2.cpp and conv2d_depthwise_avx512.cpp. Every function here
+// is a template on V, and each V lives in its TU's anonymous namespace, so the linker can never merge an AVX-512
+// instantiation into the AVX2 or scalar code. For the same reason the code uses no std:: templates (a
+// std::vector<float> instantiated here could be the copy the linker keeps for everyone): buffers are Buffer<V>.
+// Include only from those three files.
+//
+// V provides: width, reg, zero(), set1(f), loadu(p), storeu(p, r), fmadd(a, b, c) = a * b + c, add, max,
+// hsum(r).
+//
+// The layout trick: each input plane is copied into a scratch "padded plane" of H + 2 * pad_h rows. A row holds
+// stride_w phases; phase ph, index j holds padded column q = j * stride_w + ph (input column q - pad_w, zero when
+// outside). Output column ow of tap kw reads padded column q = ow * stride_w + kw * dilation_w, which is phase
+// (kw * dilation_w) % stride_w, index ow + (kw * dilation_w) / stride_w: consecutive ow are consecutive floats
+// for every stride, so each tap is one unaligned vector load and one FMA per width outputs, with no bounds checks.
+#pragma once
+
+#include <omp.h>
+
+#include <cstdint>
+#include <cstdlib>
+#include <cstring>
+#include <new>
+
+#include "engine/kernels/conv2d.h"
+
+namespace omniloc::kernels::depthwise_detail {
+
+// A zeroed, 64-byte aligned float buffer owned by one thread.
+template <class V>
+struct Buffer {
+  float* data = nullptr;
+  explicit Buffer(int64_t n) {
+    const size_t bytes = (static_cast<size_t>(n) * sizeof(float) + 63) / 64 * 64 + 64;
+    data = static_cast<float*>(std::aligned_alloc(64, bytes));
+    if (!data) throw std::bad_alloc();
+    std::memset(data, 0, bytes);
+  }
+  ~Buffer() { std::free(data); }
+  Buffer(const Buffer&) = delete;
+  Buffer& operator=(const Buffer&) = delete;
+};
+
+struct PaddedLayout {
+  int64_t rows = 0;       // H + 2 * pad_h
+  int64_t phases = 0;     // stride_w
+  int64_t phase_len = 0;  // floats per phase
+  int64_t row_len() const { return phases * phase_len; }
+  int64_t size() const { return rows * row_len(); }
+};
+
+template <class V>
+PaddedLayout padded_layout(const ConvGeometry& g) {
+  PaddedLayout l;
+  l.rows = g.in_h + 2 * g.pad_h;
+  l.phases = g.stride_w;
+  const int64_t wo_vec = (g.out_w() + V::width - 1) / V::width * V::width;
+  const int64_t need_compute = wo_vec + (g.kernel_w - 1) * g.dilation_w / g.stride_w + 1;
+  const int64_t need_input = (g.in_w + 2 * g.pad_w + g.stride_w - 1) / g.stride_w;
+  const int64_t need = need_compute > need_input ? need_compute : need_input;
+  l.phase_len = (need + V::width - 1) / V::width * V::width;
+  return l;
+}
+
+// Copies plane x [H, W] into the padded, phase-split scratch.
+template <class V>
+void fill_padded(const ConvGeometry& g, const PaddedLayout& l, const float* x, float* s) {
+  std::memset(s, 0, sizeof(float) * l.size());
+  for (int64_t ih = 0; ih < g.in_h; ++ih) {
+    float* row = s + (ih + g.pad_h) * l.row_len();
+    const float* src = x + ih * g.in_w;
+    if (l.phases == 1) {
+      std::memcpy(row + g.pad_w, src, sizeof(float) * g.in_w);
+    } else {
+      for (int64_t iw = 0; iw < g.in_w; ++iw) {
+        const int64_t q = iw + g.pad_w;
+        row[(q % l.phases) * l.phase_len + q / l.phases] = src[iw];
+      }
+    }
+  }
+}
+
+// Where tap (kh, kw) starts in the scratch, relative to the output row's first padded row.
+// (Kept as floats' worth of int64 in a Buffer: offsets are exact in int64 and the buffer is freed by RAII.)
+template <class V>
+void tap_offsets(const ConvGeometry& g, const PaddedLayout& l, int64_t* off) {
+  for (int64_t kh = 0; kh < g.kernel_h; ++kh)
+    for (int64_t kw = 0; kw < g.kernel_w; ++kw) {
+      const int64_t q = kw * g.dilation_w;
+      off[kh * g.kernel_w + kw] = kh * g.dilation_h * l.row_len() + (q % l.phases) * l.phase_len + q / l.phases;
+    }
+}
+
+// Forward of one plane from its padded scratch s.
+template <class V>
+void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* s,
+                   const float* w, float bias, bool relu, float* y) {
+  using R = typename V::reg;
+  constexpr int64_t W = V::width;
+  const int64_t ho = g.out_h(), wo = g.out_w(), taps = g.kernel_area();
+  const R vb = V::set1(bias), vz = V::zero();
+  alignas(64) float tail[V::width];
+  for (int64_t oh = 0; oh < ho; ++oh) {
+    const float* base = s + oh * g.stride_h * l.row_len();
+    float* out = y + oh * wo;
+    int64_t ow = 0;
+    for (; ow + 4 * W <= wo; ow += 4 * W) {
+      R a0 = vb, a1 = vb, a2 = vb, a3 = vb;
+      for (int64_t t = 0; t < taps; ++t) {
+        const R wv = V::set1(w[t]);
+        const float* p = base + tap_off[t] + ow;
+        a0 = V::fmadd(wv, V::loadu(p), a0);
+        a1 = V::fmadd(wv, V::loadu(p + W), a1);
+        a2 = V::fmadd(wv, V::loadu(p + 2 * W), a2);
+        a3 = V::fmadd(wv, V::loadu(p + 3 * W), a3);
+      }
+      if (relu) {
+        a0 = V::max(a0, vz), a1 = V::max(a1, vz), a2 = V::max(a2, vz), a3 = V::max(a3, vz);
+      }
+      V::storeu(out + ow, a0);
+      V::storeu(out + ow + W, a1);
+      V::storeu(out + ow + 2 * W, a2);
+      V::storeu(out + ow + 3 * W, a3);
+    }
+    for (; ow < wo; ow += W) {
+      R a = vb;
+      for (int64_t t = 0; t < taps; ++t) a = V::fmadd(V::set1(w[t]), V::loadu(base + tap_off[t] + ow), a);
+      if (relu) a = V::max(a, vz);
+      if (ow + W <= wo) {
+        V::storeu(out + ow, a);
+      } else {
+        V::storeu(tail, a);
+        for (int64_t i = 0; ow + i < wo; ++i) out[ow + i] = tail[i];
+      }
+    }
+  }
+}
+
+template <class V>
+void forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y, bool relu) {
+  const PaddedLayout l = padded_layout<V>(g);
+  const int64_t planes = g.batch * g.in_channels, c_n = g.in_channels;
+  const int64_t in_plane = g.in_h * g.in_w, out_plane = g.out_h() * g.out_w(), taps = g.kernel_area();
+  Buffer<V> tap_buf(2 * taps);  // int64 offsets, two floats each
+  int64_t* tap_off = reinterpret_cast<int64_t*>(tap_buf.data);
+  tap_offsets<V>(g, l, tap_off);
+#pragma omp parallel if (!omp_in_parallel() && planes > 1)
+  {
+    Buffer<V> scratch(l.size());
+#pragma omp for schedule(static)
+    for (int64_t p = 0; p < planes; ++p) {
+      const int64_t c = p % c_n;
+      fill_padded<V>(g, l, x + p * in_plane, scratch.data);
+      forward_plane<V>(g, l, tap_off, scratch.data, w + c * taps, bias ? bias[c] : 0.0f, relu, y + p * out_plane);
+    }
+  }
+}
+
+// grad_x of one plane: scatter every tap into the padded scratch (the same layout read backwards, so every
+// update is a contiguous vector read-modify-write), then copy the interior out.
+template <class V>
+void backward_input(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x) {
+  using R = typename V::reg;
+  constexpr int64_t W = V::width;
+  const PaddedLayout l = padded_layout<V>(g);
+  const int64_t planes = g.batch * g.in_channels, c_n = g.in_channels;
+  const int64_t ho = g.out_h(), wo = g.out_w(), taps = g.kernel_area();
+  const int64_t wo_vec = (wo + W - 1) / W * W;
+#pragma omp parallel if (!omp_in_parallel() && planes > 1)
+  {
+    Buffer<V> scratch(l.size());
+    Buffer<V> gy_row(wo_vec);
+#pragma omp for schedule(static)
+    for (int64_t p = 0; p < planes; ++p) {
+      const float* wc = w + (p % c_n) * taps;
+      float* s = scratch.data;
+      std::memset(s, 0, sizeof(float) * l.size());
+      for (int64_t oh = 0; oh < ho; ++oh) {
+        // A zero-padded copy of the grad_y row, so the last vector never reads past the plane.
+        std::memcpy(gy_row.data, grad_y + (p * ho + oh) * wo, sizeof(float) * wo);
+        for (int64_t kh = 0; kh < g.kernel_h; ++kh) {
+          float* row = s + (oh * g.stride_h + kh * g.dilation_h) * l.row_len();
+          for (int64_t kw = 0; kw < g.kernel_w; ++kw) {
+            const int64_t q = kw * g.dilation_w;
+            float* dst = row + (q % l.phases) * l.phase_len + q / l.phases;
+            const R wv = V::set1(wc[kh * g.kernel_w + kw]);
+            for (int64_t ow = 0; ow < wo_vec; ow += W)
+              V::storeu(dst + ow, V::fmadd(wv, V::loadu(gy_row.data + ow), V::loadu(dst + ow)));
+          }
+        }
+      }
+      float* gx = grad_x + p * g.in_h * g.in_w;
+      for (int64_t ih = 0; ih < g.in_h; ++ih) {
+        const float* row = s + (ih + g.pad_h) * l.row_len();
+        for (int64_t iw = 0; iw < g.in_w; ++iw) {
+          const int64_t q = iw + g.pad_w;
+          gx[ih * g.in_w + iw] = row[(q % l.phases) * l.phase_len + q / l.phases];
+        }
+      }
+    }
+  }
+}
+
+// grad_w[c] = sum over images and pixels of grad_y * shifted x; threads over channels so every sum has one
+// owner (deterministic, no atomics).
+template <class V>
+void backward_weight(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w) {
+  using R = typename V::reg;
+  constexpr int64_t W = V::width;
+  const PaddedLayout l = padded_layout<V>(g);
+  const int64_t c_n = g.in_channels, ho = g.out_h(), wo = g.out_w(), taps = g.kernel_area();
+  const int64_t wo_vec = (wo + W - 1) / W * W;
+#pragma omp parallel if (!omp_in_parallel() && c_n > 1)
+  {
+    Buffer<V> scratch(l.size());
+    Buffer<V> gy(ho * wo_vec);
+    Buffer<V> acc(taps * W);  // one vector of partial sums per tap
+#pragma omp for schedule(static)
+    for (int64_t c = 0; c < c_n; ++c) {
+      std::memset(acc.data, 0, sizeof(float) * taps * W);
+      for (int64_t n = 0; n < g.batch; ++n) {
+        const int64_t p = n * c_n + c;
+        fill_padded<V>(g, l, x + p * g.in_h * g.in_w, scratch.data);
+        for (int64_t oh = 0; oh < ho; ++oh)
+          std::memcpy(gy.data + oh * wo_vec, grad_y + (p * ho + oh) * wo, sizeof(float) * wo);
+        for (int64_t kh = 0; kh < g.kernel_h; ++kh)
+          for (int64_t kw = 0; kw < g.kernel_w; ++kw) {
+            const int64_t q = kw * g.dilation_w;
+            const int64_t off = kh * g.dilation_h * l.row_len() + (q % l.phases) * l.phase_len + q / l.phases;
+            float* acc_t = acc.data + (kh * g.kernel_w + kw) * W;
+            R a = V::loadu(acc_t);
+            for (int64_t oh = 0; oh < ho; ++oh) {
+              const float* src = scratch.data + oh * g.stride_h * l.row_len() + off;
+              const float* gr = gy.data + oh * wo_vec;
+              for (int64_t ow = 0; ow < wo_vec; ow += W) a = V::fmadd(V::loadu(gr + ow), V::loadu(src + ow), a);
+            }
+            V::storeu(acc_t, a);
+          }
+      }
+      for (int64_t t = 0; t < taps; ++t) grad_w[c * taps + t] = V::hsum(V::loadu(acc.data + t * W));
+    }
+  }
+}
+
+}  // namespace omniloc::kernels::depthwise_detail

@@ -1,0 +1,22 @@
+// im2col / col2im for one image and one group: the panel that turns a k x k convolution into one GEMM.
+//
+//   col [Cin_g * Kh * Kw, Ho * Wo], row r = (c * Kh + kh) * Kw + kw, column oh * Wo + ow,
+//   col[r][oh * Wo + ow] = x[c][oh * stride_h - pad_h + kh * dilation_h][ow * stride_w - pad_w + kw * dilation_w]
+//   (zero where that lands in the padding).
+// Then  Y_g[Cout_g, HoWo] = W_g[Cout_g, Cin_g*Kh*Kw] x col  (forward),
+//       col = W_g^T x grad_Y_g, then col2im   (grad input),
+//       grad_W_g += grad_Y_g x col^T          (grad weight).
+#pragma once
+
+#include <cstdint>
+
+#include "engine/kernels/conv2d.h"
+
+namespace omniloc::kernels {
+
+// x points at channel 0 of the group in one image ([Cin_g, H, W] contiguous planes).
+void im2col(const ConvGeometry& g, const float* x, float* col);
+// grad_x += col scattered back (the adjoint of im2col); grad_x points like x above.
+void col2im_add(const ConvGeometry& g, const float* col, float* grad_x);
+
+}  // namespace omniloc::kernels

@@ -1,0 +1,79 @@
+// conv2d: forward and backward (grad input, grad weight, grad bias) over the kernels in
+// engine/kernels/conv2d.h. Shapes: x [N, Cin, H, W], weight [Cout, Cin/G, Kh, Kw], bias [Cout] -> [N, Cout, Ho, Wo].
+#include <stdexcept>
+#include <string>
+
+#include "engine/autograd.h"
+#include "engine/kernels/conv2d.h"
+#include "engine/ops.h"
+
+namespace omniloc::ops {
+
+namespace {
+
+kernels::ConvGeometry conv_geometry(const Tensor& x, const Tensor& weight, const Tensor& bias,
+                                    const Conv2dOptions& o) {
+  auto fail = [&](const std::string& why) {
+    throw std::invalid_argument("conv2d: " + why + " (x " + shape_to_string(x.shape()) + ", weight " +
+                                shape_to_string(weight.shape()) +
+                                (bias.defined() ? ", bias " + shape_to_string(bias.shape()) : std::string()) + ")");
+  };
+  if (x.dim() != 4) fail("x must be [N, C, H, W]");
+  if (weight.dim() != 4) fail("weight must be [Cout, Cin/groups, Kh, Kw]");
+  if (o.groups < 1) fail("groups must be >= 1");
+  if (x.size(1) != weight.size(1) * o.groups) fail("x has " + std::to_string(x.size(1)) +
+                                                  " channels but weight expects Cin/groups * groups = " +
+                                                  std::to_string(weight.size(1) * o.groups));
+  if (bias.defined() && (bias.dim() != 1 || bias.size(0) != weight.size(0))) fail("bias must be [Cout]");
+  kernels::ConvGeometry g;
+  g.batch = x.size(0);
+  g.in_channels = x.size(1);
+  g.in_h = x.size(2);
+  g.in_w = x.size(3);
+  g.out_channels = weight.size(0);
+  g.kernel_h = weight.size(2);
+  g.kernel_w = weight.size(3);
+  g.stride_h = o.stride_h;
+  g.stride_w = o.stride_w;
+  g.pad_h = o.pad_h;
+  g.pad_w = o.pad_w;
+  g.dilation_h = o.dilation_h;
+  g.dilation_w = o.dilation_w;
+  g.groups = o.groups;
+  g.validate();
+  return g;
+}
+
+}  // namespace
+
+Tensor conv2d(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in, const Conv2dOptions& options) {
+  const kernels::ConvGeometry g = conv_geometry(x_in, weight_in, bias_in, options);
+  const Tensor x = x_in.contiguous(), weight = weight_in.contiguous();
+  const Tensor bias = bias_in.defined() ? bias_in.contiguous() : Tensor();
+  Tensor y = Tensor::empty({g.batch, g.out_channels, g.out_h(), g.out_w()});
+  kernels::conv2d_forward(g, x.data(), weight.data(), bias.defined() ? bias.data() : nullptr, y.data());
+
+  if (any_requires_grad({&x, &weight, &bias})) {
+    record_op("conv2d", {x, weight, bias}, y, [x, weight, bias, g](const Tensor& grad_out) {
+      const Tensor gy = grad_out.contiguous();
+      if (x.requires_grad()) {
+        Tensor gx = Tensor::empty(x.shape());
+        kernels::conv2d_backward_input(g, gy.data(), weight.data(), gx.data());
+        accumulate_grad(x, gx);
+      }
+      if (weight.requires_grad()) {
+        Tensor gw = Tensor::empty(weight.shape());
+        kernels::conv2d_backward_weight(g, x.data(), gy.data(), gw.data());
+        accumulate_grad(weight, gw);
+      }
+      if (bias.defined() && bias.requires_grad()) {
+        Tensor gb = Tensor::empty(bias.shape());
+        kernels::conv2d_backward_bias(g, gy.data(), gb.data());
+        accumulate_grad(bias, gb);
+      }
+    });
+  }
+  return y;
+}
+
+}  // namespace omniloc::ops

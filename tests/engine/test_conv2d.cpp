@@ -1,0 +1,239 @@
+// conv2d: every fast path against the scalar reference (exactly, on small integers, for every ISA), the
+// reference's gradients against central differences in double, and the op against PyTorch.
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "common/test_util.h"
+#include "engine/autograd.h"
+#include "engine/kernels/conv2d.h"
+#include "engine/kernels/conv2d_reference.h"
+#include "engine/kernels/cpu_features.h"
+#include "engine/ops.h"
+#include "engine/random.h"
+#include "engine/safetensors.h"
+#include "engine/threading.h"
+
+namespace omniloc {
+namespace {
+
+using kernels::ConvAlgorithm;
+using kernels::ConvGeometry;
+
+ConvGeometry geom(int64_t n, int64_t cin, int64_t h, int64_t w, int64_t cout, int64_t k, int64_t stride,
+                  int64_t pad, int64_t dil = 1, int64_t groups = 1) {
+  ConvGeometry g;
+  g.batch = n, g.in_channels = cin, g.in_h = h, g.in_w = w, g.out_channels = cout;
+  g.kernel_h = g.kernel_w = k;
+  g.stride_h = g.stride_w = stride;
+  g.pad_h = g.pad_w = pad;
+  g.dilation_h = g.dilation_w = dil;
+  g.groups = groups;
+  return g;
+}
+
+std::vector<float> small_ints(int64_t n, Rng& rng) {
+  std::vector<float> v(static_cast<size_t>(n));
+  for (auto& x : v) x = static_cast<float>(rng.uniform_int(7) - 3);  // -3..3: every sum below is exact in float
+  return v;
+}
+
+// Shapes that reach every path and every leftover: odd channel counts, widths around the vector widths (8, 16)
+// and the 4-vector blocks (64), strides 1..3, dilation, padding 0..3, groups 1..64, depthwise 3/5/7.
+std::vector<ConvGeometry> exact_cases() {
+  std::vector<ConvGeometry> c = {
+      geom(1, 3, 7, 9, 5, 3, 1, 1),        geom(2, 5, 9, 17, 7, 3, 2, 1),     geom(1, 4, 8, 8, 6, 1, 1, 0),
+      geom(3, 7, 5, 33, 9, 1, 1, 0),       geom(1, 8, 9, 11, 16, 1, 2, 0),    geom(1, 6, 12, 13, 6, 3, 1, 2, 2, 2),
+      geom(2, 8, 7, 10, 12, 3, 1, 1, 1, 4), geom(1, 128, 5, 9, 128, 3, 2, 1, 1, 64),
+      geom(1, 3, 23, 31, 4, 11, 4, 2),     geom(1, 3, 12, 16, 5, 4, 4, 0),    geom(1, 4, 6, 10, 6, 2, 2, 0),
+      geom(1, 2, 3, 3, 3, 5, 1, 2),        geom(1, 1, 1, 1, 1, 1, 1, 0),
+  };
+  // Depthwise: kernel 3/5/7, strides 1..3, dilation 1..2, widths 1..70.
+  for (int64_t k : {3, 5, 7})
+    for (int64_t s : {1, 2, 3})
+      for (int64_t w : {1, 5, 16, 17, 33, 70}) c.push_back(geom(2, 3, 6 + k, w + k / 2, 3, k, s, k / 2, 1, 3));
+  c.push_back(geom(1, 5, 11, 20, 5, 3, 1, 2, 2, 5));
+  c.push_back(geom(1, 4, 9, 40, 4, 3, 2, 0, 1, 4));
+  c.push_back(geom(1, 6, 8, 25, 6, 7, 1, 3, 1, 6));
+  // An asymmetric one: 3x5 kernel, stride (2, 1), pad (1, 2), dilation (1, 2).
+  ConvGeometry a = geom(2, 4, 10, 13, 6, 3, 2, 1, 1, 2);
+  a.kernel_w = 5, a.stride_w = 1, a.pad_w = 2, a.dilation_w = 2;
+  c.push_back(a);
+  return c;
+}
+
+TEST(ConvKernels, EveryFastPathEqualsTheReferenceExactlyOnSmallIntegers) {
+  Rng rng(11);
+  for (const ConvGeometry& g : exact_cases()) {
+    ASSERT_NO_THROW(g.validate()) << g.to_string();
+    const int64_t nx = g.batch * g.in_channels * g.in_h * g.in_w;
+    const int64_t nw = g.out_channels * g.in_per_group() * g.kernel_area();
+    const int64_t ny = g.batch * g.out_channels * g.out_h() * g.out_w();
+    const auto x = small_ints(nx, rng), w = small_ints(nw, rng), b = small_ints(g.out_channels, rng);
+    const auto gy = small_ints(ny, rng);
+    std::vector<float> y_ref(ny), gx_ref(nx), gw_ref(nw), gb_ref(g.out_channels);
+    kernels::conv2d_forward_reference<float>(g, x.data(), w.data(), b.data(), y_ref.data());
+    kernels::conv2d_backward_input_reference<float>(g, gy.data(), w.data(), gx_ref.data());
+    kernels::conv2d_backward_weight_reference<float>(g, x.data(), gy.data(), gw_ref.data());
+    kernels::conv2d_backward_bias_reference<float>(g, gy.data(), gb_ref.data());
+    std::vector<float> relu_ref = y_ref;
+    for (auto& v : relu_ref) v = v > 0 ? v : 0;
+    for (kernels::Isa isa : kernels::supported_isas()) {
+      kernels::ScopedIsa scoped(isa);
+      for (ConvAlgorithm algo : {ConvAlgorithm::Auto, ConvAlgorithm::Pointwise, ConvAlgorithm::Im2colGemm,
+                                 ConvAlgorithm::Depthwise}) {
+        if (!kernels::conv_algorithm_supports(algo, g)) continue;
+        for (int threads : {1, 2}) {
+          ScopedNumThreads scoped_threads(threads);
+          SCOPED_TRACE(g.to_string() + " isa " + kernels::isa_name(isa) + " algo " +
+                       kernels::conv_algorithm_name(algo) + " threads " + std::to_string(threads));
+          std::vector<float> y(ny, NAN), gx(nx, NAN), gw(nw, NAN), gb(g.out_channels, NAN);
+          kernels::conv2d_forward(g, x.data(), w.data(), b.data(), y.data(), algo);
+          EXPECT_EQ(y, y_ref);
+          kernels::conv2d_forward(g, x.data(), w.data(), b.data(), y.data(), algo, kernels::ConvActivation::Relu);
+          EXPECT_EQ(y, relu_ref);
+          kernels::conv2d_backward_input(g, gy.data(), w.data(), gx.data(), algo);
+          EXPECT_EQ(gx, gx_ref);
+          kernels::conv2d_backward_weight(g, x.data(), gy.data(), gw.data(), algo);
+          EXPECT_EQ(gw, gw_ref);
+          kernels::conv2d_backward_bias(g, gy.data(), gb.data());
+          EXPECT_EQ(gb, gb_ref);
+        }
+      }
+    }
+  }
+}
+
+TEST(ConvKernels, AutoPicksTheDirectKernelsForTheirShapes) {
+  EXPECT_EQ(kernels::choose_conv_algorithm(geom(1, 64, 8, 8, 64, 3, 1, 1, 1, 64)), ConvAlgorithm::Depthwise);
+  EXPECT_EQ(kernels::choose_conv_algorithm(geom(1, 64, 8, 8, 128, 1, 1, 0)), ConvAlgorithm::Pointwise);
+  EXPECT_EQ(kernels::choose_conv_algorithm(geom(1, 64, 8, 8, 128, 1, 2, 0)), ConvAlgorithm::Im2colGemm);
+  EXPECT_THROW(kernels::conv2d_forward(geom(1, 4, 8, 8, 4, 3, 1, 1), nullptr, nullptr, nullptr, nullptr,
+                                       ConvAlgorithm::Depthwise),
+               std::invalid_argument);
+}
+
+// The reference is linear in x and in w, so central differences in double are exact up to rounding: the
+// analytic gradients of L = sum(y * r) must match them to 1e-7 relative.
+TEST(ConvKernels, ReferenceGradientsMatchCentralDifferencesInDouble) {
+  Rng rng(5);
+  for (const ConvGeometry& g : {geom(2, 4, 6, 7, 6, 3, 2, 1, 1, 2), geom(1, 3, 7, 5, 3, 3, 1, 2, 2, 3),
+                                geom(1, 2, 9, 9, 3, 5, 3, 1), geom(2, 3, 4, 5, 2, 1, 1, 0)}) {
+    SCOPED_TRACE(g.to_string());
+    const int64_t nx = g.batch * g.in_channels * g.in_h * g.in_w;
+    const int64_t nw = g.out_channels * g.in_per_group() * g.kernel_area();
+    const int64_t ny = g.batch * g.out_channels * g.out_h() * g.out_w();
+    auto randv = [&](int64_t n) {
+      std::vector<double> v(static_cast<size_t>(n));
+      for (auto& e : v) e = rng.normal();
+      return v;
+    };
+    std::vector<double> x = randv(nx), w = randv(nw), b = randv(g.out_channels), r = randv(ny);
+    auto loss = [&]() {
+      std::vector<double> y(ny);
+      kernels::conv2d_forward_reference<double>(g, x.data(), w.data(), b.data(), y.data());
+      double s = 0;
+      for (int64_t i = 0; i < ny; ++i) s += y[i] * r[i];
+      return s;
+    };
+    std::vector<double> gx(nx), gw(nw), gb(g.out_channels);
+    kernels::conv2d_backward_input_reference<double>(g, r.data(), w.data(), gx.data());
+    kernels::conv2d_backward_weight_reference<double>(g, x.data(), r.data(), gw.data());
+    kernels::conv2d_backward_bias_reference<double>(g, r.data(), gb.data());
+    const double eps = 1e-4;
+    auto check = [&](std::vector<double>& param, const std::vector<double>& analytic, const char* what) {
+      for (size_t i = 0; i < param.size(); ++i) {
+        const double keep = param[i];
+        param[i] = keep + eps;
+        const double up = loss();
+        param[i] = keep - eps;
+        const double down = loss();
+        param[i] = keep;
+        const double numeric = (up - down) / (2 * eps);
+        EXPECT_NEAR(analytic[i], numeric, 1e-7 * (1 + std::fabs(numeric))) << what << "[" << i << "]";
+      }
+    };
+    check(x, gx, "grad_x");
+    check(w, gw, "grad_w");
+    check(b, gb, "grad_b");
+  }
+}
+
+// ---- the op against PyTorch ---------------------------------------------------------------------------------
+
+Tensor tensor_of(const SafetensorsFile& f, const std::string& name) {
+  const RawTensor* t = f.find(name);
+  if (!t) throw std::runtime_error("oracle file lacks " + name);
+  return t->to_float_tensor();
+}
+
+// Tolerance: 1e-4 of the reference's scale. The references are exact float64 results of float32 inputs;
+// float32 accumulation over at most a few thousand terms (grad_w sums N * Ho * Wo products) stays well inside.
+TEST(ConvVsTorch, ForwardAndAllGradientsOnAwkwardShapes) {
+  ASSERT_TRUE(test::have_torch());
+  const std::string path = test::temp_dir() + "/conv.safetensors";
+  test::run_python("ref_conv_ops.py", {"conv", path});
+  const SafetensorsFile f = read_safetensors(path);
+  const auto cases = nlohmann::json::parse(f.metadata.at("cases"));
+  ASSERT_GE(cases.size(), 20u);
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const auto& c = cases[i];
+    const std::string p = std::to_string(i) + ".";
+    SCOPED_TRACE(c.dump());
+    Tensor x = tensor_of(f, p + "x").set_requires_grad(true);
+    Tensor w = tensor_of(f, p + "w").set_requires_grad(true);
+    Tensor b = c["bias"].get<bool>() ? tensor_of(f, p + "b").set_requires_grad(true) : Tensor();
+    ops::Conv2dOptions o;
+    o.stride_h = c["stride"][0], o.stride_w = c["stride"][1];
+    o.pad_h = c["pad"][0], o.pad_w = c["pad"][1];
+    o.dilation_h = c["dilation"][0], o.dilation_w = c["dilation"][1];
+    o.groups = c["groups"];
+    Tensor y = ops::conv2d(x, w, b, o);
+    EXPECT_TRUE(test::close_to_scale(y, tensor_of(f, p + "y"), 1e-4));
+    backward(y, tensor_of(f, p + "gy"));
+    ASSERT_TRUE(x.grad().defined());
+    EXPECT_TRUE(test::close_to_scale(x.grad(), tensor_of(f, p + "gx"), 1e-4)) << "grad x";
+    EXPECT_TRUE(test::close_to_scale(w.grad(), tensor_of(f, p + "gw"), 1e-4)) << "grad w";
+    if (b.defined()) {
+      EXPECT_TRUE(test::close_to_scale(b.grad(), tensor_of(f, p + "gb"), 1e-4)) << "grad b";
+    }
+  }
+}
+
+TEST(Conv2dOp, NonContiguousInputGetsItsGradientThroughTheView) {
+  Rng rng(3);
+  // x as the transpose (H <-> W) of a contiguous buffer.
+  Tensor base = Tensor::randn({1, 2, 5, 4}, rng).set_requires_grad(true);
+  Tensor xt = Tensor::make(base.storage(), 0, {1, 2, 4, 5}, {40, 20, 1, 4});
+  xt.set_requires_grad(true);
+  Tensor w = Tensor::randn({3, 2, 3, 3}, rng);
+  Tensor y = ops::conv2d(xt, w, Tensor(), {.pad_h = 1, .pad_w = 1});
+  Tensor y_ref = ops::conv2d(xt.clone(), w, Tensor(), {.pad_h = 1, .pad_w = 1});
+  EXPECT_EQ(y.to_vector(), y_ref.to_vector());
+  backward(ops::sum(y));
+  ASSERT_TRUE(xt.grad().defined());
+  EXPECT_EQ(xt.grad().shape(), (Shape{1, 2, 4, 5}));
+}
+
+TEST(Conv2dOp, BadShapesThrowWithContext) {
+  Tensor x = Tensor::zeros({1, 4, 8, 8});
+  EXPECT_THROW(ops::conv2d(x, Tensor::zeros({4, 3, 3, 3}), Tensor(), {}), std::invalid_argument);
+  EXPECT_THROW(ops::conv2d(x, Tensor::zeros({6, 2, 3, 3}), Tensor(), {.groups = 3}), std::invalid_argument);
+  EXPECT_THROW(ops::conv2d(x, Tensor::zeros({4, 4, 9, 9}), Tensor(), {}), std::invalid_argument);
+  EXPECT_THROW(ops::conv2d(x, Tensor::zeros({4, 4, 3, 3}), Tensor::zeros({5}), {}), std::invalid_argument);
+  EXPECT_THROW(ops::conv2d(x, Tensor::zeros({4, 4, 3, 3}), Tensor(), {.stride_h = 0}), std::invalid_argument);
+  EXPECT_THROW(ops::conv2d(Tensor::zeros({4, 8, 8}), Tensor::zeros({4, 4, 3, 3}), Tensor(), {}),
+               std::invalid_argument);
+  try {
+    ops::conv2d(x, Tensor::zeros({4, 3, 3, 3}), Tensor(), {});
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("[1, 4, 8, 8]"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace omniloc
