@@ -18,6 +18,11 @@ option(OMNILOC_BUILD_TESTS "Build the test suite" ON)
 option(OMNILOC_BUILD_BENCH "Build the Google Benchmark programs" ON)
 
 add_compile_options(-Wall -Wextra)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+  # GCC 12's -Wrestrict misfires inside libstdc++'s std::string at -O3 (GCC bug 105329); no project code is
+  # affected, and the warning is clean on GCC 13 and clang.
+  add_compile_options(-Wno-restrict)
+endif()
 if(OMNILOC_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
