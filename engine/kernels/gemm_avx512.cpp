@@ -1,10 +1,8 @@
 // AVX-512 micro-kernel: a 14 x 32 tile of C in 28 zmm accumulators (14 rows x 2 vectors of 16 floats). Per
-// step p: two loads of the B micro-panel row, 14 broadcasts of A (folded into the FMA as {1to16} memory
-// operands), 28 FMAs. 28 accumulators + 2 B registers + 1 broadcast fit the 32 zmm registers, and 28
+// step p: two loads of the B micro-panel row, 14 broadcasts of A, 28 FMAs. Partial tiles use masked loads and
+// stores (masked-off lanes never fault, so no scratch tile is needed). 28 accumulators + 2 B registers + 1 broadcast fit the 32 zmm registers, and 28
 // independent FMA chains cover Zen 5's 2 FMA pipes x 4-cycle latency several times over.
 #include <immintrin.h>
-#include <cstdio>
-#include <cstdlib>
 
 #include "engine/kernels/gemm_microkernel.h"
 
@@ -12,11 +10,8 @@ namespace omniloc::kernels::gemm_detail {
 namespace avx512 {
 namespace {
 
-#ifndef OMNILOC_TILE_MR
-#define OMNILOC_TILE_MR 14
-#define OMNILOC_TILE_NV 2
-#endif
-constexpr int kMr = OMNILOC_TILE_MR, kNv = OMNILOC_TILE_NV, kNr = 16 * kNv;
+// 14 x 32 measured within noise of 6 x 64, 8 x 48 and 12 x 32 at 1024^3 (docs/gemm.md).
+constexpr int kMr = 14, kNv = 2, kNr = 16 * kNv;
 
 inline __m512 finish(const TileStore& s, __m512 acc, const float* c, __mmask16 mask, float row_bias,
                      const float* col_bias) {
@@ -44,7 +39,9 @@ void tile(int64_t kc, const float* a, const float* b, float* c, int64_t ldc, int
   }
 #pragma GCC unroll 2
   for (int64_t p = 0; p < kc; ++p) {
-    _mm_prefetch(reinterpret_cast<const char*>(b + 8 * NR), _MM_HINT_T0);
+    // Both micro-panels stream from L2 with KC = 1024: 16 steps (~200 cycles) ahead hides its latency.
+    _mm_prefetch(reinterpret_cast<const char*>(b + 16 * NR), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(a + 16 * MR), _MM_HINT_T0);
     __m512 bv[NV];
 #pragma GCC unroll 4
     for (int v = 0; v < NV; ++v) bv[v] = _mm512_load_ps(b + 16 * v);
@@ -80,15 +77,11 @@ void tile(int64_t kc, const float* a, const float* b, float* c, int64_t ldc, int
 }  // namespace avx512
 
 const MicroKernel& avx512_micro_kernel() {
-  // A block 14*24 x 384 floats = 516 KiB of the 1 MiB L2; B micro-panel 384 x 32 floats = 48 KiB streams
-  // through L1 (tuned by bench, see docs/gemm.md).
-  static const MicroKernel k = [] {
-    MicroKernel mk{avx512::kMr, avx512::kNr, BlockSizes{.a_block_bytes = 448 << 10, .kc = 1024, .nc = 4096},
-                   avx512::tile<avx512::kMr, avx512::kNv>};
-    if (const char* e = std::getenv("OMNILOC_GEMM_TUNE"))
-      std::sscanf(e, "%ld,%ld,%ld", &mk.blocks.a_block_bytes, &mk.blocks.kc, &mk.blocks.nc);
-    return mk;
-  }();
+  // K blocks up to 1024 deep (one pass over C for K <= 1024), A block ~448 KiB of the 1 MiB L2 (112 rows at
+  // KC 1024), B micro-panel 1024 x 32 floats = 128 KiB from L2, B panel up to 16 MiB in L3 (docs/gemm.md).
+  static const MicroKernel k{avx512::kMr, avx512::kNr,
+                             BlockSizes{.a_block_bytes = 448 << 10, .kc = 1024, .nc = 4096},
+                             avx512::tile<avx512::kMr, avx512::kNv>};
   return k;
 }
 
