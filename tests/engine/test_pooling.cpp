@@ -1,0 +1,168 @@
+// max_pool2d and adaptive_avg_pool2d: PyTorch parity (forward and gradients), central differences on the
+// templated kernels in double, PyTorch's output-size rules and NaN behaviour.
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "common/test_util.h"
+#include "engine/autograd.h"
+#include "engine/kernels/pool.h"
+#include "engine/ops.h"
+#include "engine/random.h"
+#include "engine/safetensors.h"
+
+namespace omniloc {
+namespace {
+
+Tensor oracle(const SafetensorsFile& f, const std::string& name) {
+  const RawTensor* t = f.find(name);
+  if (!t) throw std::runtime_error("oracle file lacks " + name);
+  return t->to_float_tensor();
+}
+
+// Max-pool picks an input value, so its forward must match exactly; its gradient sums the upstream gradients of
+// the (up to 4) overlapping windows sharing an argmax, in another order than the float64 reference, hence 1e-6
+// of the scale; average pooling adds at most ~40 values, so 1e-6 of the scale covers float32 rounding too.
+TEST(PoolingVsTorch, MaxAndAdaptiveAverageForwardAndGradients) {
+  ASSERT_TRUE(test::have_torch());
+  const std::string path = test::temp_dir() + "/pool.safetensors";
+  test::run_python("ref_conv_ops.py", {"pool", path});
+  const SafetensorsFile f = read_safetensors(path);
+  const auto cases = nlohmann::json::parse(f.metadata.at("cases"));
+  int max_i = 0, avg_i = 0;
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.dump());
+    if (c["kind"] == "max") {
+      const std::string p = "p" + std::to_string(max_i++) + ".";
+      Tensor x = oracle(f, p + "x").set_requires_grad(true);
+      ops::MaxPool2dOptions o;
+      o.kernel_h = c["kernel"][0], o.kernel_w = c["kernel"][1];
+      o.stride_h = c["stride"][0], o.stride_w = c["stride"][1];
+      o.pad_h = c["pad"][0], o.pad_w = c["pad"][1];
+      o.ceil_mode = c["ceil"];
+      Tensor y = ops::max_pool2d(x, o);
+      EXPECT_TRUE(test::all_close(y, oracle(f, p + "y"), 0, 0));
+      backward(y, oracle(f, p + "gy"));
+      EXPECT_TRUE(test::close_to_scale(x.grad(), oracle(f, p + "gx"), 1e-6)) << "grad x";
+    } else {
+      const std::string p = "a" + std::to_string(avg_i++) + ".";
+      Tensor x = oracle(f, p + "x").set_requires_grad(true);
+      Tensor y = ops::adaptive_avg_pool2d(x, c["out"][0], c["out"][1]);
+      EXPECT_TRUE(test::close_to_scale(y, oracle(f, p + "y"), 1e-6));
+      backward(y, oracle(f, p + "gy"));
+      EXPECT_TRUE(test::close_to_scale(x.grad(), oracle(f, p + "gx"), 1e-6)) << "grad x";
+    }
+  }
+  EXPECT_EQ(max_i, 6);
+  EXPECT_EQ(avg_i, 5);
+}
+
+// AlexNet at 128x512: its last feature map is 3x15, pooled to 6x6. On W the bins overlap:
+// [0,3) [2,5) [5,8) [7,10) [10,13) [12,15) (docs: /work/shared/architectures.md); on H each row is repeated.
+TEST(AdaptiveAvgPool, AlexNetBinsFrom3x15) {
+  std::vector<float> v(45);
+  for (int i = 0; i < 45; ++i) v[i] = static_cast<float>(i);
+  Tensor y = ops::adaptive_avg_pool2d(Tensor::from_vector({1, 1, 3, 15}, v), 6, 6);
+  const int starts[6] = {0, 2, 5, 7, 10, 12};
+  for (int oh = 0; oh < 6; ++oh)
+    for (int ow = 0; ow < 6; ++ow) {
+      const int row = oh / 2;  // bins on H: [floor(i/2), ceil((i+1)/2)) = one row, each used twice
+      const double expected = row * 15 + starts[ow] + 1.0;  // mean of three consecutive integers
+      EXPECT_FLOAT_EQ(y.at({0, 0, oh, ow}), expected) << oh << "," << ow;
+    }
+}
+
+template <class F>
+void check_central_differences(std::vector<double>& x, const std::vector<double>& analytic, F loss,
+                               double tol) {
+  const double eps = 1e-5;
+  for (size_t i = 0; i < x.size(); ++i) {
+    const double keep = x[i];
+    x[i] = keep + eps;
+    const double up = loss();
+    x[i] = keep - eps;
+    const double down = loss();
+    x[i] = keep;
+    EXPECT_NEAR(analytic[i], (up - down) / (2 * eps), tol) << "element " << i;
+  }
+}
+
+// In double, on inputs that are distinct by at least 0.01 (a shuffled ramp), so no window's maximum changes
+// within the +-1e-5 step: max-pool is then locally linear and the differences are exact up to rounding.
+TEST(PoolKernels, GradientsMatchCentralDifferencesInDouble) {
+  Rng rng(4);
+  kernels::PoolGeometry g;
+  g.planes = 2, g.in_h = 7, g.in_w = 9, g.kernel_h = 3, g.kernel_w = 2, g.stride_h = 2, g.stride_w = 2;
+  g.pad_h = 1, g.pad_w = 1;
+  g.out_h = kernels::pool_output_size(g.in_h, 3, 2, 1, true);
+  g.out_w = kernels::pool_output_size(g.in_w, 2, 2, 1, false);
+  const int64_t nx = g.planes * g.in_h * g.in_w, ny = g.planes * g.out_h * g.out_w;
+  std::vector<double> x(nx), r(ny);
+  for (int64_t i = 0; i < nx; ++i) x[i] = 0.01 * i;
+  for (int64_t i = nx - 1; i > 0; --i) std::swap(x[i], x[rng.uniform_int(i + 1)]);
+  for (auto& v : r) v = rng.normal();
+  std::vector<int32_t> arg(ny);
+  auto max_loss = [&]() {
+    std::vector<double> y(ny);
+    kernels::max_pool2d_forward<double>(g, x.data(), y.data(), arg.data());
+    double s = 0;
+    for (int64_t i = 0; i < ny; ++i) s += y[i] * r[i];
+    return s;
+  };
+  max_loss();
+  std::vector<double> gx(nx);
+  kernels::max_pool2d_backward<double>(g, r.data(), arg.data(), gx.data());
+  check_central_differences(x, gx, max_loss, 1e-8);
+
+  kernels::PoolGeometry a;
+  a.planes = 2, a.in_h = 5, a.in_w = 11, a.out_h = 3, a.out_w = 4;
+  const int64_t ax = a.planes * a.in_h * a.in_w, ay = a.planes * a.out_h * a.out_w;
+  std::vector<double> xa(ax), ra(ay), ga(ax);
+  for (auto& v : xa) v = rng.normal();
+  for (auto& v : ra) v = rng.normal();
+  auto avg_loss = [&]() {
+    std::vector<double> y(ay);
+    kernels::adaptive_avg_pool2d_forward<double>(a, xa.data(), y.data());
+    double s = 0;
+    for (int64_t i = 0; i < ay; ++i) s += y[i] * ra[i];
+    return s;
+  };
+  kernels::adaptive_avg_pool2d_backward<double>(a, ra.data(), ga.data());
+  check_central_differences(xa, ga, avg_loss, 1e-8);
+}
+
+TEST(MaxPool, OutputSizesFollowPyTorchIncludingCeilMode) {
+  // (in, kernel, stride, pad, ceil) -> PyTorch's size.
+  EXPECT_EQ(kernels::pool_output_size(15, 3, 2, 0, false), 7);
+  EXPECT_EQ(kernels::pool_output_size(64, 3, 2, 1, false), 32);
+  EXPECT_EQ(kernels::pool_output_size(14, 3, 2, 0, true), 7);
+  EXPECT_EQ(kernels::pool_output_size(14, 3, 2, 0, false), 6);
+  EXPECT_EQ(kernels::pool_output_size(10, 3, 3, 1, true), 4);  // ceil gives 5, whose window starts at 12 >= 10+1
+}
+
+TEST(MaxPool, TiesGoToTheFirstMaximumAndNaNPropagates) {
+  Tensor x = Tensor::from_vector({1, 1, 2, 2}, {5, 5, 5, 5}).set_requires_grad(true);
+  Tensor y = ops::max_pool2d(x, {.kernel_h = 2, .kernel_w = 2, .stride_h = 2, .stride_w = 2});
+  backward(ops::sum(y));
+  EXPECT_EQ(x.grad().to_vector(), (std::vector<float>{1, 0, 0, 0}));
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  Tensor xn = Tensor::from_vector({1, 1, 2, 2}, {1, nan, 7, 2});
+  EXPECT_TRUE(std::isnan(ops::max_pool2d(xn, {.kernel_h = 2, .kernel_w = 2, .stride_h = 2, .stride_w = 2}).item()));
+}
+
+TEST(Pooling, BadArgumentsThrow) {
+  Tensor x = Tensor::zeros({1, 1, 4, 4});
+  EXPECT_THROW(ops::max_pool2d(x, {.kernel_h = 2, .kernel_w = 2, .pad_h = 2}), std::invalid_argument);
+  EXPECT_THROW(ops::max_pool2d(x, {.kernel_h = 5, .kernel_w = 5}), std::invalid_argument);
+  EXPECT_THROW(ops::max_pool2d(x, {.kernel_h = 2, .kernel_w = 2, .stride_h = 0}), std::invalid_argument);
+  EXPECT_THROW(ops::max_pool2d(Tensor::zeros({4, 4}), {}), std::invalid_argument);
+  EXPECT_THROW(ops::adaptive_avg_pool2d(x, 0, 1), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace omniloc
