@@ -76,7 +76,8 @@ class ScratchBuffer {
 };
 
 // One GEMM problem as the loop nest sees it. A is either raw (a, trans_a, lda) or pre-packed (a_packed: K
-// blocks of kc, each holding every MR-row panel of the whole M, see pack_a_panels).
+// blocks of kc, each holding every MR-row panel of the whole M, see pack_a_panels); likewise B (b_packed: K
+// blocks, each holding every NR-column panel of the whole N).
 struct Problem {
   const MicroKernel* kernel;
   int64_t m, n, k, kc;
@@ -88,6 +89,7 @@ struct Problem {
   const float* b;
   bool trans_b;
   int64_t ldb;
+  const float* b_packed;
   float* c;
   int64_t ldc;
   GemmEpilogue epilogue;
@@ -139,20 +141,27 @@ void pack_b_panels(const float* b, bool trans_b, int64_t ldb, int64_t p0, int64_
   }
 }
 
-// C[m0:m1, n0:n1] on the calling thread. m0 is a multiple of MR when A is pre-packed.
+// C[m0:m1, n0:n1] on the calling thread. m0 is a multiple of MR when A is pre-packed, n0 a multiple of NR
+// when B is.
 void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64_t n1) {
   static thread_local ScratchBuffer a_scratch, b_scratch;
   const MicroKernel& mk = *pr.kernel;
   const int64_t mc_max = m_block(mk, pr.kc), nc_max = mk.blocks.nc, kc_max = pr.kc;
-  float* b_buf = b_scratch.get(kc_max * round_up(std::min(nc_max, n1 - n0), mk.nr));
+  float* b_buf = pr.b_packed ? nullptr : b_scratch.get(kc_max * round_up(std::min(nc_max, n1 - n0), mk.nr));
   float* a_buf = pr.a_packed ? nullptr : a_scratch.get(kc_max * round_up(std::min(mc_max, m1 - m0), mk.mr));
-  const int64_t m_padded = round_up(pr.m, mk.mr);
+  const int64_t m_padded = round_up(pr.m, mk.mr), n_padded = round_up(pr.n, mk.nr);
   for (int64_t jc = n0; jc < n1; jc += nc_max) {
     const int64_t nc = std::min(nc_max, n1 - jc);
     for (int64_t pc = 0; pc < pr.k; pc += kc_max) {
       const int64_t kc = std::min(kc_max, pr.k - pc);
       const bool last_k = pc + kc >= pr.k;
-      pack_b_panels(pr.b, pr.trans_b, pr.ldb, pc, kc, jc, nc, mk.nr, b_buf);
+      const float* b_block;
+      if (pr.b_packed) {
+        b_block = pr.b_packed + pc * n_padded + jc * kc;
+      } else {
+        pack_b_panels(pr.b, pr.trans_b, pr.ldb, pc, kc, jc, nc, mk.nr, b_buf);
+        b_block = b_buf;
+      }
       for (int64_t ic = m0; ic < m1; ic += mc_max) {
         const int64_t mc = std::min(mc_max, m1 - ic);
         const float* a_block;
@@ -164,7 +173,7 @@ void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64
         }
         for (int64_t jr = 0; jr < nc; jr += mk.nr) {
           const int nr = static_cast<int>(std::min<int64_t>(mk.nr, nc - jr));
-          const float* b_panel = b_buf + jr * kc;
+          const float* b_panel = b_block + jr * kc;
           for (int64_t ir = 0; ir < mc; ir += mk.mr) {
             const int mr = static_cast<int>(std::min<int64_t>(mk.mr, mc - ir));
             TileStore store;
@@ -200,8 +209,10 @@ void scale_only(const Problem& pr) {
 // about what 2^21 FMAs take on one core (measured with bench_gemm, docs/gemm.md).
 constexpr int64_t kSerialBelowMacs = int64_t(1) << 21;
 
-// Splits C over threads along one dimension: along N when A is the smaller operand (each thread packs all
-// of A and its share of B), along M otherwise; shares are whole micro-tiles so no tile straddles threads.
+// Splits C over threads along one dimension, in chunks handed out dynamically (a thread the OS delays does
+// not hold the others up at the end). Along N when M <= N: A, which every chunk needs, is first packed once
+// for the whole problem (the threads share that work) and each chunk packs only its own columns of B. Along M
+// otherwise, with B packed once. Chunks are whole micro-tiles, so no tile straddles two threads.
 void run_parallel(const Problem& pr) {
   const MicroKernel& mk = *pr.kernel;
   int threads = 1;
@@ -215,14 +226,42 @@ void run_parallel(const Problem& pr) {
     run_tile_range(pr, 0, pr.m, 0, pr.n);
     return;
   }
+  // About three chunks per thread, but none narrower than 4 micro-tiles (128 columns / 56 rows with AVX-512)
+  // unless the whole extent is.
+  const int64_t chunk_units = std::max<int64_t>(std::min<int64_t>(4, (units + threads - 1) / threads),
+                                                (units + 3 * threads - 1) / (3 * threads));
+  const int64_t chunks = (units + chunk_units - 1) / chunk_units;
+
+  // The shared operand, packed in full: K blocks of kc, each with every panel of the whole extent.
+  static thread_local ScratchBuffer shared_scratch;
+  Problem run = pr;
+  const int shared_panel = split_n ? mk.mr : mk.nr;
+  const int64_t shared_extent = split_n ? pr.m : pr.n;
+  const int64_t shared_padded = round_up(shared_extent, shared_panel);
+  const bool pack_shared = split_n ? pr.a_packed == nullptr : pr.b_packed == nullptr;
+  float* shared = pack_shared ? shared_scratch.get(shared_padded * pr.k) : nullptr;
+  if (pack_shared) (split_n ? run.a_packed : run.b_packed) = shared;
+  const int64_t k_blocks = (pr.k + pr.kc - 1) / pr.kc;
+  const int64_t shared_panels = shared_padded / shared_panel;
+
 #pragma omp parallel num_threads(threads)
   {
-    const int t = omp_get_thread_num();
-    const int64_t lo = std::min(extent, units * t / threads * unit);
-    const int64_t hi = std::min(extent, units * (t + 1) / threads * unit);
-    if (lo < hi) {
-      if (split_n) run_tile_range(pr, 0, pr.m, lo, hi);
-      else run_tile_range(pr, lo, hi, 0, pr.n);
+    if (pack_shared) {
+#pragma omp for collapse(2) schedule(static)
+      for (int64_t q = 0; q < k_blocks; ++q)
+        for (int64_t r = 0; r < shared_panels; ++r) {
+          const int64_t pc = q * pr.kc, kc = std::min(pr.kc, pr.k - pc);
+          const int64_t first = r * shared_panel, rows = std::min<int64_t>(shared_panel, shared_extent - first);
+          float* dst = shared + pc * shared_padded + first * kc;
+          if (split_n) pack_a_panels(pr.a, pr.trans_a, pr.lda, first, rows, pc, kc, mk.mr, dst);
+          else pack_b_panels(pr.b, pr.trans_b, pr.ldb, pc, kc, first, rows, mk.nr, dst);
+        }
+    }  // the implicit barrier of the omp for: the shared panels are complete
+#pragma omp for schedule(dynamic, 1)
+    for (int64_t chunk = 0; chunk < chunks; ++chunk) {
+      const int64_t lo = chunk * chunk_units * unit, hi = std::min(extent, (chunk + 1) * chunk_units * unit);
+      if (split_n) run_tile_range(run, 0, pr.m, lo, hi);
+      else run_tile_range(run, lo, hi, 0, pr.n);
     }
   }
 }
@@ -261,7 +300,7 @@ void sgemm(const GemmShape& s, float alpha, const float* a, const float* b, floa
   check_operand("C", c, s.m, s.n, s.ldc);
   const MicroKernel& mk = micro_kernel_for(active_isa());
   Problem pr{&mk,  s.m,       s.n, s.k, k_block(mk, s.k), alpha, beta, a,     s.trans_a, s.lda,
-             nullptr, b,      s.trans_b,           s.ldb, c,         s.ldc, epilogue};
+             nullptr, b,      s.trans_b,           s.ldb, nullptr,   c,     s.ldc, epilogue};
   run(pr);
 }
 
@@ -304,7 +343,7 @@ void sgemm_packed_a(const PackedA& a, const PackedGemmShape& s, float alpha, con
   check_operand("C", c, a.m(), s.n, s.ldc);
   const MicroKernel& mk = micro_kernel_for(a.isa());
   Problem pr{&mk,    a.m(), s.n,       a.k(), PackedAAccess::kc(a), alpha, beta, nullptr, false, 0,
-             PackedAAccess::panels(a), b,     s.trans_b, s.ldb, c,     s.ldc, epilogue};
+             PackedAAccess::panels(a), b,     s.trans_b, s.ldb, nullptr, c,     s.ldc, epilogue};
   run(pr);
 }
 
