@@ -62,19 +62,22 @@ PaddedLayout padded_layout(const ConvGeometry& g) {
   return l;
 }
 
-// Copies plane x [H, W] into the padded, phase-split scratch.
+// Copies plane x [H, W] into the padded, phase-split scratch. Every plane of one geometry writes the same
+// interior positions, so the padding is zeroed once (Buffer starts zeroed) and never written: s must be a
+// Buffer that only fill_padded writes.
 template <class V>
 void fill_padded(const ConvGeometry& g, const PaddedLayout& l, const float* x, float* s) {
-  std::memset(s, 0, sizeof(float) * l.size());
   for (int64_t ih = 0; ih < g.in_h; ++ih) {
     float* row = s + (ih + g.pad_h) * l.row_len();
     const float* src = x + ih * g.in_w;
     if (l.phases == 1) {
       std::memcpy(row + g.pad_w, src, sizeof(float) * g.in_w);
     } else {
+      // Walk (phase, index) alongside iw: no division per element.
+      int64_t ph = g.pad_w % l.phases, j = g.pad_w / l.phases;
       for (int64_t iw = 0; iw < g.in_w; ++iw) {
-        const int64_t q = iw + g.pad_w;
-        row[(q % l.phases) * l.phase_len + q / l.phases] = src[iw];
+        row[ph * l.phase_len + j] = src[iw];
+        if (++ph == l.phases) ph = 0, ++j;
       }
     }
   }
@@ -100,7 +103,78 @@ void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
   const int64_t ho = g.out_h(), wo = g.out_w(), taps = g.kernel_area();
   const R vb = V::set1(bias), vz = V::zero();
   alignas(64) float tail[V::width];
-  for (int64_t oh = 0; oh < ho; ++oh) {
+  int64_t oh = 0;
+  if (g.stride_h == 1) {
+    // Two output rows at a time: rows oh and oh + 1 read the same input rows one tap apart, so each loaded
+    // input vector feeds two FMAs (the 7x7 kernels are bound by loads otherwise).
+    const int64_t span = (g.kernel_h - 1) * g.dilation_h + 1;  // input rows one output row reads
+    for (; oh + 2 <= ho; oh += 2) {
+      const float* base = s + oh * l.row_len();
+      float* out0 = y + oh * wo;
+      float* out1 = out0 + wo;
+      int64_t ow = 0;
+      for (; ow + 4 * W <= wo; ow += 4 * W) {
+        R a0 = vb, a1 = vb, a2 = vb, a3 = vb, b0 = vb, b1 = vb, b2 = vb, b3 = vb;
+        for (int64_t rel = 0; rel <= span; ++rel) {
+          // Row oh uses tap kh0 = rel / dilation, row oh + 1 tap kh1 = (rel - 1) / dilation, when whole.
+          const bool use0 = rel < span && rel % g.dilation_h == 0;
+          const bool use1 = rel >= 1 && (rel - 1) % g.dilation_h == 0;
+          const float* w0 = w + (rel / g.dilation_h) * g.kernel_w;
+          const float* w1 = w + ((rel - 1) / g.dilation_h) * g.kernel_w;
+          const float* row = base + rel * l.row_len();
+          for (int64_t kw = 0; kw < g.kernel_w; ++kw) {
+            // tap_off[kw] is the column offset of tap (0, kw): row 0 of the kernel.
+            const float* p = row + tap_off[kw] + ow;
+            const R x0 = V::loadu(p), x1 = V::loadu(p + W), x2 = V::loadu(p + 2 * W), x3 = V::loadu(p + 3 * W);
+            if (use0) {
+              const R wv = V::set1(w0[kw]);
+              a0 = V::fmadd(wv, x0, a0), a1 = V::fmadd(wv, x1, a1), a2 = V::fmadd(wv, x2, a2);
+              a3 = V::fmadd(wv, x3, a3);
+            }
+            if (use1) {
+              const R wv = V::set1(w1[kw]);
+              b0 = V::fmadd(wv, x0, b0), b1 = V::fmadd(wv, x1, b1), b2 = V::fmadd(wv, x2, b2);
+              b3 = V::fmadd(wv, x3, b3);
+            }
+          }
+        }
+        if (relu) {
+          a0 = V::max(a0, vz), a1 = V::max(a1, vz), a2 = V::max(a2, vz), a3 = V::max(a3, vz);
+          b0 = V::max(b0, vz), b1 = V::max(b1, vz), b2 = V::max(b2, vz), b3 = V::max(b3, vz);
+        }
+        V::storeu(out0 + ow, a0), V::storeu(out0 + ow + W, a1), V::storeu(out0 + ow + 2 * W, a2);
+        V::storeu(out0 + ow + 3 * W, a3);
+        V::storeu(out1 + ow, b0), V::storeu(out1 + ow + W, b1), V::storeu(out1 + ow + 2 * W, b2);
+        V::storeu(out1 + ow + 3 * W, b3);
+      }
+      for (; ow < wo; ow += W) {
+        R a = vb, b = vb;
+        for (int64_t rel = 0; rel <= span; ++rel) {
+          const bool use0 = rel < span && rel % g.dilation_h == 0;
+          const bool use1 = rel >= 1 && (rel - 1) % g.dilation_h == 0;
+          const float* w0 = w + (rel / g.dilation_h) * g.kernel_w;
+          const float* w1 = w + ((rel - 1) / g.dilation_h) * g.kernel_w;
+          const float* row = base + rel * l.row_len();
+          for (int64_t kw = 0; kw < g.kernel_w; ++kw) {
+            const R xv = V::loadu(row + tap_off[kw] + ow);
+            if (use0) a = V::fmadd(V::set1(w0[kw]), xv, a);
+            if (use1) b = V::fmadd(V::set1(w1[kw]), xv, b);
+          }
+        }
+        if (relu) a = V::max(a, vz), b = V::max(b, vz);
+        if (ow + W <= wo) {
+          V::storeu(out0 + ow, a);
+          V::storeu(out1 + ow, b);
+        } else {
+          V::storeu(tail, a);
+          for (int64_t i = 0; ow + i < wo; ++i) out0[ow + i] = tail[i];
+          V::storeu(tail, b);
+          for (int64_t i = 0; ow + i < wo; ++i) out1[ow + i] = tail[i];
+        }
+      }
+    }
+  }
+  for (; oh < ho; ++oh) {
     const float* base = s + oh * g.stride_h * l.row_len();
     float* out = y + oh * wo;
     int64_t ow = 0;
@@ -192,9 +266,15 @@ void backward_input(const ConvGeometry& g, const float* grad_y, const float* w, 
       float* gx = grad_x + p * g.in_h * g.in_w;
       for (int64_t ih = 0; ih < g.in_h; ++ih) {
         const float* row = s + (ih + g.pad_h) * l.row_len();
+        float* out = gx + ih * g.in_w;
+        if (l.phases == 1) {
+          std::memcpy(out, row + g.pad_w, sizeof(float) * g.in_w);
+          continue;
+        }
+        int64_t ph = g.pad_w % l.phases, j = g.pad_w / l.phases;
         for (int64_t iw = 0; iw < g.in_w; ++iw) {
-          const int64_t q = iw + g.pad_w;
-          gx[ih * g.in_w + iw] = row[(q % l.phases) * l.phase_len + q / l.phases];
+          out[iw] = row[ph * l.phase_len + j];
+          if (++ph == l.phases) ph = 0, ++j;
         }
       }
     }

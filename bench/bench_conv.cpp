@@ -1,0 +1,151 @@
+// Convolution kernels on the real layer shapes of the six backbones at a 3x128x512 input, batch 1.
+//
+//   build-*/bin/bench_conv [--benchmark_filter=depthwise] [--benchmark_min_time=0.3]
+//
+// Each layer runs with the algorithm Auto picks ("auto") and, for the shapes that have a direct kernel, with the
+// general im2col + GEMM path as the in-run reference ("im2col_gemm"). Counters: GFLOP/s = 2 * MACs / time; for
+// depthwise also GB/s (input + output + weights, once each) and roofline_x = time / max(time at the FMA peak of
+// 232 GFLOP/s per core, time at 39 GB/s): 1.0 is the roofline, the target is <= 2.
+// OMNILOC_BENCH_CLOCK=cpu computes the counters from the process CPU time divided by the thread count instead of
+// the wall clock: on a machine shared with other jobs the wall clock mostly measures the wait for a core
+// (docs/convolution.md's figures use it with OMNILOC_NUM_THREADS=1).
+#include <benchmark/benchmark.h>
+
+#include <time.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "engine/kernels/conv2d.h"
+#include "engine/kernels/cpu_features.h"
+#include "engine/random.h"
+#include "engine/tensor.h"
+#include "engine/threading.h"
+
+namespace {
+
+using omniloc::kernels::ConvAlgorithm;
+using omniloc::kernels::ConvGeometry;
+
+struct Layer {
+  std::string name;
+  ConvGeometry g;
+};
+
+ConvGeometry conv(int64_t cin, int64_t h, int64_t w, int64_t cout, int64_t k, int64_t stride, int64_t groups = 1,
+                  int64_t pad = -1) {
+  ConvGeometry g;
+  g.in_channels = cin, g.in_h = h, g.in_w = w, g.out_channels = cout;
+  g.kernel_h = g.kernel_w = k;
+  g.stride_h = g.stride_w = stride;
+  g.pad_h = g.pad_w = pad < 0 ? (k - 1) / 2 : pad;
+  g.groups = groups;
+  return g;
+}
+ConvGeometry dw(int64_t c, int64_t h, int64_t w, int64_t k, int64_t stride) { return conv(c, h, w, c, k, stride, c); }
+
+const std::vector<Layer>& layers() {
+  static const std::vector<Layer> l = {
+      {"alexnet/features.0 11x11s4 3->64", conv(3, 128, 512, 64, 11, 4, 1, 2)},
+      {"alexnet/features.3 5x5 64->192", conv(64, 15, 63, 192, 5, 1)},
+      {"alexnet/features.6 3x3 192->384", conv(192, 7, 31, 384, 3, 1)},
+      {"resnet152/conv1 7x7s2 3->64", conv(3, 128, 512, 64, 7, 2)},
+      {"resnet152/layer1.0.conv2 3x3 64", conv(64, 32, 128, 64, 3, 1)},
+      {"resnet152/layer2.0.conv2 3x3s2 128", conv(128, 32, 128, 128, 3, 2)},
+      {"resnet152/layer2.1.conv2 3x3 128", conv(128, 16, 64, 128, 3, 1)},
+      {"resnet152/layer3.1.conv2 3x3 256", conv(256, 8, 32, 256, 3, 1)},
+      {"resnet152/layer4.1.conv2 3x3 512", conv(512, 4, 16, 512, 3, 1)},
+      {"resnet152/layer1.0.conv3 1x1 64->256", conv(64, 32, 128, 256, 1, 1)},
+      {"resnet152/layer3.1.conv1 1x1 1024->256", conv(1024, 8, 32, 256, 1, 1)},
+      {"resnet152/layer3.1.conv3 1x1 256->1024", conv(256, 8, 32, 1024, 1, 1)},
+      {"resnet152/layer2.0.downsample.0 1x1s2 256->512", conv(256, 32, 128, 512, 1, 2)},
+      {"resnext101/layer1.0.conv2 3x3 256 g64", conv(256, 32, 128, 256, 3, 1, 64)},
+      {"resnext101/layer2.0.conv2 3x3s2 512 g64", conv(512, 32, 128, 512, 3, 2, 64)},
+      {"resnext101/layer2.1.conv2 3x3 512 g64", conv(512, 16, 64, 512, 3, 1, 64)},
+      {"resnext101/layer3.1.conv2 3x3 1024 g64", conv(1024, 8, 32, 1024, 3, 1, 64)},
+      {"resnext101/layer4.1.conv2 3x3 2048 g64", conv(2048, 4, 16, 2048, 3, 1, 64)},
+      {"mobilenet_v3_large/features.1 depthwise 3x3 16", dw(16, 64, 256, 3, 1)},
+      {"mobilenet_v3_large/features.2 depthwise 3x3s2 64", dw(64, 64, 256, 3, 2)},
+      {"mobilenet_v3_large/features.3 depthwise 3x3 72", dw(72, 32, 128, 3, 1)},
+      {"mobilenet_v3_large/features.4 depthwise 5x5s2 72", dw(72, 32, 128, 5, 2)},
+      {"mobilenet_v3_large/features.5 depthwise 5x5 120", dw(120, 16, 64, 5, 1)},
+      {"mobilenet_v3_large/features.11 depthwise 3x3 480", dw(480, 8, 32, 3, 1)},
+      {"mobilenet_v3_large/features.14 depthwise 5x5 960", dw(960, 4, 16, 5, 1)},
+      {"mobilenet_v3_large/features.16 1x1 160->960", conv(160, 4, 16, 960, 1, 1)},
+      {"efficientnet_v2_l/features.1.0 3x3 32", conv(32, 64, 256, 32, 3, 1)},
+      {"efficientnet_v2_l/features.4.0 depthwise 3x3s2 384", dw(384, 16, 64, 3, 2)},
+      {"efficientnet_v2_l/features.4.1 depthwise 3x3 768", dw(768, 8, 32, 3, 1)},
+      {"efficientnet_v2_l/features.6.1 depthwise 3x3 2304", dw(2304, 4, 16, 3, 1)},
+      {"convnext_large/features.0 4x4s4 3->192", conv(3, 128, 512, 192, 4, 4, 1, 0)},
+      {"convnext_large/features.1 depthwise 7x7 192", dw(192, 32, 128, 7, 1)},
+      {"convnext_large/features.3 depthwise 7x7 384", dw(384, 16, 64, 7, 1)},
+      {"convnext_large/features.5 depthwise 7x7 768", dw(768, 8, 32, 7, 1)},
+      {"convnext_large/features.7 depthwise 7x7 1536", dw(1536, 4, 16, 7, 1)},
+  };
+  return l;
+}
+
+constexpr double kPeakFlopsPerCore = 232e9;
+constexpr double kBandwidth = 39e9;
+
+void run_layer(benchmark::State& state, const Layer& layer, ConvAlgorithm algo) {
+  const ConvGeometry& g = layer.g;
+  omniloc::Rng rng(1);
+  omniloc::Tensor x = omniloc::Tensor::randn({g.batch, g.in_channels, g.in_h, g.in_w}, rng);
+  omniloc::Tensor w = omniloc::Tensor::randn({g.out_channels, g.in_per_group(), g.kernel_h, g.kernel_w}, rng);
+  omniloc::Tensor b = omniloc::Tensor::randn({g.out_channels}, rng);
+  omniloc::Tensor y = omniloc::Tensor::empty({g.batch, g.out_channels, g.out_h(), g.out_w()});
+  omniloc::kernels::conv2d_forward(g, x.data(), w.data(), b.data(), y.data(), algo);  // warm-up
+  const char* clock_env = std::getenv("OMNILOC_BENCH_CLOCK");
+  const bool cpu_clock = clock_env && std::strcmp(clock_env, "cpu") == 0;
+  auto now = [cpu_clock] {
+    if (!cpu_clock) return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+    timespec ts;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return (ts.tv_sec + 1e-9 * ts.tv_nsec) / omniloc::num_threads();
+  };
+  double seconds = 0;
+  for (auto _ : state) {
+    const double t0 = now();
+    omniloc::kernels::conv2d_forward(g, x.data(), w.data(), b.data(), y.data(), algo);
+    benchmark::DoNotOptimize(y.data());
+    seconds += now() - t0;
+  }
+  const double flops = 2.0 * static_cast<double>(g.macs());
+  const double per_iter = seconds / static_cast<double>(state.iterations());
+  state.counters["GFLOP/s"] = flops / per_iter / 1e9;
+  if (g.is_depthwise()) {
+    const double bytes = 4.0 * static_cast<double>(x.numel() + y.numel() + w.numel());
+    const double roofline = std::max(flops / (kPeakFlopsPerCore * omniloc::num_threads()), bytes / kBandwidth);
+    state.counters["GB/s"] = bytes / per_iter / 1e9;
+    state.counters["roofline_x"] = per_iter / roofline;
+  }
+  state.SetLabel(std::string(cpu_clock ? "cpu-clock " : "wall-clock ") +
+                 omniloc::kernels::conv_algorithm_name(algo == ConvAlgorithm::Auto
+                                                           ? omniloc::kernels::choose_conv_algorithm(g)
+                                                           : algo) +
+                 " " + omniloc::kernels::isa_name(omniloc::kernels::active_isa()) + " threads " +
+                 std::to_string(omniloc::num_threads()));
+}
+
+const int kRegistered = [] {
+  for (const Layer& layer : layers()) {
+    benchmark::RegisterBenchmark((layer.name + "/auto").c_str(),
+                                 [&layer](benchmark::State& s) { run_layer(s, layer, ConvAlgorithm::Auto); })
+        ->Unit(benchmark::kMicrosecond)
+        ->UseRealTime();
+    if (omniloc::kernels::choose_conv_algorithm(layer.g) != ConvAlgorithm::Im2colGemm)
+      benchmark::RegisterBenchmark((layer.name + "/im2col_gemm").c_str(),
+                                   [&layer](benchmark::State& s) { run_layer(s, layer, ConvAlgorithm::Im2colGemm); })
+          ->Unit(benchmark::kMicrosecond)
+          ->UseRealTime();
+  }
+  return 0;
+}();
+
+}  // namespace
+
+BENCHMARK_MAIN();
