@@ -94,6 +94,54 @@ void tap_offsets(const ConvGeometry& g, const PaddedLayout& l, int64_t* off) {
     }
 }
 
+// Output rows oh and oh + 1 (stride_h 1), NV vectors from column ow: rows oh and oh + 1 read the same input rows
+// one tap apart, so each loaded input vector feeds two FMAs (the 7x7 kernels are bound by loads otherwise), and
+// 2 * NV independent accumulators hide the FMA latency. `left` = outputs left in the row (the last vector may be
+// partial: it goes through a small buffer).
+template <class V, int NV>
+void two_rows(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* base,
+              const float* w, typename V::reg vb, bool relu, float* out0, float* out1, int64_t ow, int64_t left) {
+  using R = typename V::reg;
+  constexpr int64_t W = V::width;
+  const int64_t span = (g.kernel_h - 1) * g.dilation_h + 1;  // input rows one output row reads
+  R a[NV], b[NV];
+  for (int v = 0; v < NV; ++v) a[v] = vb, b[v] = vb;
+  for (int64_t rel = 0; rel <= span; ++rel) {
+    // Row oh uses tap kh0 = rel / dilation, row oh + 1 tap kh1 = (rel - 1) / dilation, when whole.
+    const bool use0 = rel < span && rel % g.dilation_h == 0;
+    const bool use1 = rel >= 1 && (rel - 1) % g.dilation_h == 0;
+    const float* w0 = w + (rel / g.dilation_h) * g.kernel_w;
+    const float* w1 = w + ((rel - 1) / g.dilation_h) * g.kernel_w;
+    const float* row = base + rel * l.row_len() + ow;
+    for (int64_t kw = 0; kw < g.kernel_w; ++kw) {
+      const float* p = row + tap_off[kw];  // tap_off[kw]: column offset of tap (0, kw)
+      R x[NV];
+      for (int v = 0; v < NV; ++v) x[v] = V::loadu(p + v * W);
+      if (use0) {
+        const R wv = V::set1(w0[kw]);
+        for (int v = 0; v < NV; ++v) a[v] = V::fmadd(wv, x[v], a[v]);
+      }
+      if (use1) {
+        const R wv = V::set1(w1[kw]);
+        for (int v = 0; v < NV; ++v) b[v] = V::fmadd(wv, x[v], b[v]);
+      }
+    }
+  }
+  if (relu) {
+    const R vz = V::zero();
+    for (int v = 0; v < NV; ++v) a[v] = V::max(a[v], vz), b[v] = V::max(b[v], vz);
+  }
+  if (NV * W <= left) {
+    for (int v = 0; v < NV; ++v) V::storeu(out0 + v * W, a[v]), V::storeu(out1 + v * W, b[v]);
+    return;
+  }
+  alignas(64) float tail[NV * W];  // only reached with NV == 1
+  for (int v = 0; v < NV; ++v) V::storeu(tail + v * W, a[v]);
+  for (int64_t i = 0; i < left; ++i) out0[i] = tail[i];
+  for (int v = 0; v < NV; ++v) V::storeu(tail + v * W, b[v]);
+  for (int64_t i = 0; i < left; ++i) out1[i] = tail[i];
+}
+
 // Forward of one plane from its padded scratch s.
 template <class V>
 void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* s,
@@ -105,73 +153,17 @@ void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
   alignas(64) float tail[V::width];
   int64_t oh = 0;
   if (g.stride_h == 1) {
-    // Two output rows at a time: rows oh and oh + 1 read the same input rows one tap apart, so each loaded
-    // input vector feeds two FMAs (the 7x7 kernels are bound by loads otherwise).
-    const int64_t span = (g.kernel_h - 1) * g.dilation_h + 1;  // input rows one output row reads
+    // Two output rows at a time (two_rows above).
     for (; oh + 2 <= ho; oh += 2) {
       const float* base = s + oh * l.row_len();
       float* out0 = y + oh * wo;
       float* out1 = out0 + wo;
       int64_t ow = 0;
-      for (; ow + 4 * W <= wo; ow += 4 * W) {
-        R a0 = vb, a1 = vb, a2 = vb, a3 = vb, b0 = vb, b1 = vb, b2 = vb, b3 = vb;
-        for (int64_t rel = 0; rel <= span; ++rel) {
-          // Row oh uses tap kh0 = rel / dilation, row oh + 1 tap kh1 = (rel - 1) / dilation, when whole.
-          const bool use0 = rel < span && rel % g.dilation_h == 0;
-          const bool use1 = rel >= 1 && (rel - 1) % g.dilation_h == 0;
-          const float* w0 = w + (rel / g.dilation_h) * g.kernel_w;
-          const float* w1 = w + ((rel - 1) / g.dilation_h) * g.kernel_w;
-          const float* row = base + rel * l.row_len();
-          for (int64_t kw = 0; kw < g.kernel_w; ++kw) {
-            // tap_off[kw] is the column offset of tap (0, kw): row 0 of the kernel.
-            const float* p = row + tap_off[kw] + ow;
-            const R x0 = V::loadu(p), x1 = V::loadu(p + W), x2 = V::loadu(p + 2 * W), x3 = V::loadu(p + 3 * W);
-            if (use0) {
-              const R wv = V::set1(w0[kw]);
-              a0 = V::fmadd(wv, x0, a0), a1 = V::fmadd(wv, x1, a1), a2 = V::fmadd(wv, x2, a2);
-              a3 = V::fmadd(wv, x3, a3);
-            }
-            if (use1) {
-              const R wv = V::set1(w1[kw]);
-              b0 = V::fmadd(wv, x0, b0), b1 = V::fmadd(wv, x1, b1), b2 = V::fmadd(wv, x2, b2);
-              b3 = V::fmadd(wv, x3, b3);
-            }
-          }
-        }
-        if (relu) {
-          a0 = V::max(a0, vz), a1 = V::max(a1, vz), a2 = V::max(a2, vz), a3 = V::max(a3, vz);
-          b0 = V::max(b0, vz), b1 = V::max(b1, vz), b2 = V::max(b2, vz), b3 = V::max(b3, vz);
-        }
-        V::storeu(out0 + ow, a0), V::storeu(out0 + ow + W, a1), V::storeu(out0 + ow + 2 * W, a2);
-        V::storeu(out0 + ow + 3 * W, a3);
-        V::storeu(out1 + ow, b0), V::storeu(out1 + ow + W, b1), V::storeu(out1 + ow + 2 * W, b2);
-        V::storeu(out1 + ow + 3 * W, b3);
-      }
-      for (; ow < wo; ow += W) {
-        R a = vb, b = vb;
-        for (int64_t rel = 0; rel <= span; ++rel) {
-          const bool use0 = rel < span && rel % g.dilation_h == 0;
-          const bool use1 = rel >= 1 && (rel - 1) % g.dilation_h == 0;
-          const float* w0 = w + (rel / g.dilation_h) * g.kernel_w;
-          const float* w1 = w + ((rel - 1) / g.dilation_h) * g.kernel_w;
-          const float* row = base + rel * l.row_len();
-          for (int64_t kw = 0; kw < g.kernel_w; ++kw) {
-            const R xv = V::loadu(row + tap_off[kw] + ow);
-            if (use0) a = V::fmadd(V::set1(w0[kw]), xv, a);
-            if (use1) b = V::fmadd(V::set1(w1[kw]), xv, b);
-          }
-        }
-        if (relu) a = V::max(a, vz), b = V::max(b, vz);
-        if (ow + W <= wo) {
-          V::storeu(out0 + ow, a);
-          V::storeu(out1 + ow, b);
-        } else {
-          V::storeu(tail, a);
-          for (int64_t i = 0; ow + i < wo; ++i) out0[ow + i] = tail[i];
-          V::storeu(tail, b);
-          for (int64_t i = 0; ow + i < wo; ++i) out1[ow + i] = tail[i];
-        }
-      }
+      for (; ow + 4 * W <= wo; ow += 4 * W)
+        two_rows<V, 4>(g, l, tap_off, base, w, vb, relu, out0 + ow, out1 + ow, ow, wo - ow);
+      for (; ow + 2 * W <= wo; ow += 2 * W)
+        two_rows<V, 2>(g, l, tap_off, base, w, vb, relu, out0 + ow, out1 + ow, ow, wo - ow);
+      for (; ow < wo; ow += W) two_rows<V, 1>(g, l, tap_off, base, w, vb, relu, out0 + ow, out1 + ow, ow, wo - ow);
     }
   }
   for (; oh < ho; ++oh) {
@@ -225,7 +217,8 @@ void forward(const ConvGeometry& g, const float* x, const float* w, const float*
     for (int64_t p = 0; p < planes; ++p) {
       const int64_t c = p % c_n;
       fill_padded<V>(g, l, x + p * in_plane, scratch.data);
-      forward_plane<V>(g, l, tap_off, scratch.data, w + c * taps, bias ? bias[c] : 0.0f, relu, y + p * out_plane);
+      forward_plane<V>(g, l, tap_off, scratch.data, w + c * taps, bias ? bias[c] : 0.0f, relu,
+                       y + p * out_plane);
     }
   }
 }
