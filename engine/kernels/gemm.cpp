@@ -4,6 +4,7 @@
 // gemm_microkernel.h. Loop nest per thread, innermost last:
 //   jc (NC cols) -> pc (KC deep: pack B panel) -> ic (MC rows: pack A block) -> jr (NR) -> ir (MR): micro-kernel
 #include <omp.h>
+#include <xmmintrin.h>  // SSE, part of x86-64 itself: the 4x4 transposes of the packing
 
 #include <algorithm>
 #include <cstdlib>
@@ -95,6 +96,43 @@ struct Problem {
   GemmEpilogue epilogue;
 };
 
+// dst[p * panel + i] = src[i * ld + p] for i < live, p < kc: one panel from `live` rows read along their
+// length (A not transposed, or B transposed). 4 x 4 blocks go through SSE registers, which is ~4x faster than
+// element by element and matters: packing A is ~10 % of a 1024 x 256 x 256 product otherwise.
+void pack_transposed(const float* src, int64_t ld, int live, int64_t kc, int panel, float* dst) {
+  int i = 0;
+  for (; i + 4 <= live; i += 4) {
+    const float* r0 = src + i * ld;
+    const float* r1 = r0 + ld;
+    const float* r2 = r1 + ld;
+    const float* r3 = r2 + ld;
+    int64_t p = 0;
+    for (; p + 4 <= kc; p += 4) {
+      __m128 x0 = _mm_loadu_ps(r0 + p), x1 = _mm_loadu_ps(r1 + p), x2 = _mm_loadu_ps(r2 + p),
+             x3 = _mm_loadu_ps(r3 + p);
+      _MM_TRANSPOSE4_PS(x0, x1, x2, x3);
+      float* out = dst + p * panel + i;
+      _mm_storeu_ps(out, x0);
+      _mm_storeu_ps(out + panel, x1);
+      _mm_storeu_ps(out + 2 * panel, x2);
+      _mm_storeu_ps(out + 3 * panel, x3);
+    }
+    for (; p < kc; ++p) {
+      float* out = dst + p * panel + i;
+      out[0] = r0[p];
+      out[1] = r1[p];
+      out[2] = r2[p];
+      out[3] = r3[p];
+    }
+  }
+  for (; i < live; ++i) {
+    const float* row = src + i * ld;
+    for (int64_t p = 0; p < kc; ++p) dst[p * panel + i] = row[p];
+  }
+  for (i = live; i < panel; ++i)
+    for (int64_t p = 0; p < kc; ++p) dst[p * panel + i] = 0.0f;
+}
+
 // op(A)[i0 : i0+rows, p0 : p0+kc] into ceil(rows/MR) panels of kc x MR, zero-padded past the last row.
 void pack_a_panels(const float* a, bool trans_a, int64_t lda, int64_t i0, int64_t rows, int64_t p0, int64_t kc,
                    int mr, float* dst) {
@@ -108,12 +146,7 @@ void pack_a_panels(const float* a, bool trans_a, int64_t lda, int64_t i0, int64_
         for (int i = live; i < mr; ++i) out[i] = 0.0f;
       }
     } else {
-      for (int i = 0; i < live; ++i) {
-        const float* src = a + (i0 + r + i) * lda + p0;
-        for (int64_t p = 0; p < kc; ++p) dst[p * mr + i] = src[p];
-      }
-      for (int i = live; i < mr; ++i)
-        for (int64_t p = 0; p < kc; ++p) dst[p * mr + i] = 0.0f;
+      pack_transposed(a + (i0 + r) * lda + p0, lda, live, kc, mr, dst);
     }
   }
 }
@@ -124,12 +157,7 @@ void pack_b_panels(const float* b, bool trans_b, int64_t ldb, int64_t p0, int64_
   for (int64_t q = 0; q < cols; q += nr, dst += nr * kc) {
     const int live = static_cast<int>(std::min<int64_t>(nr, cols - q));
     if (trans_b) {
-      for (int j = 0; j < live; ++j) {
-        const float* src = b + (j0 + q + j) * ldb + p0;
-        for (int64_t p = 0; p < kc; ++p) dst[p * nr + j] = src[p];
-      }
-      for (int j = live; j < nr; ++j)
-        for (int64_t p = 0; p < kc; ++p) dst[p * nr + j] = 0.0f;
+      pack_transposed(b + (j0 + q) * ldb + p0, ldb, live, kc, nr, dst);
     } else {
       for (int64_t p = 0; p < kc; ++p) {
         const float* src = b + (p0 + p) * ldb + j0 + q;
