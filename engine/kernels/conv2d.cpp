@@ -47,6 +47,7 @@ const char* conv_algorithm_name(ConvAlgorithm a) {
     case ConvAlgorithm::Pointwise: return "pointwise";
     case ConvAlgorithm::Im2colGemm: return "im2col_gemm";
     case ConvAlgorithm::Depthwise: return "depthwise";
+    case ConvAlgorithm::Grouped: return "grouped";
   }
   return "?";
 }
@@ -54,6 +55,9 @@ const char* conv_algorithm_name(ConvAlgorithm a) {
 ConvAlgorithm choose_conv_algorithm(const ConvGeometry& g) {
   if (g.is_depthwise()) return ConvAlgorithm::Depthwise;
   if (g.is_pointwise()) return ConvAlgorithm::Pointwise;
+  // Per-group GEMMs with M = Cout/G rows waste most of the GEMM tile; up to 32 channels per group the direct
+  // kernel wins (docs/convolution.md).
+  if (g.groups > 1 && g.out_per_group() <= 32 && g.in_per_group() <= 32) return ConvAlgorithm::Grouped;
   return ConvAlgorithm::Im2colGemm;
 }
 
@@ -61,7 +65,8 @@ bool conv_algorithm_supports(ConvAlgorithm a, const ConvGeometry& g) {
   switch (a) {
     case ConvAlgorithm::Auto:
     case ConvAlgorithm::Reference:
-    case ConvAlgorithm::Im2colGemm: return true;
+    case ConvAlgorithm::Im2colGemm:
+    case ConvAlgorithm::Grouped: return true;
     case ConvAlgorithm::Pointwise: return g.is_pointwise();
     case ConvAlgorithm::Depthwise: return g.is_depthwise();
   }
@@ -183,6 +188,9 @@ void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const
     case ConvAlgorithm::Depthwise:
       depthwise_for_active_isa().forward(g, x, w, bias, y, act == ConvActivation::Relu);
       return;
+    case ConvAlgorithm::Grouped:
+      depthwise_for_active_isa().grouped_forward(g, x, w, bias, y, act == ConvActivation::Relu);
+      return;
     case ConvAlgorithm::Pointwise:
     case ConvAlgorithm::Im2colGemm:
     case ConvAlgorithm::Auto:
@@ -199,6 +207,7 @@ void conv2d_backward_input(const ConvGeometry& g, const float* grad_y, const flo
     case ConvAlgorithm::Depthwise: depthwise_for_active_isa().backward_input(g, grad_y, w, grad_x); return;
     case ConvAlgorithm::Pointwise:
     case ConvAlgorithm::Im2colGemm:
+    case ConvAlgorithm::Grouped:
     case ConvAlgorithm::Auto: gemm_backward_input(g, grad_y, w, grad_x); return;
   }
 }
@@ -210,6 +219,7 @@ void conv2d_backward_weight(const ConvGeometry& g, const float* x, const float* 
     case ConvAlgorithm::Depthwise: depthwise_for_active_isa().backward_weight(g, x, grad_y, grad_w); return;
     case ConvAlgorithm::Pointwise:
     case ConvAlgorithm::Im2colGemm:
+    case ConvAlgorithm::Grouped:
     case ConvAlgorithm::Auto: gemm_backward_weight(g, x, grad_y, grad_w); return;
   }
 }

@@ -5,6 +5,7 @@ namespace omniloc::kernels {
 namespace {
 struct VecScalar {
   using reg = float;
+  static constexpr int grouped_vectors = 4;
   static constexpr int64_t width = 1;
   static reg zero() { return 0.0f; }
   static reg set1(float v) { return v; }
@@ -23,6 +24,6 @@ struct VecScalar {
 namespace omniloc::kernels {
 DepthwiseKernels depthwise_kernels_scalar() {
   return {depthwise_detail::forward<VecScalar>, depthwise_detail::backward_input<VecScalar>,
-          depthwise_detail::backward_weight<VecScalar>};
+          depthwise_detail::backward_weight<VecScalar>, depthwise_detail::grouped_forward<VecScalar>};
 }
 }  // namespace omniloc::kernels

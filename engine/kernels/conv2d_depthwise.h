@@ -1,6 +1,7 @@
-// Direct depthwise convolution (groups == Cin == Cout): every channel is an independent H x W plane, so the
-// kernels vectorise along W over a zero-padded, stride-phase-split copy of each plane (see
-// conv2d_depthwise_impl.h). One entry per ISA; conv2d.cpp dispatches on kernels::active_isa().
+// Direct convolution kernels that vectorise along W over a zero-padded, stride-phase-split copy of each input
+// plane (conv2d_depthwise_impl.h): depthwise (groups == Cin == Cout: every channel is an independent plane)
+// forward and backward, and the forward of grouped convolutions with few channels per group (ResNeXt).
+// One entry per ISA; conv2d.cpp dispatches on kernels::active_isa().
 #pragma once
 
 #include "engine/kernels/conv2d.h"
@@ -11,6 +12,9 @@ struct DepthwiseKernels {
   void (*forward)(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y, bool relu);
   void (*backward_input)(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x);
   void (*backward_weight)(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w);
+  // Any groups; meant for small Cin/G and Cout/G.
+  void (*grouped_forward)(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
+                          bool relu);
 };
 
 DepthwiseKernels depthwise_kernels_scalar();

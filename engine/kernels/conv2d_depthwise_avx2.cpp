@@ -7,6 +7,7 @@ namespace omniloc::kernels {
 namespace {
 struct VecAvx2 {
   using reg = __m256;
+  static constexpr int grouped_vectors = 2;
   static constexpr int64_t width = 8;
   static reg zero() { return _mm256_setzero_ps(); }
   static reg set1(float v) { return _mm256_set1_ps(v); }
@@ -30,6 +31,6 @@ struct VecAvx2 {
 namespace omniloc::kernels {
 DepthwiseKernels depthwise_kernels_avx2() {
   return {depthwise_detail::forward<VecAvx2>, depthwise_detail::backward_input<VecAvx2>,
-          depthwise_detail::backward_weight<VecAvx2>};
+          depthwise_detail::backward_weight<VecAvx2>, depthwise_detail::grouped_forward<VecAvx2>};
 }
 }  // namespace omniloc::kernels

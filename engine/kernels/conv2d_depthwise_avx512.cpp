@@ -7,6 +7,7 @@ namespace omniloc::kernels {
 namespace {
 struct VecAvx512 {
   using reg = __m512;
+  static constexpr int grouped_vectors = 4;
   static constexpr int64_t width = 16;
   static reg zero() { return _mm512_setzero_ps(); }
   static reg set1(float v) { return _mm512_set1_ps(v); }
@@ -25,6 +26,6 @@ struct VecAvx512 {
 namespace omniloc::kernels {
 DepthwiseKernels depthwise_kernels_avx512() {
   return {depthwise_detail::forward<VecAvx512>, depthwise_detail::backward_input<VecAvx512>,
-          depthwise_detail::backward_weight<VecAvx512>};
+          depthwise_detail::backward_weight<VecAvx512>, depthwise_detail::grouped_forward<VecAvx512>};
 }
 }  // namespace omniloc::kernels

@@ -6,7 +6,8 @@
 // Include only from those three files.
 //
 // V provides: width, reg, zero(), set1(f), loadu(p), storeu(p, r), fmadd(a, b, c) = a * b + c, add, max,
-// hsum(r).
+// hsum(r), and grouped_vectors (how many vectors of columns the grouped kernel keeps per output channel: its
+// 4 x grouped_vectors accumulators must fit the register file).
 //
 // The layout trick: each input plane is copied into a scratch "padded plane" of H + 2 * pad_h rows. A row holds
 // stride_w phases; phase ph, index j holds padded column q = j * stride_w + ph (input column q - pad_w, zero when
@@ -21,6 +22,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <new>
+#include <type_traits>
 
 #include "engine/kernels/conv2d.h"
 
@@ -311,6 +313,97 @@ void backward_weight(const ConvGeometry& g, const float* x, const float* grad_y,
           }
       }
       for (int64_t t = 0; t < taps; ++t) grad_w[c * taps + t] = V::hsum(V::loadu(acc.data + t * W));
+    }
+  }
+}
+
+// ---- grouped convolution (ResNeXt: 64 groups of 4..32 channels), forward --------------------------------------
+// Per (image, group): the group's input planes go to padded scratches as above; then for blocks of OCB output
+// channels x NV vectors of output columns, every (input channel, tap) loads NV input vectors once and feeds
+// OCB * NV accumulators (OCB broadcast weights). Per-group GEMMs would have M = Cout_g = 4..32 rows, far below
+// the GEMM micro-tile; this keeps all FMAs useful.
+template <class V, int OCB, int NV>
+void grouped_block(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* scratch,
+                   const float* const* wrow, const float* bias, bool relu, float* const* out, int64_t oh,
+                   int64_t ow, int64_t left) {
+  using R = typename V::reg;
+  constexpr int64_t W = V::width;
+  const int64_t cin_g = g.in_per_group(), taps = g.kernel_area();
+  R acc[OCB][NV];
+  for (int o = 0; o < OCB; ++o)
+    for (int v = 0; v < NV; ++v) acc[o][v] = V::set1(bias ? bias[o] : 0.0f);
+  for (int64_t ic = 0; ic < cin_g; ++ic) {
+    const float* base = scratch + ic * l.size() + oh * g.stride_h * l.row_len() + ow;
+    for (int64_t t = 0; t < taps; ++t) {
+      const float* p = base + tap_off[t];
+      R xv[NV];
+      for (int v = 0; v < NV; ++v) xv[v] = V::loadu(p + v * W);
+      for (int o = 0; o < OCB; ++o) {
+        const R wv = V::set1(wrow[o][ic * taps + t]);
+        for (int v = 0; v < NV; ++v) acc[o][v] = V::fmadd(wv, xv[v], acc[o][v]);
+      }
+    }
+  }
+  const R vz = V::zero();
+  for (int o = 0; o < OCB; ++o) {
+    if (relu)
+      for (int v = 0; v < NV; ++v) acc[o][v] = V::max(acc[o][v], vz);
+    if (NV * W <= left) {
+      for (int v = 0; v < NV; ++v) V::storeu(out[o] + ow + v * W, acc[o][v]);
+    } else {
+      alignas(64) float tail[NV * W];
+      for (int v = 0; v < NV; ++v) V::storeu(tail + v * W, acc[o][v]);
+      for (int64_t i = 0; i < left; ++i) out[o][ow + i] = tail[i];
+    }
+  }
+}
+
+template <class V, int OCB>
+void grouped_rows(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* scratch,
+                  const float* w_oc, const float* bias, bool relu, float* y_oc) {
+  constexpr int64_t W = V::width;
+  constexpr int NV = V::grouped_vectors;
+  const int64_t ho = g.out_h(), wo = g.out_w(), wsize = g.in_per_group() * g.kernel_area();
+  const float* wrow[OCB];
+  float* out[OCB];
+  for (int64_t oh = 0; oh < ho; ++oh) {
+    for (int o = 0; o < OCB; ++o) wrow[o] = w_oc + o * wsize, out[o] = y_oc + (o * ho + oh) * wo;
+    int64_t ow = 0;
+    for (; ow + NV * W <= wo; ow += NV * W)
+      grouped_block<V, OCB, NV>(g, l, tap_off, scratch, wrow, bias, relu, out, oh, ow, wo - ow);
+    for (; ow < wo; ow += W) grouped_block<V, OCB, 1>(g, l, tap_off, scratch, wrow, bias, relu, out, oh, ow, wo - ow);
+  }
+}
+
+template <class V>
+void grouped_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
+                     bool relu) {
+  const PaddedLayout l = padded_layout<V>(g);
+  const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), taps = g.kernel_area();
+  const int64_t in_plane = g.in_h * g.in_w, out_plane = g.out_h() * g.out_w();
+  const int64_t tasks = g.batch * g.groups;
+  Buffer<V> tap_buf(2 * taps);  // int64 offsets, two floats each
+  int64_t* tap_off = reinterpret_cast<int64_t*>(tap_buf.data);
+  tap_offsets<V>(g, l, tap_off);
+#pragma omp parallel if (!omp_in_parallel() && tasks > 1)
+  {
+    Buffer<V> scratch(cin_g * l.size());
+#pragma omp for schedule(static)
+    for (int64_t task = 0; task < tasks; ++task) {
+      const int64_t n = task / g.groups, grp = task % g.groups;
+      for (int64_t ic = 0; ic < cin_g; ++ic)
+        fill_padded<V>(g, l, x + (n * g.in_channels + grp * cin_g + ic) * in_plane, scratch.data + ic * l.size());
+      int64_t oc = 0;
+      auto run = [&](auto ocb) {
+        constexpr int OCB = decltype(ocb)::value;
+        const int64_t c = grp * cout_g + oc;
+        grouped_rows<V, OCB>(g, l, tap_off, scratch.data, w + c * cin_g * taps, bias ? bias + c : nullptr, relu,
+                             y + (n * g.out_channels + c) * out_plane);
+        oc += OCB;
+      };
+      while (oc + 4 <= cout_g) run(std::integral_constant<int, 4>{});
+      if (oc + 2 <= cout_g) run(std::integral_constant<int, 2>{});
+      if (oc < cout_g) run(std::integral_constant<int, 1>{});
     }
   }
 }

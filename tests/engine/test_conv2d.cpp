@@ -50,7 +50,8 @@ std::vector<ConvGeometry> exact_cases() {
       geom(3, 7, 5, 33, 9, 1, 1, 0),       geom(1, 8, 9, 11, 16, 1, 2, 0),    geom(1, 6, 12, 13, 6, 3, 1, 2, 2, 2),
       geom(2, 8, 7, 10, 12, 3, 1, 1, 1, 4), geom(1, 128, 5, 9, 128, 3, 2, 1, 1, 64),
       geom(1, 3, 23, 31, 4, 11, 4, 2),     geom(1, 3, 12, 16, 5, 4, 4, 0),    geom(1, 4, 6, 10, 6, 2, 2, 0),
-      geom(1, 2, 3, 3, 3, 5, 1, 2),        geom(1, 1, 1, 1, 1, 1, 1, 0),
+      geom(1, 2, 3, 3, 3, 5, 1, 2),        geom(1, 1, 1, 1, 1, 1, 1, 0),      geom(1, 64, 6, 70, 64, 3, 1, 1, 1, 2),
+      geom(2, 12, 7, 19, 21, 3, 2, 1, 1, 3), geom(1, 16, 5, 33, 16, 1, 1, 0, 1, 4),
   };
   // Depthwise: kernel 3/5/7, strides 1..3, dilation 1..2, widths 1..70.
   for (int64_t k : {3, 5, 7})
@@ -85,7 +86,7 @@ TEST(ConvKernels, EveryFastPathEqualsTheReferenceExactlyOnSmallIntegers) {
     for (kernels::Isa isa : kernels::supported_isas()) {
       kernels::ScopedIsa scoped(isa);
       for (ConvAlgorithm algo : {ConvAlgorithm::Auto, ConvAlgorithm::Pointwise, ConvAlgorithm::Im2colGemm,
-                                 ConvAlgorithm::Depthwise}) {
+                                 ConvAlgorithm::Depthwise, ConvAlgorithm::Grouped}) {
         if (!kernels::conv_algorithm_supports(algo, g)) continue;
         for (int threads : {1, 2}) {
           ScopedNumThreads scoped_threads(threads);
@@ -112,6 +113,8 @@ TEST(ConvKernels, AutoPicksTheDirectKernelsForTheirShapes) {
   EXPECT_EQ(kernels::choose_conv_algorithm(geom(1, 64, 8, 8, 64, 3, 1, 1, 1, 64)), ConvAlgorithm::Depthwise);
   EXPECT_EQ(kernels::choose_conv_algorithm(geom(1, 64, 8, 8, 128, 1, 1, 0)), ConvAlgorithm::Pointwise);
   EXPECT_EQ(kernels::choose_conv_algorithm(geom(1, 64, 8, 8, 128, 1, 2, 0)), ConvAlgorithm::Im2colGemm);
+  EXPECT_EQ(kernels::choose_conv_algorithm(geom(1, 256, 8, 8, 256, 3, 1, 1, 1, 64)), ConvAlgorithm::Grouped);
+  EXPECT_EQ(kernels::choose_conv_algorithm(geom(1, 64, 8, 8, 64, 3, 1, 1)), ConvAlgorithm::Im2colGemm);
   EXPECT_THROW(kernels::conv2d_forward(geom(1, 4, 8, 8, 4, 3, 1, 1), nullptr, nullptr, nullptr, nullptr,
                                        ConvAlgorithm::Depthwise),
                std::invalid_argument);
