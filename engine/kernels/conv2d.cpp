@@ -98,28 +98,18 @@ bool needs_no_panel(const ConvGeometry& g) {
   return g.kernel_h == 1 && g.kernel_w == 1 && g.stride_h == 1 && g.stride_w == 1 && g.pad_h == 0 && g.pad_w == 0;
 }
 
-// y[n, oc] += bias[oc], then the activation, one output plane per task.
-void bias_activation(const ConvGeometry& g, const float* bias, ConvActivation act, float* y) {
-  if (!bias && act == ConvActivation::None) return;
-  const int64_t planes = g.batch * g.out_channels, hw = g.out_h() * g.out_w();
-#pragma omp parallel for schedule(static) if (!omp_in_parallel() && planes * hw > (1 << 15))
-  for (int64_t p = 0; p < planes; ++p) {
-    float* row = y + p * hw;
-    const float b = bias ? bias[p % g.out_channels] : 0.0f;
-    if (act == ConvActivation::Relu) {
-      for (int64_t i = 0; i < hw; ++i) {
-        const float v = row[i] + b;
-        row[i] = v > 0.0f ? v : 0.0f;
-      }
-    } else {
-      for (int64_t i = 0; i < hw; ++i) row[i] += b;
-    }
-  }
+// The reference's activation (plain, like the reference itself).
+void apply_activation(const ConvGeometry& g, ConvActivation act, float* y) {
+  if (act == ConvActivation::None) return;
+  const int64_t n = g.batch * g.out_channels * g.out_h() * g.out_w();
+  for (int64_t i = 0; i < n; ++i) y[i] = y[i] > 0.0f ? y[i] : 0.0f;
 }
 
 // ---- im2col + GEMM (Pointwise is the same with the input as the panel) -------------------------------------
 
-void gemm_forward(const ConvGeometry& g, const float* x, const float* w, float* y) {
+// Bias and activation ride in the GEMM's epilogue, applied while each output tile is still in registers.
+void gemm_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, ConvActivation act,
+                  float* y) {
   const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
   const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
   const bool direct = needs_no_panel(g);
@@ -132,9 +122,12 @@ void gemm_forward(const ConvGeometry& g, const float* x, const float* w, float* 
         im2col(g, xg, col.data());
         panel = col.data();
       }
-      // Y_g [Cout_g, HoWo] = W_g [Cout_g, K] x panel [K, HoWo]
+      // Y_g [Cout_g, HoWo] = act(W_g [Cout_g, K] x panel [K, HoWo] + bias_g)
+      GemmEpilogue epilogue;
+      epilogue.row_bias = bias ? bias + grp * cout_g : nullptr;
+      epilogue.activation = act == ConvActivation::Relu ? GemmActivation::Relu : GemmActivation::None;
       sgemm(GemmShape{cout_g, hw_out, k, false, false, k, hw_out, hw_out}, 1.0f, w + grp * cout_g * k, panel, 0.0f,
-            y + (n * g.out_channels + grp * cout_g) * hw_out);
+            y + (n * g.out_channels + grp * cout_g) * hw_out, epilogue);
     }
 }
 
@@ -183,7 +176,7 @@ void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const
   switch (resolve(g, algo)) {
     case ConvAlgorithm::Reference:
       conv2d_forward_reference<float>(g, x, w, bias, y);
-      bias_activation(g, nullptr, act, y);
+      apply_activation(g, act, y);
       return;
     case ConvAlgorithm::Depthwise:
       depthwise_for_active_isa().forward(g, x, w, bias, y, act == ConvActivation::Relu);
@@ -194,8 +187,7 @@ void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const
     case ConvAlgorithm::Pointwise:
     case ConvAlgorithm::Im2colGemm:
     case ConvAlgorithm::Auto:
-      gemm_forward(g, x, w, y);
-      bias_activation(g, bias, act, y);
+      gemm_forward(g, x, w, bias, act, y);
       return;
   }
 }
