@@ -64,6 +64,15 @@ Tensor hardsigmoid(const Tensor& x);  // relu6(x + 3) / 6
 Tensor silu(const Tensor& x);         // x * sigmoid(x)
 Tensor sigmoid(const Tensor& x);
 Tensor gelu(const Tensor& x);         // exact: x * 0.5 * (1 + erf(x / sqrt 2))
+Tensor relu6(const Tensor& x);        // min(max(x, 0), 6)
+// In-place inference variants (no autograd: they throw if grad mode is on and x requires grad).
+Tensor& relu_(Tensor& x);
+Tensor& relu6_(Tensor& x);
+Tensor& hardswish_(Tensor& x);
+Tensor& hardsigmoid_(Tensor& x);
+Tensor& silu_(Tensor& x);
+Tensor& sigmoid_(Tensor& x);
+Tensor& gelu_(Tensor& x);
 
 // ---- element-wise with broadcasting (engine/ops/elementwise.cpp) ----------------------------------------
 

@@ -1,0 +1,108 @@
+// Dispatch and threading for the element-wise kernels: each big array is cut into cache-sized chunks spread over
+// OpenMP threads; each chunk runs the active ISA's whole-vector body, then the scalar reference on its tail.
+#include "engine/kernels/pointwise.h"
+
+#include <algorithm>
+
+#include "engine/kernels/cpu_features.h"
+#include "engine/threading.h"
+
+namespace omniloc::kernels {
+
+const char* unary_name(Unary op) {
+  switch (op) {
+    case Unary::Relu: return "relu";
+    case Unary::Relu6: return "relu6";
+    case Unary::Hardswish: return "hardswish";
+    case Unary::Hardsigmoid: return "hardsigmoid";
+    case Unary::Silu: return "silu";
+    case Unary::Sigmoid: return "sigmoid";
+    case Unary::Gelu: return "gelu";
+  }
+  return "?";
+}
+
+namespace {
+
+// Below this many elements a parallel region costs more than it saves (memory-bound loops run ~1-4 GB/s per
+// core at this size, and an OpenMP fork/join is a few microseconds).
+constexpr int64_t kParallelMin = int64_t(1) << 15;
+constexpr int64_t kChunk = int64_t(1) << 14;  // 64 KiB of floats per chunk: a multiple of every vector width
+
+// Runs body(begin, end) over [0, n) in chunks, in parallel when n is big.
+template <class Body>
+void for_chunks(int64_t n, Body&& body) {
+  if (n < kParallelMin || num_threads() <= 1) {
+    body(int64_t(0), n);
+    return;
+  }
+  const int64_t chunks = (n + kChunk - 1) / kChunk;
+#pragma omp parallel for schedule(static) num_threads(num_threads())
+  for (int64_t c = 0; c < chunks; ++c) body(c * kChunk, std::min(n, (c + 1) * kChunk));
+}
+
+}  // namespace
+
+void unary_forward(Unary op, const float* x, float* y, int64_t n) {
+  const Isa isa = active_isa();
+  for_chunks(n, [&](int64_t b, int64_t e) {
+    int64_t done = 0;
+    if (isa == Isa::Avx512) done = avx512::unary_forward(op, x + b, y + b, e - b);
+    else if (isa == Isa::Avx2) done = avx2::unary_forward(op, x + b, y + b, e - b);
+    unary_forward_reference(op, x + b + done, y + b + done, e - b - done);
+  });
+}
+
+void unary_backward(Unary op, const float* x, const float* gy, float* gx, int64_t n) {
+  const Isa isa = active_isa();
+  for_chunks(n, [&](int64_t b, int64_t e) {
+    int64_t done = 0;
+    if (isa == Isa::Avx512) done = avx512::unary_backward(op, x + b, gy + b, gx + b, e - b);
+    else if (isa == Isa::Avx2) done = avx2::unary_backward(op, x + b, gy + b, gx + b, e - b);
+    unary_backward_reference(op, x + b + done, gy + b + done, gx + b + done, e - b - done);
+  });
+}
+
+void add_same_shape(const float* a, const float* b, float* y, int64_t n) {
+  const Isa isa = active_isa();
+  for_chunks(n, [&](int64_t s, int64_t e) {
+    int64_t done = 0;
+    if (isa == Isa::Avx512) done = avx512::add(a + s, b + s, y + s, e - s);
+    else if (isa == Isa::Avx2) done = avx2::add(a + s, b + s, y + s, e - s);
+    for (int64_t i = s + done; i < e; ++i) y[i] = a[i] + b[i];
+  });
+}
+
+void mul_same_shape(const float* a, const float* b, float* y, int64_t n) {
+  const Isa isa = active_isa();
+  for_chunks(n, [&](int64_t s, int64_t e) {
+    int64_t done = 0;
+    if (isa == Isa::Avx512) done = avx512::mul(a + s, b + s, y + s, e - s);
+    else if (isa == Isa::Avx2) done = avx2::mul(a + s, b + s, y + s, e - s);
+    for (int64_t i = s + done; i < e; ++i) y[i] = a[i] * b[i];
+  });
+}
+
+void channel_affine(const ChannelAffineShape& s, const float* x, const float* scale, const float* shift, float* y) {
+  const Isa isa = active_isa();
+  const int64_t rows = s.outer * s.channels;
+  auto row = [&](int64_t r) {
+    const int64_t k = s.per_outer ? r : r % s.channels;
+    const float a = scale ? scale[k] : 1.0f;
+    const float b = shift ? shift[k] : 0.0f;
+    const float* xr = x + r * s.inner;
+    float* yr = y + r * s.inner;
+    int64_t done = 0;
+    if (isa == Isa::Avx512) done = avx512::affine(xr, a, b, yr, s.inner);
+    else if (isa == Isa::Avx2) done = avx2::affine(xr, a, b, yr, s.inner);
+    for (int64_t i = done; i < s.inner; ++i) yr[i] = xr[i] * a + b;
+  };
+  if (rows * s.inner < kParallelMin || num_threads() <= 1) {
+    for (int64_t r = 0; r < rows; ++r) row(r);
+    return;
+  }
+#pragma omp parallel for schedule(static) num_threads(num_threads())
+  for (int64_t r = 0; r < rows; ++r) row(r);
+}
+
+}  // namespace omniloc::kernels

@@ -1,0 +1,130 @@
+// Element-wise kernels: the activations (forward and derivative), same-shape add/mul, and the per-channel
+// affine map y = x * scale[c] + shift[c] that BatchNorm inference, squeeze-excitation and layer scale reduce to.
+//
+// Each kernel has a plain scalar reference templated on T (so the gradient checks run it in double) and a
+// dispatched float entry point that picks the AVX-512 / AVX2 path from kernels::active_isa() and threads big
+// arrays with OpenMP. The SIMD files (pointwise_avx2.cpp, pointwise_avx512.cpp) handle whole vectors only;
+// the leftover tail always runs through the scalar reference here, so every path shares one definition of
+// the math at the edges.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+
+namespace omniloc::kernels {
+
+enum class Unary { Relu, Relu6, Hardswish, Hardsigmoid, Silu, Sigmoid, Gelu };
+const char* unary_name(Unary op);
+
+// ---- scalar reference: y = f(x) and f'(x) ---------------------------------------------------------------
+// Gradients follow PyTorch's conventions at the kinks:
+//   relu'(0) = 0;  relu6'(x) = 1 on the open interval (0, 6);
+//   hardswish'(x) = 0 for x < -3, 2x/6 + 0.5 for -3 <= x <= 3, 1 for x > 3  (PyTorch's hardswish_backward);
+//   hardsigmoid'(x) = 1/6 on the open interval (-3, 3), 0 outside.
+template <class T>
+T unary_reference(Unary op, T x) {
+  switch (op) {
+    case Unary::Relu: return x > T(0) ? x : T(0);
+    case Unary::Relu6: return x > T(0) ? (x < T(6) ? x : T(6)) : T(0);
+    case Unary::Hardswish: {
+      const T r = x + T(3) > T(0) ? (x + T(3) < T(6) ? x + T(3) : T(6)) : T(0);
+      return x * r / T(6);
+    }
+    case Unary::Hardsigmoid: {
+      const T r = x + T(3) > T(0) ? (x + T(3) < T(6) ? x + T(3) : T(6)) : T(0);
+      return r / T(6);
+    }
+    case Unary::Sigmoid: return T(1) / (T(1) + std::exp(-x));
+    case Unary::Silu: return x / (T(1) + std::exp(-x));
+    case Unary::Gelu: return x * T(0.5) * (T(1) + std::erf(x * T(0.70710678118654752440)));
+  }
+  return x;
+}
+
+template <class T>
+T unary_derivative_reference(Unary op, T x) {
+  switch (op) {
+    case Unary::Relu: return x > T(0) ? T(1) : T(0);
+    case Unary::Relu6: return (x > T(0) && x < T(6)) ? T(1) : T(0);
+    case Unary::Hardswish:
+      if (x < T(-3)) return T(0);
+      if (x <= T(3)) return x / T(3) + T(0.5);
+      return T(1);
+    case Unary::Hardsigmoid: return (x > T(-3) && x < T(3)) ? T(1) / T(6) : T(0);
+    case Unary::Sigmoid: {
+      const T s = T(1) / (T(1) + std::exp(-x));
+      return s * (T(1) - s);
+    }
+    case Unary::Silu: {
+      const T s = T(1) / (T(1) + std::exp(-x));
+      return s * (T(1) + x * (T(1) - s));
+    }
+    case Unary::Gelu: {
+      // d/dx [x Phi(x)] = Phi(x) + x phi(x)
+      const T cdf = T(0.5) * (T(1) + std::erf(x * T(0.70710678118654752440)));
+      const T pdf = std::exp(T(-0.5) * x * x) * T(0.39894228040143267794);
+      return cdf + x * pdf;
+    }
+  }
+  return T(1);
+}
+
+template <class T>
+void unary_forward_reference(Unary op, const T* x, T* y, int64_t n) {
+  for (int64_t i = 0; i < n; ++i) y[i] = unary_reference(op, x[i]);
+}
+
+// gx = gy * f'(x)
+template <class T>
+void unary_backward_reference(Unary op, const T* x, const T* gy, T* gx, int64_t n) {
+  for (int64_t i = 0; i < n; ++i) gx[i] = gy[i] * unary_derivative_reference(op, x[i]);
+}
+
+// y[o, c, i] = x[o, c, i] * scale[c] + shift[c] for o < outer, c < channels, i < inner.
+// scale or shift may be null (1 and 0). With outer_broadcast, scale and shift are [outer, channels]
+// (one row per sample, as squeeze-excitation's [N, C, 1, 1] gate) instead of [channels].
+struct ChannelAffineShape {
+  int64_t outer = 1, channels = 1, inner = 1;
+  bool per_outer = false;  // scale/shift indexed by (o, c) instead of c
+};
+
+template <class T>
+void channel_affine_reference(const ChannelAffineShape& s, const T* x, const T* scale, const T* shift, T* y) {
+  for (int64_t o = 0; o < s.outer; ++o) {
+    for (int64_t c = 0; c < s.channels; ++c) {
+      const int64_t k = s.per_outer ? o * s.channels + c : c;
+      const T a = scale ? scale[k] : T(1);
+      const T b = shift ? shift[k] : T(0);
+      const int64_t base = (o * s.channels + c) * s.inner;
+      for (int64_t i = 0; i < s.inner; ++i) y[base + i] = x[base + i] * a + b;
+    }
+  }
+}
+
+// ---- dispatched float kernels (scalar / AVX2 / AVX-512 by active_isa(), OpenMP for big arrays) ----------
+
+void unary_forward(Unary op, const float* x, float* y, int64_t n);
+void unary_backward(Unary op, const float* x, const float* gy, float* gx, int64_t n);
+void add_same_shape(const float* a, const float* b, float* y, int64_t n);
+void mul_same_shape(const float* a, const float* b, float* y, int64_t n);
+void channel_affine(const ChannelAffineShape& s, const float* x, const float* scale, const float* shift, float* y);
+
+// ---- the per-ISA whole-vector bodies (defined in pointwise_avx2.cpp / pointwise_avx512.cpp) -------------
+// Each processes a prefix of the array that is a multiple of its vector width and returns its length; the
+// caller finishes the tail with the reference. Only called when the CPU supports the ISA.
+namespace avx2 {
+int64_t unary_forward(Unary op, const float* x, float* y, int64_t n);
+int64_t unary_backward(Unary op, const float* x, const float* gy, float* gx, int64_t n);
+int64_t add(const float* a, const float* b, float* y, int64_t n);
+int64_t mul(const float* a, const float* b, float* y, int64_t n);
+int64_t affine(const float* x, float a, float b, float* y, int64_t n);  // y = x * a + b
+}  // namespace avx2
+namespace avx512 {
+int64_t unary_forward(Unary op, const float* x, float* y, int64_t n);
+int64_t unary_backward(Unary op, const float* x, const float* gy, float* gx, int64_t n);
+int64_t add(const float* a, const float* b, float* y, int64_t n);
+int64_t mul(const float* a, const float* b, float* y, int64_t n);
+int64_t affine(const float* x, float a, float b, float* y, int64_t n);
+}  // namespace avx512
+
+}  // namespace omniloc::kernels

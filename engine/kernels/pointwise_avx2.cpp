@@ -1,0 +1,47 @@
+// AVX2 bodies of the element-wise kernels: the 8-lane vector wrapper, then the shared templates.
+#include <immintrin.h>
+
+#include "engine/kernels/pointwise_simd.h"
+
+namespace omniloc::kernels::avx2 {
+
+namespace {
+struct Vec {
+  using type = __m256;
+  static constexpr int64_t kWidth = 8;
+  static type load(const float* p) { return _mm256_loadu_ps(p); }
+  static void store(float* p, type v) { _mm256_storeu_ps(p, v); }
+  static type set1(float v) { return _mm256_set1_ps(v); }
+  static type add(type a, type b) { return _mm256_add_ps(a, b); }
+  static type sub(type a, type b) { return _mm256_sub_ps(a, b); }
+  static type mul(type a, type b) { return _mm256_mul_ps(a, b); }
+  static type div(type a, type b) { return _mm256_div_ps(a, b); }
+  static type fmadd(type a, type b, type c) { return _mm256_fmadd_ps(a, b, c); }
+  static type max(type a, type b) { return _mm256_max_ps(a, b); }
+  static type min(type a, type b) { return _mm256_min_ps(a, b); }
+  static type round(type a) { return _mm256_round_ps(a, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
+  static type pow2i(type n) {
+    const __m256i e = _mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127));
+    return _mm256_castsi256_ps(_mm256_slli_epi32(e, 23));
+  }
+  static type select_gt(type a, type b, type t, type f) {
+    return _mm256_blendv_ps(f, t, _mm256_cmp_ps(a, b, _CMP_GT_OQ));
+  }
+  static type select_lt(type a, type b, type t, type f) {
+    return _mm256_blendv_ps(f, t, _mm256_cmp_ps(a, b, _CMP_LT_OQ));
+  }
+  static type select_le(type a, type b, type t, type f) {
+    return _mm256_blendv_ps(f, t, _mm256_cmp_ps(a, b, _CMP_LE_OQ));
+  }
+};
+}  // namespace
+
+int64_t unary_forward(Unary op, const float* x, float* y, int64_t n) { return simd::unary_forward<Vec>(op, x, y, n); }
+int64_t unary_backward(Unary op, const float* x, const float* gy, float* gx, int64_t n) {
+  return simd::unary_backward<Vec>(op, x, gy, gx, n);
+}
+int64_t add(const float* a, const float* b, float* y, int64_t n) { return simd::add<Vec>(a, b, y, n); }
+int64_t mul(const float* a, const float* b, float* y, int64_t n) { return simd::mul<Vec>(a, b, y, n); }
+int64_t affine(const float* x, float a, float b, float* y, int64_t n) { return simd::affine<Vec>(x, a, b, y, n); }
+
+}  // namespace omniloc::kernels::avx2

@@ -1,0 +1,138 @@
+// BatchNorm over [N, C, H, W] (or [N, C]), as torch.nn.BatchNorm2d / BatchNorm1d.
+//
+//   forward   training: mean, var = batch statistics of each channel over (N, H, W), var biased;
+//                       running_mean = (1 - momentum) running_mean + momentum mean,
+//                       running_var  = (1 - momentum) running_var  + momentum var * n / (n - 1)  (unbiased)
+//             eval:     mean, var = running statistics
+//             y = (x - mean) / sqrt(var + eps) * weight + bias      (one per-channel affine map x * s + t)
+//   backward  gb = sum gy,  gw = sum gy * xhat,  gx = w invstd (gy - gb/n - xhat gw/n) in training (the batch
+//             statistics depend on x), gx = gy * w * invstd in eval.
+// The math is in engine/kernels/norm_reference.h (accumulating in double here); channels run in parallel.
+#include <cmath>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "engine/autograd.h"
+#include "engine/kernels/norm_reference.h"
+#include "engine/kernels/pointwise.h"
+#include "engine/ops.h"
+#include "engine/threading.h"
+
+namespace omniloc::ops {
+
+namespace {
+
+void check_channel_vector(const Tensor& t, int64_t channels, const char* what, const Shape& x_shape) {
+  if (!t.defined()) return;
+  if (t.dim() != 1 || t.size(0) != channels || !t.is_contiguous())
+    throw std::invalid_argument(std::string("batch_norm: ") + what + " has shape " + shape_to_string(t.shape()) +
+                                ", expected [" + std::to_string(channels) + "] for input " +
+                                shape_to_string(x_shape));
+}
+
+struct SavedStats {
+  std::vector<double> mean, invstd;
+};
+
+}  // namespace
+
+Tensor batch_norm(const Tensor& x_in, const Tensor& weight, const Tensor& bias, Tensor& running_mean,
+                  Tensor& running_var, const BatchNormOptions& options) {
+  if (x_in.dim() < 2)
+    throw std::invalid_argument("batch_norm: input " + shape_to_string(x_in.shape()) + " needs at least [N, C]");
+  const Tensor x = x_in.contiguous();
+  kernels::NormShape s;
+  s.outer = x.size(0);
+  s.channels = x.size(1);
+  s.inner = x.numel() / std::max<int64_t>(1, s.outer * s.channels);
+  const int64_t C = s.channels, count = s.outer * s.inner;
+  check_channel_vector(weight, C, "weight", x.shape());
+  check_channel_vector(bias, C, "bias", x.shape());
+  check_channel_vector(running_mean, C, "running_mean", x.shape());
+  check_channel_vector(running_var, C, "running_var", x.shape());
+  if (running_mean.defined() != running_var.defined())
+    throw std::invalid_argument("batch_norm: give both running_mean and running_var, or neither");
+  if (!options.training && !running_mean.defined())
+    throw std::invalid_argument("batch_norm: eval mode needs running statistics");
+  if (options.training && count <= 1)
+    throw std::invalid_argument("batch_norm: expected more than 1 value per channel when training, got input " +
+                                shape_to_string(x.shape()));
+
+  auto saved = std::make_shared<SavedStats>();
+  saved->mean.resize(static_cast<size_t>(C));
+  saved->invstd.resize(static_cast<size_t>(C));
+  const float* w = weight.defined() ? weight.data() : nullptr;
+  const float* b = bias.defined() ? bias.data() : nullptr;
+
+  // ---- forward: statistics
+  std::vector<double> var_biased(static_cast<size_t>(C));
+  if (options.training) {
+    const float* px = x.data();
+#pragma omp parallel for schedule(static) num_threads(num_threads()) if (x.numel() > (1 << 15))
+    for (int64_t c = 0; c < C; ++c)
+      kernels::batch_norm_channel_stats<float, double>(s, px, c, &saved->mean[c], &var_biased[c]);
+    if (running_mean.defined()) {
+      float* rm = running_mean.data();
+      float* rv = running_var.data();
+      const double m = options.momentum;
+      const double unbias = static_cast<double>(count) / static_cast<double>(count - 1);
+      for (int64_t c = 0; c < C; ++c) {
+        rm[c] = static_cast<float>((1.0 - m) * rm[c] + m * saved->mean[c]);
+        rv[c] = static_cast<float>((1.0 - m) * rv[c] + m * var_biased[c] * unbias);
+      }
+    }
+  } else {
+    const float* rm = running_mean.data();
+    const float* rv = running_var.data();
+    for (int64_t c = 0; c < C; ++c) {
+      saved->mean[c] = rm[c];
+      var_biased[c] = rv[c];
+    }
+  }
+  for (int64_t c = 0; c < C; ++c) saved->invstd[c] = 1.0 / std::sqrt(var_biased[c] + static_cast<double>(options.eps));
+
+  // ---- forward: y = x * scale + shift per channel
+  std::vector<float> scale(static_cast<size_t>(C)), shift(static_cast<size_t>(C));
+  for (int64_t c = 0; c < C; ++c) {
+    const double wc = w ? w[c] : 1.0, bc = b ? b[c] : 0.0;
+    scale[c] = static_cast<float>(wc * saved->invstd[c]);
+    shift[c] = static_cast<float>(bc - saved->mean[c] * wc * saved->invstd[c]);
+  }
+  Tensor y = Tensor::empty(x.shape());
+  kernels::channel_affine({s.outer, C, s.inner, false}, x.data(), scale.data(), shift.data(), y.data());
+
+  // ---- backward
+  if (any_requires_grad({&x, &weight, &bias})) {
+    const bool through_stats = options.training;
+    record_op("batch_norm", {x, weight, bias}, y, [x, weight, bias, saved, s, through_stats](const Tensor& g) {
+      const Tensor gy = g.contiguous();
+      const int64_t C = s.channels;
+      Tensor gx = x.requires_grad() ? Tensor::empty(x.shape()) : Tensor();
+      std::vector<double> gw(static_cast<size_t>(C)), gb(static_cast<size_t>(C));
+      const float* px = x.data();
+      const float* pg = gy.data();
+      float* pgx = gx.defined() ? gx.data() : nullptr;
+      const float* w = weight.defined() ? weight.data() : nullptr;
+#pragma omp parallel for schedule(static) num_threads(num_threads()) if (x.numel() > (1 << 15))
+      for (int64_t c = 0; c < C; ++c)
+        kernels::batch_norm_channel_backward<float, double>(s, px, pg, c, saved->mean[c], saved->invstd[c],
+                                                            w ? w[c] : 1.0, through_stats, pgx, &gw[c], &gb[c]);
+      if (gx.defined()) accumulate_grad(x, gx);
+      if (weight.defined() && weight.requires_grad()) {
+        Tensor t = Tensor::empty({C});
+        for (int64_t c = 0; c < C; ++c) t.data()[c] = static_cast<float>(gw[c]);
+        accumulate_grad(weight, t);
+      }
+      if (bias.defined() && bias.requires_grad()) {
+        Tensor t = Tensor::empty({C});
+        for (int64_t c = 0; c < C; ++c) t.data()[c] = static_cast<float>(gb[c]);
+        accumulate_grad(bias, t);
+      }
+    });
+  }
+  return y;
+}
+
+}  // namespace omniloc::ops
