@@ -15,6 +15,10 @@ struct VecScalar {
   static reg add(reg a, reg b) { return a + b; }
   static reg max(reg a, reg b) { return a > b ? a : b; }
   static float hsum(reg a) { return a; }
+  static void deinterleave2(const float* src, float* even, float* odd) {
+    *even = src[0];
+    *odd = src[1];
+  }
 };
 }  // namespace
 }  // namespace omniloc::kernels

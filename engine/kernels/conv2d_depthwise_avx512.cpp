@@ -17,6 +17,13 @@ struct VecAvx512 {
   static reg add(reg a, reg b) { return _mm512_add_ps(a, b); }
   static reg max(reg a, reg b) { return _mm512_max_ps(a, b); }
   static float hsum(reg a) { return _mm512_reduce_add_ps(a); }
+  static void deinterleave2(const float* src, float* even, float* odd) {
+    const __m512 a = _mm512_loadu_ps(src), b = _mm512_loadu_ps(src + 16);
+    const __m512i ie = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    const __m512i io = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+    _mm512_storeu_ps(even, _mm512_permutex2var_ps(a, ie, b));
+    _mm512_storeu_ps(odd, _mm512_permutex2var_ps(a, io, b));
+  }
 };
 }  // namespace
 }  // namespace omniloc::kernels

@@ -6,7 +6,8 @@
 // Include only from those three files.
 //
 // V provides: width, reg, zero(), set1(f), loadu(p), storeu(p, r), fmadd(a, b, c) = a * b + c, add, max,
-// hsum(r), and grouped_vectors (how many vectors of columns the grouped kernel keeps per output channel: its
+// hsum(r), deinterleave2(src, even, odd) (2 * width floats -> width even-indexed and width odd-indexed ones),
+// and grouped_vectors (how many vectors of columns the grouped kernel keeps per output channel: its
 // 4 x grouped_vectors accumulators must fit the register file).
 //
 // The layout trick: each input plane is copied into a scratch "padded plane" of H + 2 * pad_h rows. A row holds
@@ -74,6 +75,14 @@ void fill_padded(const ConvGeometry& g, const PaddedLayout& l, const float* x, f
     const float* src = x + ih * g.in_w;
     if (l.phases == 1) {
       std::memcpy(row + g.pad_w, src, sizeof(float) * g.in_w);
+    } else if (l.phases == 2) {
+      // Stride 2 (the common strided case): even input columns go to one phase, odd ones to the other, a
+      // vector-width of each per de-interleave.
+      float* evens = row + (g.pad_w & 1) * l.phase_len + g.pad_w / 2;
+      float* odds = row + (1 - (g.pad_w & 1)) * l.phase_len + (g.pad_w + 1) / 2;
+      int64_t m = 0;
+      for (; 2 * (m + V::width) <= g.in_w; m += V::width) V::deinterleave2(src + 2 * m, evens + m, odds + m);
+      for (int64_t iw = 2 * m; iw < g.in_w; ++iw) (iw % 2 ? odds : evens)[iw / 2] = src[iw];
     } else {
       // Walk (phase, index) alongside iw: no division per element.
       int64_t ph = g.pad_w % l.phases, j = g.pad_w / l.phases;
