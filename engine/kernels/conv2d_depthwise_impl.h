@@ -105,52 +105,53 @@ void tap_offsets(const ConvGeometry& g, const PaddedLayout& l, int64_t* off) {
     }
 }
 
-// Output rows oh and oh + 1 (stride_h 1), NV vectors from column ow: rows oh and oh + 1 read the same input rows
-// one tap apart, so each loaded input vector feeds two FMAs (the 7x7 kernels are bound by loads otherwise), and
-// 2 * NV independent accumulators hide the FMA latency. `left` = outputs left in the row (the last vector may be
-// partial: it goes through a small buffer).
-template <class V, int NV>
-void two_rows(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* base,
-              const float* w, typename V::reg vb, bool relu, float* out0, float* out1, int64_t ow, int64_t left) {
+// ROWS consecutive output rows (stride_h 1), NV vectors from column ow. The rows read the same input rows one
+// tap apart, so each loaded input vector feeds up to ROWS FMAs (the 7x7 kernels are bound by loads otherwise),
+// and ROWS * NV independent accumulators hide the FMA latency on narrow maps too. `left` = outputs left in the
+// row (the last vector may be partial: it goes through a small buffer). out = the first row's output at ow.
+template <class V, int ROWS, int NV>
+void row_block(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* base,
+               const float* w, typename V::reg vb, bool relu, float* out, int64_t wo, int64_t ow, int64_t left) {
   using R = typename V::reg;
   constexpr int64_t W = V::width;
   const int64_t span = (g.kernel_h - 1) * g.dilation_h + 1;  // input rows one output row reads
-  R a[NV], b[NV];
-  for (int v = 0; v < NV; ++v) a[v] = vb, b[v] = vb;
-  for (int64_t rel = 0; rel <= span; ++rel) {
-    // Row oh uses tap kh0 = rel / dilation, row oh + 1 tap kh1 = (rel - 1) / dilation, when whole.
-    const bool use0 = rel < span && rel % g.dilation_h == 0;
-    const bool use1 = rel >= 1 && (rel - 1) % g.dilation_h == 0;
-    const float* w0 = w + (rel / g.dilation_h) * g.kernel_w;
-    const float* w1 = w + ((rel - 1) / g.dilation_h) * g.kernel_w;
+  R acc[ROWS][NV];
+  for (int r = 0; r < ROWS; ++r)
+    for (int v = 0; v < NV; ++v) acc[r][v] = vb;
+  for (int64_t rel = 0; rel < span + ROWS - 1; ++rel) {
+    // Output row r reads this input row with kernel row (rel - r) / dilation, when that is whole and in range.
+    bool use[ROWS];
+    const float* wr[ROWS];
+    for (int r = 0; r < ROWS; ++r) {
+      const int64_t d = rel - r;
+      use[r] = d >= 0 && d < span && d % g.dilation_h == 0;
+      wr[r] = w + (use[r] ? d / g.dilation_h : 0) * g.kernel_w;
+    }
     const float* row = base + rel * l.row_len() + ow;
     for (int64_t kw = 0; kw < g.kernel_w; ++kw) {
       const float* p = row + tap_off[kw];  // tap_off[kw]: column offset of tap (0, kw)
       R x[NV];
       for (int v = 0; v < NV; ++v) x[v] = V::loadu(p + v * W);
-      if (use0) {
-        const R wv = V::set1(w0[kw]);
-        for (int v = 0; v < NV; ++v) a[v] = V::fmadd(wv, x[v], a[v]);
-      }
-      if (use1) {
-        const R wv = V::set1(w1[kw]);
-        for (int v = 0; v < NV; ++v) b[v] = V::fmadd(wv, x[v], b[v]);
+      for (int r = 0; r < ROWS; ++r) {
+        if (!use[r]) continue;
+        const R wv = V::set1(wr[r][kw]);
+        for (int v = 0; v < NV; ++v) acc[r][v] = V::fmadd(wv, x[v], acc[r][v]);
       }
     }
   }
-  if (relu) {
-    const R vz = V::zero();
-    for (int v = 0; v < NV; ++v) a[v] = V::max(a[v], vz), b[v] = V::max(b[v], vz);
+  const R vz = V::zero();
+  for (int r = 0; r < ROWS; ++r) {
+    if (relu)
+      for (int v = 0; v < NV; ++v) acc[r][v] = V::max(acc[r][v], vz);
+    float* o = out + r * wo;
+    if (NV * W <= left) {
+      for (int v = 0; v < NV; ++v) V::storeu(o + v * W, acc[r][v]);
+    } else {
+      alignas(64) float tail[NV * W];  // only reached with NV == 1
+      for (int v = 0; v < NV; ++v) V::storeu(tail + v * W, acc[r][v]);
+      for (int64_t i = 0; i < left; ++i) o[i] = tail[i];
+    }
   }
-  if (NV * W <= left) {
-    for (int v = 0; v < NV; ++v) V::storeu(out0 + v * W, a[v]), V::storeu(out1 + v * W, b[v]);
-    return;
-  }
-  alignas(64) float tail[NV * W];  // only reached with NV == 1
-  for (int v = 0; v < NV; ++v) V::storeu(tail + v * W, a[v]);
-  for (int64_t i = 0; i < left; ++i) out0[i] = tail[i];
-  for (int v = 0; v < NV; ++v) V::storeu(tail + v * W, b[v]);
-  for (int64_t i = 0; i < left; ++i) out1[i] = tail[i];
 }
 
 // Forward of one plane from its padded scratch s.
@@ -164,18 +165,25 @@ void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
   alignas(64) float tail[V::width];
   int64_t oh = 0;
   if (g.stride_h == 1) {
-    // Two output rows at a time (two_rows above).
-    for (; oh + 2 <= ho; oh += 2) {
+    // Blocks of rows (row_block above): 2 rows x 4 vectors on wide maps, 4 rows x 2 or 1 vectors on narrow ones,
+    // so there are always 8 or 4 accumulator chains.
+    auto row_pass = [&](auto rows_c) {
+      constexpr int ROWS = decltype(rows_c)::value;
+      constexpr int WIDE_ROWS = ROWS < 2 ? ROWS : 2;
       const float* base = s + oh * l.row_len();
-      float* out0 = y + oh * wo;
-      float* out1 = out0 + wo;
+      float* out = y + oh * wo;
       int64_t ow = 0;
       for (; ow + 4 * W <= wo; ow += 4 * W)
-        two_rows<V, 4>(g, l, tap_off, base, w, vb, relu, out0 + ow, out1 + ow, ow, wo - ow);
+        for (int r = 0; r < ROWS; r += WIDE_ROWS)
+          row_block<V, WIDE_ROWS, 4>(g, l, tap_off, base + r * l.row_len(), w, vb, relu, out + r * wo + ow, wo,
+                                     ow, wo - ow);
       for (; ow + 2 * W <= wo; ow += 2 * W)
-        two_rows<V, 2>(g, l, tap_off, base, w, vb, relu, out0 + ow, out1 + ow, ow, wo - ow);
-      for (; ow < wo; ow += W) two_rows<V, 1>(g, l, tap_off, base, w, vb, relu, out0 + ow, out1 + ow, ow, wo - ow);
-    }
+        row_block<V, ROWS, 2>(g, l, tap_off, base, w, vb, relu, out + ow, wo, ow, wo - ow);
+      for (; ow < wo; ow += W) row_block<V, ROWS, 1>(g, l, tap_off, base, w, vb, relu, out + ow, wo, ow, wo - ow);
+      oh += ROWS;
+    };
+    while (oh + 4 <= ho) row_pass(std::integral_constant<int, 4>{});
+    if (oh + 2 <= ho) row_pass(std::integral_constant<int, 2>{});
   }
   for (; oh < ho; ++oh) {
     const float* base = s + oh * g.stride_h * l.row_len();
