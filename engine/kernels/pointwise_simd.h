@@ -117,12 +117,14 @@ int64_t mul(const float* a, const float* b, float* y, int64_t n) {
   return full;
 }
 
-// x * a + b, as the reference computes it (a multiply then an add, no fused rounding) so paths agree exactly.
+// x * a + b with one fused rounding (GCC contracts a separate mul and add into an FMA anyway under the ISA
+// flags, so it is written as what it compiles to). It differs from the scalar reference by at most the rounding
+// of the product, half an ulp of |x * a|.
 template <class V>
 int64_t affine(const float* x, float a, float b, float* y, int64_t n) {
   const int64_t w = V::kWidth, full = n / w * w;
   const auto va = V::set1(a), vb = V::set1(b);
-  for (int64_t i = 0; i < full; i += w) V::store(y + i, V::add(V::mul(V::load(x + i), va), vb));
+  for (int64_t i = 0; i < full; i += w) V::store(y + i, V::fmadd(V::load(x + i), va, vb));
   return full;
 }
 
