@@ -1,0 +1,114 @@
+// Lighting models and the sun's visibility grid.
+#include "localization/synth/lighting.h"
+
+#include <cmath>
+#include <numbers>
+
+#include "localization/synth/ray.h"
+
+namespace omniloc::synth {
+
+LightingModel lighting_for(Condition c) {
+  LightingModel m;
+  m.condition = c;
+  switch (c) {
+    case Condition::Cloudy:
+      m.ambient = 0.82f;
+      m.window_glow = 0.30f;
+      m.window_emission = {0.92f, 0.95f, 1.0f};
+      m.exposure = 1.0f;
+      m.noise_sigma = 1.5f;
+      break;
+    case Condition::Night:
+      // Little light but the lamps: the camera's gain is up (exposure), so noise is too.
+      m.ambient = 0.10f;
+      m.window_glow = 0.0f;
+      m.window_emission = {0.03f, 0.035f, 0.06f};
+      m.lamp_power = 1.25f;
+      m.exposure = 1.05f;
+      m.noise_sigma = 4.0f;
+      break;
+    case Condition::Sunny:
+      // From the south-south-east, fairly low (a morning sun): it reaches deep into the south rooms.
+      m.ambient = 1.05f;
+      m.window_glow = 0.9f;
+      m.window_emission = {2.6f, 2.6f, 2.5f};
+      m.sun_power = 2.4f;
+      m.sun_azimuth = -65.0 * std::numbers::pi / 180.0;
+      m.sun_elevation = 25.0 * std::numbers::pi / 180.0;
+      m.exposure = 1.05f;
+      m.saturation = 0.6f;
+      m.bloom = 0.45f;
+      m.noise_sigma = 1.5f;
+      break;
+  }
+  return m;
+}
+
+bool sun_reaches(const Building& b, const Vec3& p, double dx, double dy, double tan_elevation) {
+  // Nearest blocking or escaping event along the horizontal ray; door openings (below a lintel) are passed.
+  double best_t = std::numeric_limits<double>::infinity();
+  bool escapes = false;
+  for (const auto& w : b.walls) {
+    double t, u;
+    if (!ray_segment(p.x, p.y, dx, dy, w.a, w.b, &t, &u) || t >= best_t) continue;
+    const double z = p.z + t * tan_elevation;
+    if (z > b.ceiling_height) continue;  // the ceiling blocks it first; handled below
+    if (z < w.z0 || z > w.z1) continue;  // through a doorway
+    bool in_window = false;
+    if (w.outer)
+      for (const auto& win : w.windows)
+        if (u >= win.u0 && u <= win.u1 && z >= win.z0 && z <= win.z1) in_window = true;
+    best_t = t;
+    escapes = in_window;
+  }
+  for (const auto& box : b.boxes) {
+    double t0, t1;
+    int axis;
+    if (!ray_rect(p.x, p.y, dx, dy, box.rect, &t0, &t1, &axis) || t0 >= best_t) continue;
+    if (p.z + t0 * tan_elevation < box.height) {
+      best_t = t0;
+      escapes = false;
+    }
+  }
+  if (!escapes) return false;
+  // The ceiling: the ray must not rise through it before reaching the window.
+  return p.z + best_t * tan_elevation <= b.ceiling_height;
+}
+
+SunMap::SunMap(const Building& b, double azimuth, double elevation) {
+  x0_ = b.bounds.x0;
+  y0_ = b.bounds.y0;
+  nx_ = static_cast<int>(std::ceil((b.bounds.x1 - b.bounds.x0) / cell_)) + 1;
+  ny_ = static_cast<int>(std::ceil((b.bounds.y1 - b.bounds.y0) / cell_)) + 1;
+  nz_ = static_cast<int>(std::ceil(b.ceiling_height / zcell_)) + 1;
+  values_.assign(static_cast<size_t>(nx_) * ny_ * nz_, 0.0f);
+  const double dx = std::cos(azimuth), dy = std::sin(azimuth), te = std::tan(elevation);
+#pragma omp parallel for schedule(dynamic, 4)
+  for (int iy = 0; iy < ny_; ++iy)
+    for (int ix = 0; ix < nx_; ++ix) {
+      const double x = x0_ + ix * cell_, y = y0_ + iy * cell_;
+      if (b.room_at(x, y) < 0) continue;
+      for (int iz = 0; iz < nz_; ++iz) {
+        const Vec3 p{x, y, iz * zcell_};
+        values_[(static_cast<size_t>(iz) * ny_ + iy) * nx_ + ix] = sun_reaches(b, p, dx, dy, te) ? 1.0f : 0.0f;
+      }
+    }
+}
+
+float SunMap::visibility(const Vec3& p) const {
+  if (values_.empty()) return 0.0f;
+  const double fx = (p.x - x0_) / cell_, fy = (p.y - y0_) / cell_, fz = p.z / zcell_;
+  if (fx < 0 || fy < 0 || fz < 0 || fx >= nx_ - 1 || fy >= ny_ - 1 || fz >= nz_ - 1) return 0.0f;
+  const int ix = static_cast<int>(fx), iy = static_cast<int>(fy), iz = static_cast<int>(fz);
+  const float ax = static_cast<float>(fx - ix), ay = static_cast<float>(fy - iy), az = static_cast<float>(fz - iz);
+  auto v = [&](int dx, int dy, int dz) {
+    return values_[(static_cast<size_t>(iz + dz) * ny_ + (iy + dy)) * nx_ + (ix + dx)];
+  };
+  const float c00 = v(0, 0, 0) * (1 - ax) + v(1, 0, 0) * ax, c10 = v(0, 1, 0) * (1 - ax) + v(1, 1, 0) * ax;
+  const float c01 = v(0, 0, 1) * (1 - ax) + v(1, 0, 1) * ax, c11 = v(0, 1, 1) * (1 - ax) + v(1, 1, 1) * ax;
+  const float c0 = c00 * (1 - ay) + c10 * ay, c1 = c01 * (1 - ay) + c11 * ay;
+  return c0 * (1 - az) + c1 * az;
+}
+
+}  // namespace omniloc::synth
