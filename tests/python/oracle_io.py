@@ -16,7 +16,8 @@ _NP = {v: k for k, v in _DTYPES.items()}
 def _to_numpy(v):
     if hasattr(v, 'detach'):
         v = v.detach().cpu().contiguous().numpy()
-    return np.ascontiguousarray(v)
+    # np.ascontiguousarray would turn a 0-d array (a BatchNorm's num_batches_tracked) into shape [1].
+    return np.array(v, order='C', copy=True)
 
 
 def save(path, tensors, metadata=None):
