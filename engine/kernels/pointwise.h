@@ -19,7 +19,8 @@ const char* unary_name(Unary op);
 // ---- scalar reference: y = f(x) and f'(x) ---------------------------------------------------------------
 // Gradients follow PyTorch's conventions at the kinks:
 //   relu'(0) = 0;  relu6'(x) = 1 on the open interval (0, 6);
-//   hardswish'(x) = 0 for x < -3, 2x/6 + 0.5 for -3 <= x <= 3, 1 for x > 3  (PyTorch's hardswish_backward);
+//   hardswish'(x) = 0 for x < -3, x/3 + 0.5 for -3 <= x < 3, 1 for x >= 3  (what PyTorch 1.13's
+//   hardswish_backward returns: -0.5 at x = -3 and 1 at x = 3, checked in test_ops_torch.cpp);
 //   hardsigmoid'(x) = 1/6 on the open interval (-3, 3), 0 outside.
 template <class T>
 T unary_reference(Unary op, T x) {
@@ -48,7 +49,7 @@ T unary_derivative_reference(Unary op, T x) {
     case Unary::Relu6: return (x > T(0) && x < T(6)) ? T(1) : T(0);
     case Unary::Hardswish:
       if (x < T(-3)) return T(0);
-      if (x <= T(3)) return x / T(3) + T(0.5);
+      if (x < T(3)) return x / T(3) + T(0.5);
       return T(1);
     case Unary::Hardsigmoid: return (x > T(-3) && x < T(3)) ? T(1) / T(6) : T(0);
     case Unary::Sigmoid: {

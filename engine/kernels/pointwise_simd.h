@@ -70,7 +70,7 @@ typename V::type unary_grad_vec(Unary op, typename V::type x, typename V::type g
     case Unary::Relu6: return V::select_gt(x, zero, V::select_lt(x, six, gy, zero), zero);
     case Unary::Hardswish: {
       const T mid = V::mul(gy, V::add(V::div(x, three), V::set1(0.5f)));
-      return V::select_lt(x, V::set1(-3.0f), zero, V::select_le(x, three, mid, gy));
+      return V::select_lt(x, V::set1(-3.0f), zero, V::select_lt(x, three, mid, gy));
     }
     case Unary::Hardsigmoid:
       return V::select_gt(x, V::set1(-3.0f), V::select_lt(x, three, V::mul(gy, V::div(one, six)), zero), zero);

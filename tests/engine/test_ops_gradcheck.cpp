@@ -85,9 +85,9 @@ TEST(GradCheck, ActivationsInDouble) {
 TEST(GradCheck, ActivationKinksFollowPyTorch) {
   using kernels::Unary;
   EXPECT_EQ(kernels::unary_derivative_reference(Unary::Relu, 0.0), 0.0);
-  // PyTorch's hardswish_backward uses x/3 + 0.5 on the closed interval [-3, 3].
+  // PyTorch 1.13's hardswish_backward uses x/3 + 0.5 on [-3, 3) (test_ops_torch.cpp checks it against torch).
   EXPECT_EQ(kernels::unary_derivative_reference(Unary::Hardswish, -3.0), -0.5);
-  EXPECT_EQ(kernels::unary_derivative_reference(Unary::Hardswish, 3.0), 1.5);
+  EXPECT_EQ(kernels::unary_derivative_reference(Unary::Hardswish, 3.0), 1.0);
   EXPECT_EQ(kernels::unary_derivative_reference(Unary::Hardsigmoid, -3.0), 0.0);
   EXPECT_EQ(kernels::unary_derivative_reference(Unary::Hardsigmoid, 3.0), 0.0);
   EXPECT_EQ(kernels::unary_derivative_reference(Unary::Hardsigmoid, 2.999), 1.0 / 6.0);
