@@ -77,10 +77,10 @@ void tile(int64_t kc, const float* a, const float* b, float* c, int64_t ldc, int
 }  // namespace avx512
 
 const MicroKernel& avx512_micro_kernel() {
-  // K blocks up to 1024 deep (one pass over C for K <= 1024), A block ~448 KiB of the 1 MiB L2 (112 rows at
-  // KC 1024), B micro-panel 1024 x 32 floats = 128 KiB from L2, B panel up to 16 MiB in L3 (docs/gemm.md).
+  // K blocks up to 1024 deep (one pass over C for K <= 1024), A block ~768 KiB of the 1 MiB L2 (182 rows at
+  // KC 1024), B micro-panel 1024 x 32 floats = 128 KiB from L2, B panel up to 4 MiB in L3 (docs/gemm.md).
   static const MicroKernel k{avx512::kMr, avx512::kNr,
-                             BlockSizes{.a_block_bytes = 448 << 10, .kc = 1024, .nc = 4096},
+                             BlockSizes{.a_block_bytes = 768 << 10, .kc = 1024, .nc = 1024},
                              avx512::tile<avx512::kMr, avx512::kNv>};
   return k;
 }
