@@ -1,0 +1,187 @@
+// Ops whose checks need no PyTorch: dropout / stochastic-depth statistics and determinism, the shape ops'
+// gradients and errors, error messages for bad input, in-place activations, non-contiguous inputs, and the
+// BatchNorm fold against the unfolded conv + BN.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "common/test_util.h"
+#include "engine/autograd.h"
+#include "engine/ops.h"
+#include "engine/ops/fold_batch_norm.h"
+#include "engine/random.h"
+
+namespace omniloc {
+namespace {
+
+TEST(Dropout, KeepsAFractionOneMinusPScaledAndIsDeterministic) {
+  const int64_t n = 200000;
+  const float p = 0.3f;
+  Tensor x = Tensor::ones({n});
+  Rng r1(11), r2(11);
+  const Tensor y = ops::dropout(x, p, true, r1);
+  const Tensor y2 = ops::dropout(x, p, true, r2);
+  EXPECT_EQ(y.to_vector(), y2.to_vector());  // same seed, same mask
+  int64_t kept = 0;
+  for (float v : y.to_vector()) {
+    if (v != 0.0f) {
+      ++kept;
+      ASSERT_FLOAT_EQ(v, 1.0f / (1.0f - p));
+    }
+  }
+  // Binomial(n, 0.7): within 5 standard deviations.
+  const double sd = std::sqrt(n * p * (1 - p));
+  EXPECT_NEAR(static_cast<double>(kept), n * (1 - p), 5 * sd);
+  // Eval and p = 0 are the identity; p = 1 zeroes everything.
+  Rng r3(1);
+  EXPECT_EQ(ops::dropout(x, p, false, r3).to_vector(), x.to_vector());
+  EXPECT_EQ(ops::dropout(x, 0.0f, true, r3).to_vector(), x.to_vector());
+  EXPECT_EQ(ops::dropout(x, 1.0f, true, r3).to_vector(), std::vector<float>(n, 0.0f));
+  EXPECT_THROW(ops::dropout(x, 1.5f, true, r3), std::invalid_argument);
+}
+
+TEST(Dropout, GradientIsTheSameMask) {
+  Rng rng(4);
+  Tensor x = Tensor::uniform({3, 50}, rng, 1.0f, 2.0f).set_requires_grad(true);
+  Rng mask_rng(9);
+  const Tensor y = ops::dropout(x, 0.5f, true, mask_rng);
+  ops::sum(y).backward();
+  const auto yv = y.to_vector(), xv = x.to_vector(), gv = x.grad().to_vector();
+  for (size_t i = 0; i < yv.size(); ++i) EXPECT_FLOAT_EQ(gv[i], yv[i] / xv[i]);  // d y_i / d x_i = mask_i
+}
+
+TEST(StochasticDepth, WholeSamplesSurviveWithProbabilityOneMinusP) {
+  const int64_t n = 4000;
+  const float p = 0.2f;
+  Tensor x = Tensor::ones({n, 3, 2, 2});
+  Rng r1(21), r2(21);
+  const Tensor y = ops::stochastic_depth(x, p, true, r1);
+  EXPECT_EQ(y.to_vector(), ops::stochastic_depth(x, p, true, r2).to_vector());
+  const auto v = y.to_vector();
+  int64_t survivors = 0;
+  for (int64_t s = 0; s < n; ++s) {
+    const float first = v[static_cast<size_t>(s * 12)];
+    for (int k = 1; k < 12; ++k) ASSERT_EQ(v[static_cast<size_t>(s * 12 + k)], first) << "sample " << s;
+    if (first != 0.0f) {
+      ++survivors;
+      ASSERT_FLOAT_EQ(first, 1.0f / (1.0f - p));
+    }
+  }
+  EXPECT_NEAR(static_cast<double>(survivors), n * (1 - p), 5 * std::sqrt(n * p * (1 - p)));
+  Rng r3(1);
+  EXPECT_EQ(ops::stochastic_depth(x, p, false, r3).to_vector(), x.to_vector());
+  EXPECT_EQ(ops::stochastic_depth(x, 0.0f, true, r3).to_vector(), x.to_vector());
+  EXPECT_EQ(ops::stochastic_depth(x, 1.0f, true, r3).to_vector(), std::vector<float>(x.numel(), 0.0f));
+  EXPECT_THROW(ops::stochastic_depth(x, -0.1f, true, r3), std::invalid_argument);
+}
+
+TEST(ShapeOps, ReshapeFlattenPermuteForwardBackwardAndErrors) {
+  Rng rng(3);
+  Tensor x = Tensor::uniform({2, 3, 4}, rng, -1, 1).set_requires_grad(true);
+  Tensor r = ops::reshape(x, {4, -1});
+  EXPECT_EQ(r.shape(), (Shape{4, 6}));
+  EXPECT_EQ(r.to_vector(), x.to_vector());
+  Tensor f = ops::flatten(x, 1);
+  EXPECT_EQ(f.shape(), (Shape{2, 12}));
+  EXPECT_EQ(ops::flatten(x, -1).shape(), (Shape{2, 3, 4}));
+  Tensor p = ops::permute(x, {2, 0, 1});
+  EXPECT_EQ(p.shape(), (Shape{4, 2, 3}));
+  EXPECT_EQ(p.at({3, 1, 2}), x.at({1, 2, 3}));
+  // d/dx of sum(r * a) + sum(f * b) + sum(p * c) is a + b + c mapped back: check against that directly.
+  Tensor a = Tensor::uniform({4, 6}, rng, -1, 1), b = Tensor::uniform({2, 12}, rng, -1, 1),
+         c = Tensor::uniform({4, 2, 3}, rng, -1, 1);
+  ops::add(ops::add(ops::sum(ops::mul(r, a)), ops::sum(ops::mul(f, b))), ops::sum(ops::mul(p, c))).backward();
+  for (int64_t i = 0; i < 2; ++i)
+    for (int64_t j = 0; j < 3; ++j)
+      for (int64_t k = 0; k < 4; ++k) {
+        const int64_t flat = i * 12 + j * 4 + k;
+        const float want = a.data()[flat] + b.data()[flat] + c.at({k, i, j});
+        // Three O(1) terms accumulated in another order: a couple of ulp of 3, so 1e-6.
+        EXPECT_NEAR(x.grad().at({i, j, k}), want, 1e-6);
+      }
+  EXPECT_THROW(ops::reshape(x, {5, -1}), std::invalid_argument);
+  EXPECT_THROW(ops::reshape(x, {-1, -1}), std::invalid_argument);
+  EXPECT_THROW(ops::flatten(x, 3), std::invalid_argument);
+  EXPECT_THROW(ops::permute(x, {0, 0, 1}), std::invalid_argument);
+  EXPECT_THROW(ops::permute(x, {0, 1}), std::invalid_argument);
+}
+
+TEST(OpErrors, BadShapesAndTargetsThrowWithContext) {
+  Tensor a = Tensor::zeros({2, 3}), b = Tensor::zeros({4});
+  try {
+    ops::add(a, b);
+    FAIL() << "no throw";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("[2, 3]"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(ops::mul(a, b), std::invalid_argument);
+  Tensor logits = Tensor::zeros({2, 5});
+  try {
+    ops::cross_entropy(logits, {1, 5});
+    FAIL() << "no throw";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("target 5"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(ops::cross_entropy(logits, {1}), std::invalid_argument);
+  EXPECT_THROW(ops::cross_entropy(logits, {-1, 0}), std::invalid_argument);
+  EXPECT_THROW(ops::cross_entropy(Tensor::zeros({5}), {1}), std::invalid_argument);
+  Tensor rm = Tensor::zeros({3}), rv = Tensor::ones({3}), w = Tensor::ones({4});
+  EXPECT_THROW(ops::batch_norm(Tensor::zeros({2, 3, 2, 2}), w, Tensor(), rm, rv, {}), std::invalid_argument);
+  Tensor one_value = Tensor::zeros({1, 3});
+  EXPECT_THROW(ops::batch_norm(one_value, Tensor(), Tensor(), rm, rv, {.training = true}), std::invalid_argument);
+  EXPECT_THROW(ops::layer_norm_channels(Tensor::zeros({2, 3}), Tensor(), Tensor(), 1e-6f), std::invalid_argument);
+  EXPECT_THROW(ops::layer_norm(Tensor::zeros({2, 3}), Tensor::ones({2}), Tensor(), 1e-6f), std::invalid_argument);
+}
+
+TEST(Activations, InPlaceMatchesOutOfPlaceAndRefusesTensorsThatNeedGrad) {
+  Rng rng(6);
+  const Tensor x = Tensor::uniform({3, 37}, rng, -5, 5);
+  Tensor a = x.clone();
+  ops::hardswish_(a);
+  EXPECT_EQ(a.to_vector(), ops::hardswish(x).to_vector());
+  Tensor s = x.clone();
+  ops::silu_(s);
+  EXPECT_EQ(s.to_vector(), ops::silu(x).to_vector());
+  Tensor g = x.clone().set_requires_grad(true);
+  EXPECT_THROW(ops::relu_(g), std::invalid_argument);
+  NoGradGuard no_grad;
+  EXPECT_NO_THROW(ops::relu_(g));
+}
+
+TEST(Activations, NonContiguousInputGetsItsGradient) {
+  Tensor base = Tensor::from_vector({2, 3}, {-1, 2, -3, 4, -5, 6}).set_requires_grad(true);
+  // The transpose as a strided view that shares base's gradient slot through contiguous().
+  Tensor t = Tensor::make(base.storage(), 0, {3, 2}, {1, 3});
+  t.set_requires_grad(true);
+  Tensor y = ops::relu(t);
+  EXPECT_EQ(y.to_vector(), (std::vector<float>{0, 4, 2, 0, 0, 6}));
+  ops::sum(y).backward();
+  EXPECT_EQ(t.grad().to_vector(), (std::vector<float>{0, 1, 1, 0, 0, 1}));
+}
+
+TEST(FoldBatchNorm, FoldedConvEqualsConvThenEvalBatchNorm) {
+  Rng rng(17);
+  const int64_t cin = 3, cout = 5;
+  Tensor x = Tensor::uniform({2, cin, 9, 11}, rng, -1, 1);
+  Tensor w = Tensor::uniform({cout, cin, 3, 3}, rng, -0.5, 0.5);
+  Tensor b = Tensor::uniform({cout}, rng, -0.5, 0.5);
+  Tensor gamma = Tensor::uniform({cout}, rng, 0.5, 1.5), beta = Tensor::uniform({cout}, rng, -1, 1);
+  Tensor rm = Tensor::uniform({cout}, rng, -1, 1), rv = Tensor::uniform({cout}, rng, 0.2, 2);
+  const ops::Conv2dOptions conv{.stride_h = 2, .stride_w = 1, .pad_h = 1, .pad_w = 1};
+  const float eps = 1e-3f;
+  for (const bool with_bias : {true, false}) {
+    const Tensor bias = with_bias ? b : Tensor();
+    Tensor unfolded = ops::batch_norm(ops::conv2d(x, w, bias, conv), gamma, beta, rm, rv, {.eps = eps});
+    const ops::FoldedConv f = ops::fold_batch_norm(w, bias, gamma, beta, rm, rv, eps);
+    Tensor folded = ops::conv2d(x, f.weight, f.bias, conv);
+    // Same math in a different order (the scale is applied to the weights before the 27-term sums): a few float
+    // roundings on O(1) outputs, 1e-5 of the output scale.
+    EXPECT_TRUE(test::close_to_scale(folded, unfolded, 1e-5)) << "with_bias " << with_bias;
+  }
+  EXPECT_THROW(ops::fold_batch_norm(w, b, Tensor::ones({4}), beta, rm, rv, eps), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace omniloc
