@@ -6,8 +6,8 @@
                                                    meta device (shapes only, no arithmetic).
   ref_models2.py reference DIR SIZES ARCH...       random weights with randomised BN statistics and affines,
                                                    biases and ConvNeXt layer_scale; writes
-                                                   DIR/ARCH.weights.safetensors (state_dict, float32; the
-                                                   num_batches_tracked counters as float32) and
+                                                   DIR/ARCH.weights.safetensors (state_dict, float32, without
+                                                   the num_batches_tracked counters) and
                                                    DIR/ARCH_HxW.io.safetensors (input, logits, descriptor).
 """
 import json
@@ -123,7 +123,8 @@ def reference(out_dir, sizes, archs):
         torch.manual_seed(1234 + i)
         model = getattr(torchvision.models, arch)(num_classes=9)
         randomise(model, gen)
-        state = {k: (v.float() if v.dtype != torch.float32 else v) for k, v in model.state_dict().items()}
+        # num_batches_tracked (int64 scalars) are left out: they do not affect eval-mode outputs.
+        state = {k: v for k, v in model.state_dict().items() if not k.endswith('num_batches_tracked')}
         oracle_io.save(os.path.join(out_dir, f'{arch}.weights.safetensors'), state)
         for h, w in sizes:
             x = torch.rand(1, 3, h, w, generator=gen)
