@@ -50,6 +50,25 @@ std::string lower_extension(const std::string& path) {
   return ext;
 }
 
+// stb grows its IDAT buffer to whatever length a chunk header declares before reading it, so a 100-byte file
+// can make it allocate 2 GB (found by fuzz/fuzz_image.cpp). Walk the chunk headers first: every chunk up to
+// IEND must fit inside the bytes we actually hold.
+void check_png_chunks(const uint8_t* data, size_t size, const std::string& name) {
+  size_t pos = 8;  // after the signature
+  while (pos + 8 <= size) {
+    const uint32_t length = (uint32_t{data[pos]} << 24) | (uint32_t{data[pos + 1]} << 16) |
+                            (uint32_t{data[pos + 2]} << 8) | uint32_t{data[pos + 3]};
+    const bool is_end = std::memcmp(data + pos + 4, "IEND", 4) == 0;
+    if (length > size - pos - 8 || size - pos - 8 - length < 4)
+      fail(name, "corrupt or truncated PNG: chunk at byte " + std::to_string(pos) + " declares " +
+                     std::to_string(length) + " bytes but the file holds " + std::to_string(size - pos) +
+                     " from there");
+    pos += 12 + static_cast<size_t>(length);
+    if (is_end) return;
+  }
+  fail(name, "truncated PNG (no IEND chunk)");
+}
+
 }  // namespace
 
 Image Image::blank(int width, int height, int channels, uint8_t value) {
@@ -88,6 +107,8 @@ Image decode_image(const uint8_t* data, size_t size, const std::string& name, co
     fail(name, "dimensions " + std::to_string(w) + "x" + std::to_string(h) + " exceed the cap of " +
                    std::to_string(limits.max_pixels) + " pixels");
   if (comp < 1 || comp > 4) fail(name, "unsupported channel count " + std::to_string(comp));
+  static constexpr uint8_t kPngSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  if (size >= 8 && std::memcmp(data, kPngSignature, 8) == 0) check_png_chunks(data, size, name);
   // stbi_load_* converts 16-bit PNG samples to 8 bits (high byte) and grey/RGBA to the 3 channels we ask for.
   int dw = 0, dh = 0, dcomp = 0;
   std::unique_ptr<stbi_uc, void (*)(void*)> pixels(stbi_load_from_memory(data, len, &dw, &dh, &dcomp, 3),

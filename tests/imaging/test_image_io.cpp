@@ -137,6 +137,13 @@ TEST(ImageIo, BadInputGivesImageErrorNamingTheFile) {
   std::vector<uint8_t> corrupt = png;
   for (size_t i = 40; i < corrupt.size() - 12; ++i) corrupt[i] ^= 0x5a;
   expect_image_error([&] { decode_image(corrupt.data(), corrupt.size(), "corrupt.png"); }, {"corrupt.png"});
+  // A chunk declaring more bytes than the file holds (stb would first allocate them: 2 GB for this one, the
+  // fuzzer's find) is refused from the chunk walk.
+  std::vector<uint8_t> forged_idat = png;
+  ASSERT_EQ(std::string(forged_idat.begin() + 37, forged_idat.begin() + 41), "IDAT");
+  forged_idat[33] = 0x7f, forged_idat[34] = 0xff, forged_idat[35] = 0xff, forged_idat[36] = 0xf0;
+  expect_image_error([&] { decode_image(forged_idat.data(), forged_idat.size(), "idat.png"); },
+                     {"idat.png", "declares 2147483632 bytes"});
   // The file-size cap is checked before reading.
   test::write_file_bytes(dir + "/ok.png", png);
   expect_image_error([&] { read_image(dir + "/ok.png", DecodeLimits{.max_file_bytes = 10}); }, {"exceeds the cap"});
