@@ -8,7 +8,7 @@
 //
 // The bodies mirror unary_reference() in pointwise.h operation for operation (same divisions, same
 // comparisons), so relu/relu6/hardswish/hardsigmoid match the reference bit for bit; sigmoid and silu differ
-// only by the polynomial exp (a few ulp).
+// only by the polynomial exp (a few ulp), GELU by the polynomial erfc (about 6e-7 relative).
 #pragma once
 
 #include <cstdint>
@@ -36,6 +36,38 @@ typename V::type exp_poly(typename V::type x) {
   return V::mul(p, V::pow2i(n));
 }
 
+// Polynomial evaluation by Horner's rule, highest coefficient last in `c`.
+template <class V, int N>
+typename V::type horner(typename V::type x, const float (&c)[N]) {
+  typename V::type r = V::set1(c[N - 1]);
+  for (int k = N - 2; k >= 0; --k) r = V::fmadd(r, x, V::set1(c[k]));
+  return r;
+}
+
+// The standard normal CDF Phi(x) = erfc(-x / sqrt 2) / 2, for GELU. With z = |x| / sqrt 2:
+//   z < 1:  erfc(z) = 1 - z P(z^2)            (P: degree-7 least-squares fit of erf(z)/z on Chebyshev nodes)
+//   z >= 1: erfc(z) = exp(-z^2) R(1/z)        (R: degree-11 fit of erfc(z) exp(z^2) on z in [1, 4]; beyond 4,
+//                                              erfc < 1.6e-8 and R(1/4) keeps it tiny and positive)
+// Relative error of erfc about 6e-7 (float evaluation, measured against math.erfc). Computing the negative
+// tail as erfc(z) / 2 avoids the cancellation in 1 + erf(x / sqrt 2), so it is as accurate as the reference.
+template <class V>
+typename V::type normal_cdf(typename V::type x) {
+  using T = typename V::type;
+  static constexpr float kP[] = {1.128379167e+00f,  -3.761263848e-01f, 1.128378262e-01f,  -2.686543831e-02f,
+                                 5.221053413e-03f,  -8.484396555e-04f, 1.126825393e-04f,  -9.673590925e-06f};
+  static constexpr float kR[] = {-1.023718615e-05f, 5.645414333e-01f,  -5.264400550e-03f, -2.363925395e-01f,
+                                 -2.562643421e-01f, 1.389015724e+00f,  -2.417826980e+00f, 2.562922558e+00f,
+                                 -1.804105368e+00f, 8.302111116e-01f,  -2.274798996e-01f, 2.823651625e-02f};
+  const T one = V::set1(1.0f), half = V::set1(0.5f);
+  const T z = V::mul(V::max(x, V::sub(V::set1(0.0f), x)), V::set1(0.70710678118654752f));
+  const T z2 = V::mul(z, z);
+  const T erfc_small = V::sub(one, V::mul(z, horner<V>(z2, kP)));
+  const T zc = V::min(V::max(z, one), V::set1(4.0f));
+  const T erfc_large = V::mul(exp_poly<V>(V::sub(V::set1(0.0f), z2)), horner<V>(V::div(one, zc), kR));
+  const T tail = V::mul(half, V::select_lt(z, one, erfc_small, erfc_large));  // Phi(-|x|)
+  return V::select_lt(x, V::set1(0.0f), tail, V::sub(one, tail));
+}
+
 template <class V>
 typename V::type unary_vec(Unary op, typename V::type x) {
   using T = typename V::type;
@@ -55,7 +87,7 @@ typename V::type unary_vec(Unary op, typename V::type x) {
     }
     case Unary::Sigmoid: return V::div(one, V::add(one, exp_poly<V>(V::sub(zero, x))));
     case Unary::Silu: return V::div(x, V::add(one, exp_poly<V>(V::sub(zero, x))));
-    case Unary::Gelu: break;  // erf has no vector form here: the caller's reference loop handles it
+    case Unary::Gelu: return V::mul(x, normal_cdf<V>(x));
   }
   return x;
 }
@@ -82,14 +114,17 @@ typename V::type unary_grad_vec(Unary op, typename V::type x, typename V::type g
       const T s = V::div(one, V::add(one, exp_poly<V>(V::sub(zero, x))));
       return V::mul(gy, V::mul(s, V::add(one, V::mul(x, V::sub(one, s)))));
     }
-    case Unary::Gelu: break;
+    case Unary::Gelu: {
+      // Phi(x) + x phi(x), phi(x) = exp(-x^2 / 2) / sqrt(2 pi)
+      const T pdf = V::mul(exp_poly<V>(V::mul(V::set1(-0.5f), V::mul(x, x))), V::set1(0.39894228040143267794f));
+      return V::mul(gy, V::fmadd(x, pdf, normal_cdf<V>(x)));
+    }
   }
   return gy;
 }
 
 template <class V>
 int64_t unary_forward(Unary op, const float* x, float* y, int64_t n) {
-  if (op == Unary::Gelu) return 0;
   const int64_t w = V::kWidth, full = n / w * w;
   for (int64_t i = 0; i < full; i += w) V::store(y + i, unary_vec<V>(op, V::load(x + i)));
   return full;
@@ -97,7 +132,6 @@ int64_t unary_forward(Unary op, const float* x, float* y, int64_t n) {
 
 template <class V>
 int64_t unary_backward(Unary op, const float* x, const float* gy, float* gx, int64_t n) {
-  if (op == Unary::Gelu) return 0;
   const int64_t w = V::kWidth, full = n / w * w;
   for (int64_t i = 0; i < full; i += w) V::store(gx + i, unary_grad_vec<V>(op, V::load(x + i), V::load(gy + i)));
   return full;

@@ -226,13 +226,19 @@ TEST(FastPath, ActivationsMatchTheReferenceOnEveryIsa) {
         // Piecewise-linear ones are computed operation for operation like the reference: exact. The exp-based
         // ones use a polynomial exp good to a few ulp: 4e-7 relative plus 1e-30 absolute for underflowed tails.
         const bool exact = op == kernels::Unary::Relu || op == kernels::Unary::Relu6 ||
-                           op == kernels::Unary::Hardswish || op == kernels::Unary::Hardsigmoid ||
-                           op == kernels::Unary::Gelu;
+                           op == kernels::Unary::Hardswish || op == kernels::Unary::Hardsigmoid;
+        const bool gelu = op == kernels::Unary::Gelu;
         for (int64_t i = 0; i < n; ++i) {
-          const double tol_y = exact ? 0.0 : 1e-30 + 4e-7 * std::fabs(y_ref[i]);
+          // GELU: the SIMD erfc is good to ~6e-7 relative, and the float reference itself loses ~6e-8 |x| to
+          // the cancellation in 1 + erf on the negative side: 1.5e-6 relative + 1e-7 |x| absolute.
+          const double tol_y = exact ? 0.0
+                               : gelu ? 1.5e-6 * std::fabs(y_ref[i]) + 1e-7 * std::fabs(x[i])
+                                      : 1e-30 + 4e-7 * std::fabs(y_ref[i]);
           // silu' = s (1 + x (1 - s)) cancels near x = -1.28, so its error scales with |gy| (1 + |x|), not |g|.
-          const double tol_g =
-              exact ? 0.0 : 1e-30 + 4e-7 * std::fabs(g_ref[i]) + 4e-7 * std::fabs(gy[i]) * (1 + std::fabs(x[i]));
+          // GELU' = Phi + x phi also cancels (near x = -0.75): its error scales with |gy| (1 + |x|) too.
+          const double tol_g = exact ? 0.0
+                               : 1e-30 + (gelu ? 1.5e-6 : 4e-7) * std::fabs(g_ref[i]) +
+                                     (gelu ? 1e-6 : 4e-7) * std::fabs(gy[i]) * (1 + std::fabs(x[i]));
           ASSERT_LE(std::fabs(double(y[i]) - y_ref[i]), tol_y)
               << kernels::unary_name(op) << " " << kernels::isa_name(isa) << " x=" << x[i];
           ASSERT_LE(std::fabs(double(g[i]) - g_ref[i]), tol_g)
