@@ -69,7 +69,22 @@ UnwrapParams unwrap_params_for(const ColdSequence& seq, const PrepareOptions& o,
     if (source) *source = "camera.json";
   } else {
     if (seq.frames.empty()) throw DatasetError("sequence '" + seq.dir + "' has no images to estimate the mirror from");
-    const MirrorCircle c = estimate_mirror_circle(read_image(seq.frames.front().image_path));
+    // The per-pixel maximum of a dozen frames spread over the run: one dark frame (a night corridor, whose
+    // ceiling fills the mirror's rim) can hide the disc's edge, their maximum rarely does.
+    Image composite;
+    const size_t n = std::min<size_t>(12, seq.frames.size());
+    for (size_t k = 0; k < n; ++k) {
+      const Image img = read_image(seq.frames[k * seq.frames.size() / n].image_path);
+      if (composite.pixels.empty()) {
+        composite = img;
+      } else if (img.width == composite.width && img.height == composite.height && img.channels == composite.channels) {
+        for (size_t i = 0; i < img.pixels.size(); ++i) composite.pixels[i] = std::max(composite.pixels[i], img.pixels[i]);
+      } else {
+        throw DatasetError("sequence '" + seq.dir + "': images of different sizes (" +
+                           seq.frames[k * seq.frames.size() / n].image_path + ")");
+      }
+    }
+    const MirrorCircle c = estimate_mirror_circle(composite);
     p.center_x = c.center_x;
     p.center_y = c.center_y;
     p.inner_radius = c.inner_radius;

@@ -9,7 +9,7 @@
 // the last kept one. Validation takes, between each two consecutive kept frames, the frame closest to their
 // midpoint, so it has the same spacing, interleaved, and shares no frame with the training set.
 // Unwrapping parameters per sequence: --center/--radii if given, else <seq>/camera.json, else estimated from
-// the sequence's first image (imaging/unwrap.h's estimate_mirror_circle).
+// the per-pixel maximum of a dozen of the sequence's images (imaging/unwrap.h's estimate_mirror_circle).
 #pragma once
 
 #include <map>

@@ -21,24 +21,24 @@ LightingModel lighting_for(Condition c) {
       break;
     case Condition::Night:
       // Little light but the lamps: the camera's gain is up (exposure), so noise is too.
-      m.ambient = 0.10f;
+      m.ambient = 0.35f;
       m.window_glow = 0.0f;
       m.window_emission = {0.03f, 0.035f, 0.06f};
-      m.lamp_power = 1.25f;
+      m.lamp_power = 0.8f;
       m.exposure = 1.05f;
       m.noise_sigma = 4.0f;
       break;
     case Condition::Sunny:
       // From the south-south-east, fairly low (a morning sun): it reaches deep into the south rooms.
-      m.ambient = 1.05f;
-      m.window_glow = 0.9f;
-      m.window_emission = {2.6f, 2.6f, 2.5f};
-      m.sun_power = 2.4f;
+      m.ambient = 1.0f;
+      m.window_glow = 1.8f;
+      m.window_emission = {4.0f, 4.0f, 3.9f};
+      m.sun_power = 3.5f;
       m.sun_azimuth = -65.0 * std::numbers::pi / 180.0;
       m.sun_elevation = 25.0 * std::numbers::pi / 180.0;
       m.exposure = 1.05f;
-      m.saturation = 0.6f;
-      m.bloom = 0.45f;
+      m.saturation = 0.55f;
+      m.bloom = 0.6f;
       m.noise_sigma = 1.5f;
       break;
   }

@@ -79,7 +79,7 @@ Rgb Renderer::shade(const SurfacePoint& s) const {
       const double d2 = vx * vx + vy * vy + vz * vz, d = std::sqrt(d2) + 1e-6;
       const double cos_s = std::max(0.0, (vx * s.normal.x + vy * s.normal.y + vz * s.normal.z) / d);
       const double cos_l = std::max(0.0, vz / d);  // the fixture shines downwards
-      sum += cos_s * (0.25 + 0.75 * cos_l) / (0.5 + 0.35 * d2);
+      sum += cos_s * (0.25 + 0.75 * cos_l) / (0.6 + 0.15 * d2);
     }
     const float k = static_cast<float>(L.lamp_power * sum);
     lamp = {k * L.lamp_color.r, k * L.lamp_color.g, k * L.lamp_color.b};

@@ -111,11 +111,14 @@ std::vector<TrajectoryPose> make_trajectory(const Building& b, const TrajectoryO
       hx = sm.dx;
       hy = sm.dy;
     }
-    const double wander = opt.lateral_amplitude * (0.6 * std::sin(two_pi * sm.s / 7.3 + ph1) +
-                                                   0.4 * std::sin(two_pi * sm.s / 2.9 + ph2));
+    // The wander is a smooth offset in the building's frame (not across the path, whose sideways direction
+    // flips at a U-turn), so consecutive poses stay about a step apart.
+    const double a = opt.lateral_amplitude;
+    const double wx = a * (0.6 * std::sin(two_pi * sm.s / 7.3 + ph1) + 0.4 * std::sin(two_pi * sm.s / 2.9 + ph2));
+    const double wy = a * (0.6 * std::sin(two_pi * sm.s / 6.1 + ph2) + 0.4 * std::sin(two_pi * sm.s / 3.7 + ph1));
     TrajectoryPose p;
-    p.x = sm.x - sm.dy * wander;
-    p.y = sm.y + sm.dx * wander;
+    p.x = sm.x + wx;
+    p.y = sm.y + wy;
     p.heading = std::atan2(hy, hx);
     p.time = t;
     p.room = b.room_at(p.x, p.y);
