@@ -82,7 +82,13 @@ void fill_padded(const ConvGeometry& g, const PaddedLayout& l, const float* x, f
       float* odds = row + (1 - (g.pad_w & 1)) * l.phase_len + (g.pad_w + 1) / 2;
       int64_t m = 0;
       for (; 2 * (m + V::width) <= g.in_w; m += V::width) V::deinterleave2(src + 2 * m, evens + m, odds + m);
-      for (int64_t iw = 2 * m; iw < g.in_w; ++iw) (iw % 2 ? odds : evens)[iw / 2] = src[iw];
+      for (int64_t iw = 2 * m; iw < g.in_w; ++iw) {
+        if (iw % 2) {
+          odds[iw / 2] = src[iw];
+        } else {
+          evens[iw / 2] = src[iw];
+        }
+      }
     } else {
       // Walk (phase, index) alongside iw: no division per element.
       int64_t ph = g.pad_w % l.phases, j = g.pad_w / l.phases;
