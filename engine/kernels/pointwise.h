@@ -70,15 +70,43 @@ T unary_derivative_reference(Unary op, T x) {
   return T(1);
 }
 
+// The loops take the op as a template argument so the switch above folds away (one branch-free loop per op,
+// which the compiler can vectorise at its baseline ISA) instead of running once per element.
+template <Unary Op, class T>
+void unary_forward_loop(const T* x, T* y, int64_t n) {
+  for (int64_t i = 0; i < n; ++i) y[i] = unary_reference(Op, x[i]);
+}
+
+template <Unary Op, class T>
+void unary_backward_loop(const T* x, const T* gy, T* gx, int64_t n) {
+  for (int64_t i = 0; i < n; ++i) gx[i] = gy[i] * unary_derivative_reference(Op, x[i]);
+}
+
 template <class T>
 void unary_forward_reference(Unary op, const T* x, T* y, int64_t n) {
-  for (int64_t i = 0; i < n; ++i) y[i] = unary_reference(op, x[i]);
+  switch (op) {
+    case Unary::Relu: return unary_forward_loop<Unary::Relu>(x, y, n);
+    case Unary::Relu6: return unary_forward_loop<Unary::Relu6>(x, y, n);
+    case Unary::Hardswish: return unary_forward_loop<Unary::Hardswish>(x, y, n);
+    case Unary::Hardsigmoid: return unary_forward_loop<Unary::Hardsigmoid>(x, y, n);
+    case Unary::Silu: return unary_forward_loop<Unary::Silu>(x, y, n);
+    case Unary::Sigmoid: return unary_forward_loop<Unary::Sigmoid>(x, y, n);
+    case Unary::Gelu: return unary_forward_loop<Unary::Gelu>(x, y, n);
+  }
 }
 
 // gx = gy * f'(x)
 template <class T>
 void unary_backward_reference(Unary op, const T* x, const T* gy, T* gx, int64_t n) {
-  for (int64_t i = 0; i < n; ++i) gx[i] = gy[i] * unary_derivative_reference(op, x[i]);
+  switch (op) {
+    case Unary::Relu: return unary_backward_loop<Unary::Relu>(x, gy, gx, n);
+    case Unary::Relu6: return unary_backward_loop<Unary::Relu6>(x, gy, gx, n);
+    case Unary::Hardswish: return unary_backward_loop<Unary::Hardswish>(x, gy, gx, n);
+    case Unary::Hardsigmoid: return unary_backward_loop<Unary::Hardsigmoid>(x, gy, gx, n);
+    case Unary::Silu: return unary_backward_loop<Unary::Silu>(x, gy, gx, n);
+    case Unary::Sigmoid: return unary_backward_loop<Unary::Sigmoid>(x, gy, gx, n);
+    case Unary::Gelu: return unary_backward_loop<Unary::Gelu>(x, gy, gx, n);
+  }
 }
 
 // y[o, c, i] = x[o, c, i] * scale[c] + shift[c] for o < outer, c < channels, i < inner.
