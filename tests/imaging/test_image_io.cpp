@@ -144,6 +144,13 @@ TEST(ImageIo, BadInputGivesImageErrorNamingTheFile) {
   forged_idat[33] = 0x7f, forged_idat[34] = 0xff, forged_idat[35] = 0xff, forged_idat[36] = 0xf0;
   expect_image_error([&] { decode_image(forged_idat.data(), forged_idat.size(), "idat.png"); },
                      {"idat.png", "declares 2147483632 bytes"});
+  // A JPEG Huffman table with more than 256 codes (stb 2.27 overruns an array on it: the fuzzer's second find).
+  std::vector<uint8_t> bad_dht = jpeg;
+  size_t dht = 2;
+  while (dht + 1 < bad_dht.size() && !(bad_dht[dht] == 0xff && bad_dht[dht + 1] == 0xc4)) ++dht;
+  ASSERT_LT(dht + 21, bad_dht.size());
+  bad_dht[dht + 5 + 14] = 200, bad_dht[dht + 5 + 15] = 200;
+  expect_image_error([&] { decode_image(bad_dht.data(), bad_dht.size(), "dht.jpeg"); }, {"dht.jpeg", "Huffman"});
   // The file-size cap is checked before reading.
   test::write_file_bytes(dir + "/ok.png", png);
   expect_image_error([&] { read_image(dir + "/ok.png", DecodeLimits{.max_file_bytes = 10}); }, {"exceeds the cap"});
