@@ -70,39 +70,39 @@ void check_png_chunks(const uint8_t* data, size_t size, const std::string& name)
 }
 
 // stb 2.27 builds a JPEG Huffman table before checking that its 16 code counts sum to at most 256, writing
-// past a 257-byte array (found by fuzz/fuzz_image.cpp under UBSan, then a segfault). Walk the marker segments
-// (skipping entropy-coded data after each SOS) and refuse any DHT table with more than 256 codes. Anything
-// else malformed is left to stb, which reports it.
+// past a 257-byte array (found by fuzz/fuzz_image.cpp under UBSan, then a segfault). Walk the markers the way
+// stb reads them (bytes that are not 0xFF, such as entropy-coded data or junk between segments, are skipped
+// one by one, as stb does; segments advance by their length) and refuse any DHT table with more than 256
+// codes. Anything else malformed is left to stb, which reports it.
 void check_jpeg_huffman_tables(const uint8_t* data, size_t size, const std::string& name) {
   size_t pos = 2;  // after SOI
   while (pos + 1 < size) {
-    if (data[pos] != 0xff) return;  // not at a marker: stb will complain
+    if (data[pos] != 0xff) {
+      ++pos;
+      continue;
+    }
     while (pos + 1 < size && data[pos + 1] == 0xff) ++pos;  // fill bytes
     if (pos + 1 >= size) return;
     const uint8_t marker = data[pos + 1];
     pos += 2;
-    if (marker == 0xd9) return;                                            // EOI
-    if (marker == 0x01 || (marker >= 0xd0 && marker <= 0xd7)) continue;  // no length field
+    if (marker == 0xd9) return;                                                             // EOI
+    if (marker == 0x00 || marker == 0x01 || (marker >= 0xd0 && marker <= 0xd7)) continue;  // no length field
     if (pos + 2 > size) return;
     const size_t length = (size_t{data[pos]} << 8) | data[pos + 1];
-    if (length < 2) return;
-    const size_t end = std::min(size, pos + length);
     if (marker == 0xc4) {
-      for (size_t p = pos + 2; p + 17 <= end;) {
+      // stb's loop: while the remaining length is positive, one table of 1 + 16 + codes bytes.
+      long remaining = static_cast<long>(length) - 2;
+      for (size_t p = pos + 2; remaining > 0 && p + 17 <= size;) {
         size_t codes = 0;
         for (int i = 1; i <= 16; ++i) codes += data[p + i];
         if (codes > 256)
           fail(name, "corrupt JPEG: Huffman table at byte " + std::to_string(p) + " declares " + std::to_string(codes) +
                          " codes (at most 256)");
         p += 17 + codes;
+        remaining -= static_cast<long>(17 + codes);
       }
     }
-    pos += length;
-    if (marker == 0xda) {
-      // Entropy-coded data: a marker is 0xFF followed by anything but 0x00 (stuffing) or RST0..7.
-      while (pos + 1 < size && !(data[pos] == 0xff && data[pos + 1] != 0x00 && !(data[pos + 1] >= 0xd0 && data[pos + 1] <= 0xd7)))
-        ++pos;
-    }
+    pos += std::max<size_t>(length, 2);
   }
 }
 

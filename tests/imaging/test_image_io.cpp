@@ -158,6 +158,14 @@ TEST(ImageIo, BadInputGivesImageErrorNamingTheFile) {
   expect_image_error([&] { write_image(dir + "/x.bmp", gradient_image(2, 2)); }, {"x.bmp", "extension"});
 }
 
+TEST(ImageIo, FuzzerFindsStayFixed) {
+  // The fuzzer's inputs that crashed or exhausted memory in stb 2.27: each must now be a clean ImageError.
+  for (const char* f : {"regress_idat_2gb.png", "regress_dht_overflow.jpeg", "regress_dht_after_junk.jpeg"}) {
+    const std::string path = std::string(OMNILOC_SOURCE_DIR) + "/fuzz/corpus/image/" + f;
+    expect_image_error([&] { read_image(path); }, {f});
+  }
+}
+
 TEST(ImageIo, ImageToTensorMatchesToTensorAndNormalize) {
   Image im = Image::blank(2, 1);
   im.pixels = {0, 128, 255, 51, 102, 204};
