@@ -127,5 +127,36 @@ TEST(Npy, RoundTripsAndRejectsWhatItCannotRead) {
   EXPECT_THROW(read_npy(dir + "/missing.npy"), NpyError);
 }
 
+TEST(InferCommand, WritesTheNetworksLogitsAndDescriptorsAndReportsBadInput) {
+  const std::string dir = test::temp_dir();
+  Rng rng(12);
+  auto net = create_backbone("mobilenet_v3_small", 4);
+  net->reset_parameters(7);
+  net->eval();
+  save_model(dir + "/m.safetensors", *net, {.arch = "mobilenet_v3_small", .num_classes = 4, .input_height = 64,
+                                            .input_width = 96});
+  const Tensor x = Tensor::uniform({2, 3, 64, 96}, rng, 0.0f, 1.0f);
+  write_npy(dir + "/x.npy", x);
+  std::string out;
+  ASSERT_EQ(test::run_omniloc({"infer", "--model", dir + "/m.safetensors", "--input", dir + "/x.npy", "--logits",
+                               dir + "/l.npy", "--descriptor", dir + "/d.npy", "--json", "--top", "2"},
+                              &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("\"arch\":\"mobilenet_v3_small\""), std::string::npos) << out;
+  BackboneOutput ref;
+  {
+    NoGradGuard g;
+    ref = net->forward(x);
+  }
+  // Same code, same weights (loaded from the file): equal up to float32 noise of thread scheduling.
+  EXPECT_TRUE(test::close_to_scale(read_npy(dir + "/l.npy"), ref.logits, 1e-6));
+  EXPECT_TRUE(test::close_to_scale(read_npy(dir + "/d.npy"), ref.descriptor, 1e-6));
+  write_npy(dir + "/bad.npy", Tensor::zeros({2, 4, 8, 8}));
+  EXPECT_NE(test::run_omniloc({"infer", "--model", dir + "/m.safetensors", "--input", dir + "/bad.npy"}, &out), 0);
+  EXPECT_NE(out.find("expected [N, 3, H, W]"), std::string::npos) << out;
+  EXPECT_NE(test::run_omniloc({"infer", "--model", dir + "/missing.safetensors", "--input", dir + "/x.npy"}, &out), 0);
+}
+
 }  // namespace
 }  // namespace omniloc
