@@ -20,6 +20,9 @@ namespace {
 constexpr uint8_t kLegacyMagic[] = {0x80, 0x02, 0x8a, 0x0a, 0x6c, 0xfc, 0x9c, 0x46,
                                     0xf9, 0x20, 0x6a, 0xa8, 0x50, 0x19, 0x2e};  // pickle of 0x1950a86a20f9469cfc6c
 constexpr int kMaxModuleDepth = 256;
+// A forged module graph can share children (a DAG, or a cycle), which a tree walk would visit exponentially
+// often: the walk gives up after this many module visits (EfficientNetV2-L has under 1,000 modules).
+constexpr int64_t kMaxModuleVisits = 1 << 20;
 
 [[noreturn]] void fail(const std::string& source, const std::string& what) {
   throw CheckpointError(source + ": " + what);
@@ -66,6 +69,8 @@ class Extractor {
   // Module tree: own parameters, own persistent buffers, then children, as Module.state_dict() orders them.
   void from_module(const PyValue& m, const std::string& prefix, int depth) {
     if (depth > kMaxModuleDepth) fail(source_, "module tree deeper than " + std::to_string(kMaxModuleDepth));
+    if (++visits_ > kMaxModuleVisits)
+      fail(source_, "module tree has more than " + std::to_string(kMaxModuleVisits) + " module visits");
     const std::string where = prefix.empty() ? "the root module" : "module '" + prefix + "'";
     if (!m.state || m.state->kind != PyKind::Dict) fail(source_, where + " has no __dict__ state");
     const PyValue* params = m.state->get("_parameters");
@@ -105,6 +110,7 @@ class Extractor {
   const std::string& source_;
   Checkpoint& out_;
   std::set<std::string> names_;
+  int64_t visits_ = 0;
 };
 
 // ---- zip ------------------------------------------------------------------------------------------------
