@@ -21,11 +21,11 @@ namespace omniloc {
 struct ModelMetadata {
   std::string arch;
   int num_classes = 9;
-  std::vector<std::string> class_names;  // empty, or num_classes entries
+  std::vector<std::string> class_names = {};  // empty, or num_classes entries
   int input_height = 128;
   int input_width = 512;
   std::string normalization = "none";
-  std::map<std::string, std::string> extra;  // any other metadata, kept verbatim
+  std::map<std::string, std::string> extra = {};  // any other metadata, kept verbatim
 };
 
 struct LoadedModel {
