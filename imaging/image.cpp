@@ -92,9 +92,10 @@ void check_jpeg_huffman_tables(const uint8_t* data, size_t size, const std::stri
     if (marker == 0xc4) {
       // stb's loop: while the remaining length is positive, one table of 1 + 16 + codes bytes.
       long remaining = static_cast<long>(length) - 2;
-      for (size_t p = pos + 2; remaining > 0 && p + 17 <= size;) {
+      // Past the end of the data stb reads zeros, so a table cut short still counts the bytes present.
+      for (size_t p = pos + 2; remaining > 0 && p < size;) {
         size_t codes = 0;
-        for (int i = 1; i <= 16; ++i) codes += data[p + i];
+        for (size_t i = 1; i <= 16 && p + i < size; ++i) codes += data[p + i];
         if (codes > 256)
           fail(name, "corrupt JPEG: Huffman table at byte " + std::to_string(p) + " declares " + std::to_string(codes) +
                          " codes (at most 256)");

@@ -160,7 +160,8 @@ TEST(ImageIo, BadInputGivesImageErrorNamingTheFile) {
 
 TEST(ImageIo, FuzzerFindsStayFixed) {
   // The fuzzer's inputs that crashed or exhausted memory in stb 2.27: each must now be a clean ImageError.
-  for (const char* f : {"regress_idat_2gb.png", "regress_dht_overflow.jpeg", "regress_dht_after_junk.jpeg"}) {
+  for (const char* f : {"regress_idat_2gb.png", "regress_dht_overflow.jpeg", "regress_dht_after_junk.jpeg",
+                        "regress_dht_cut_short.jpeg"}) {
     const std::string path = std::string(OMNILOC_SOURCE_DIR) + "/fuzz/corpus/image/" + f;
     expect_image_error([&] { read_image(path); }, {f});
   }
