@@ -132,6 +132,10 @@ Image decode_image(const uint8_t* data, size_t size, const std::string& name, co
   if (size > static_cast<size_t>(INT32_MAX)) fail(name, "file too large for the decoder");
   const int len = static_cast<int>(size);
   int w = 0, h = 0, comp = 0;
+  // Before stb sees any byte: stbi_info already parses JPEG tables up to the frame header.
+  static constexpr uint8_t kPngSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  if (size >= 8 && std::memcmp(data, kPngSignature, 8) == 0) check_png_chunks(data, size, name);
+  if (size >= 2 && data[0] == 0xff && data[1] == 0xd8) check_jpeg_huffman_tables(data, size, name);
   // Only the header is read here, so a bomb is refused before any pixel memory is allocated.
   if (!stbi_info_from_memory(data, len, &w, &h, &comp)) {
     const char* reason = stbi_failure_reason();
@@ -145,9 +149,6 @@ Image decode_image(const uint8_t* data, size_t size, const std::string& name, co
     fail(name, "dimensions " + std::to_string(w) + "x" + std::to_string(h) + " exceed the cap of " +
                    std::to_string(limits.max_pixels) + " pixels");
   if (comp < 1 || comp > 4) fail(name, "unsupported channel count " + std::to_string(comp));
-  static constexpr uint8_t kPngSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
-  if (size >= 8 && std::memcmp(data, kPngSignature, 8) == 0) check_png_chunks(data, size, name);
-  if (size >= 2 && data[0] == 0xff && data[1] == 0xd8) check_jpeg_huffman_tables(data, size, name);
   // stbi_load_* converts 16-bit PNG samples to 8 bits (high byte) and grey/RGBA to the 3 channels we ask for.
   int dw = 0, dh = 0, dcomp = 0;
   std::unique_ptr<stbi_uc, void (*)(void*)> pixels(stbi_load_from_memory(data, len, &dw, &dh, &dcomp, 3),
