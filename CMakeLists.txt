@@ -94,3 +94,29 @@ endif()
 if(OMNILOC_FUZZ)
   add_subdirectory(fuzz)
 endif()
+
+# ---- install: headers, static libraries, the CLI and a CMake package (find_package(omniloc)) -------------
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+set(OMNILOC_LIBS omniloc_engine omniloc_layers omniloc_models omniloc_converter omniloc_imaging omniloc_localization)
+add_library(omniloc_all INTERFACE)
+target_link_libraries(omniloc_all INTERFACE omniloc_localization)
+set_target_properties(omniloc_all PROPERTIES EXPORT_NAME omniloc)
+foreach(lib ${OMNILOC_LIBS})
+  set_target_properties(${lib} PROPERTIES EXPORT_NAME ${lib})
+endforeach()
+install(TARGETS ${OMNILOC_LIBS} omniloc_all EXPORT omniloc-targets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+        INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/omniloc)
+install(TARGETS omniloc RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+foreach(dir engine layers models weights_converter imaging localization)
+  install(DIRECTORY ${CMAKE_SOURCE_DIR}/${dir}/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/omniloc/${dir}
+          FILES_MATCHING PATTERN "*.h")
+endforeach()
+install(FILES ${CMAKE_SOURCE_DIR}/tools/examples/robot_localize.cpp DESTINATION ${CMAKE_INSTALL_DATADIR}/omniloc/examples)
+install(EXPORT omniloc-targets NAMESPACE omniloc:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/omniloc)
+configure_package_config_file(${CMAKE_SOURCE_DIR}/cmake/omniloc-config.cmake.in
+  ${CMAKE_BINARY_DIR}/omniloc-config.cmake INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/omniloc)
+write_basic_package_version_file(${CMAKE_BINARY_DIR}/omniloc-config-version.cmake COMPATIBILITY SameMajorVersion)
+install(FILES ${CMAKE_BINARY_DIR}/omniloc-config.cmake ${CMAKE_BINARY_DIR}/omniloc-config-version.cmake
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/omniloc)
