@@ -21,3 +21,10 @@ foreach(module engine layers models weights_converter imaging localization tools
       WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
   endif()
 endforeach()
+
+# cmake --install, then a robot's own project finds the package and builds the embedding example against it.
+add_test(NAME Install.FindPackageConsumerBuilds
+  COMMAND ${CMAKE_COMMAND}
+    -DBUILD_DIR=${CMAKE_BINARY_DIR} -DSOURCE_DIR=${CMAKE_SOURCE_DIR} -DWORK_DIR=${CMAKE_BINARY_DIR}/test_tmp/install
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/install/check_install.cmake)
+set_tests_properties(Install.FindPackageConsumerBuilds PROPERTIES TIMEOUT 600)
