@@ -12,6 +12,9 @@ if [[ "${1:-}" == "--sanitize" ]]; then
   extra+=(-DOMNILOC_SANITIZE=ON -DOMNILOC_BUILD_BENCH=OFF)
 fi
 build=${BUILD_DIR:-$here/build}
+# CTest runs two test programs at once on two cores, each with two OpenMP threads: spinning waiters would
+# steal the core their partner needs, so waiting threads sleep at once (results do not depend on it).
+export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
 BUILD_DIR=$build "$here/scripts/build.sh" "${extra[@]}"
 cd "$build"
 ctest --output-on-failure -j"$(nproc)" --timeout 1200
