@@ -1,5 +1,4 @@
 # One GoogleTest executable per module folder (tests/<module>/*.cpp), sharing tests/common.
-include(GoogleTest)
 file(GLOB common_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/common/*.cpp)
 add_library(omniloc_test_common STATIC ${common_srcs})
 target_include_directories(omniloc_test_common PUBLIC ${CMAKE_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}
@@ -17,8 +16,10 @@ foreach(module engine layers models weights_converter imaging localization tools
     add_executable(test_${module} ${test_srcs})
     target_link_libraries(test_${module} PRIVATE omniloc_test_common GTest::gtest_main)
     add_dependencies(test_${module} omniloc)
-    gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900
-      WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
+    # One CTest entry per program (not per test): suites generate their PyTorch references once in
+    # SetUpTestSuite, which per-test processes would repeat, and race on, for every test.
+    add_test(NAME test_${module} COMMAND test_${module} --gtest_brief=1 WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
+    set_tests_properties(test_${module} PROPERTIES TIMEOUT 3600)
   endif()
 endforeach()
 
