@@ -100,8 +100,10 @@ TEST(CNBlock, FastPathEqualsReferencePath) {
 }
 
 std::string keys_file_body(const std::string& arch) {
-  std::ifstream f("/work/shared/arch-keys/" + arch + ".keys.txt");
-  EXPECT_TRUE(f.good()) << "missing /work/shared/arch-keys/" << arch << ".keys.txt";
+  // CI lays shared/ beside the clone, as here.
+  const std::string keys = std::string(OMNILOC_SOURCE_DIR) + "/../shared/arch-keys/" + arch + ".keys.txt";
+  std::ifstream f(keys);
+  EXPECT_TRUE(f.good()) << "missing " << keys;
   std::ostringstream body;
   std::string line;
   while (std::getline(f, line))
