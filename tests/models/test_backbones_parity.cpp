@@ -2,9 +2,11 @@
 // ResNet-152, ResNeXt-101 64x4d and MobileNetV3-L at 3x128x512 and a second size, then training-mode forward,
 // every parameter gradient and the running-statistic update of MobileNetV3-L and ResNet-18.
 //
-// Tolerances. Eval outputs: max|diff| <= 1e-4 x max(1, max|ref|) (the rule): float32 sums over up to
-// ~150 layers in a different order than PyTorch's, with BN folded here and not there, drift by a few 1e-6
-// relative per layer. Gradients: the reference is PyTorch in float64 (the oracle refuses random draws on which
+// Tolerances. Eval outputs: max|diff| <= 1e-4 x max(1, max|ref|) (the rule) against PyTorch run in
+// float64 (the oracle checks that PyTorch float32 is within 2e-5 of it on the draw, or refuses the draw: with the
+// original draw, BN gammas up to 1.5 closing every residual branch, float32 rounding grew ~14% per bottleneck and
+// PyTorch float32 itself missed the bound on ResNet-152); float32 sums over up to ~150 layers in a different
+// order than PyTorch's, with BN folded here and not there, drift by a few 1e-6 relative per layer. Gradients: the reference is PyTorch in float64 (the oracle refuses random draws on which
 // float32 PyTorch is more than 1e-4 off float64, i.e. ill-conditioned ones with activations at a ReLU kink);
 // per tensor max|diff| <= 1e-3 x max(1e-3, max|ref grad|): float32 batch-statistics BN backward through ~20
 // layers; any wrong formula or missing term is O(1) of the tensor's scale.

@@ -46,15 +46,27 @@ def build(arch, classes):
     return getattr(torchvision.models, arch)(num_classes=classes)
 
 
-def randomize(model, seed, calib_hw):
+def randomize(model, seed, calib_hw, gamma=(0.5, 1.5), mean_shift=0.05, var_scale=(0.8, 1.2),
+              residual_gamma=None):
+    """gamma: BN weight range; residual_gamma: range for the BN closing each ResNet residual branch (None: gamma);
+    mean_shift: running-mean perturbation in running stds; var_scale: running-var factor range. The defaults are
+    the original draw (train cases); eval cases pass a better-conditioned one (EVAL_DRAW)."""
     g = torch.Generator().manual_seed(seed)
     bns = [m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d)]
     with torch.no_grad():
         for m in model.modules():
             if isinstance(m, (torch.nn.Conv2d, torch.nn.Linear)) and m.bias is not None:
                 m.bias.copy_(torch.randn(m.bias.shape, generator=g) * 0.05)
+        last = set()  # the BN closing each residual branch
+        if residual_gamma is not None:
+            for m in model.modules():
+                if isinstance(m, torchvision.models.resnet.Bottleneck):
+                    last.add(id(m.bn3))
+                elif isinstance(m, torchvision.models.resnet.BasicBlock):
+                    last.add(id(m.bn2))
         for bn in bns:
-            bn.weight.copy_(torch.rand(bn.weight.shape, generator=g) * 1.0 + 0.5)
+            lo, hi = residual_gamma if id(bn) in last else gamma
+            bn.weight.copy_(torch.rand(bn.weight.shape, generator=g) * (hi - lo) + lo)
             bn.bias.copy_(torch.randn(bn.bias.shape, generator=g) * 0.1)
         if bns:
             saved = [bn.momentum for bn in bns]
@@ -64,9 +76,10 @@ def randomize(model, seed, calib_hw):
             model(torch.rand((2, 3) + tuple(calib_hw), generator=g))
             for bn, mo in zip(bns, saved):
                 bn.momentum = mo
-                bn.running_mean.add_(torch.randn(bn.running_mean.shape, generator=g) * 0.05 *
+                bn.running_mean.add_(torch.randn(bn.running_mean.shape, generator=g) * mean_shift *
                                      bn.running_var.sqrt())
-                bn.running_var.mul_(torch.rand(bn.running_var.shape, generator=g) * 0.4 + 0.8)
+                bn.running_var.mul_(torch.rand(bn.running_var.shape, generator=g) * (var_scale[1] - var_scale[0]) +
+                                    var_scale[0])
                 bn.num_batches_tracked.fill_(int(torch.randint(1, 100000, (1,), generator=g)))
     model.eval()
 
@@ -84,24 +97,52 @@ def state_dict_arrays(model):
     return {k: v for k, v in model.state_dict().items()}
 
 
+# Eval draw: every parameter and buffer still random, but BN gammas in [0.5, 1.0], the BN closing each residual
+# branch (bn3/bn2) in [0.1, 0.3] and running statistics only mildly perturbed. Measured (ResNet-152, seed 12,
+# 1x3x128x512): with the original draw PyTorch float32 is 1.2e-4 relative off float64 and with gammas in [0.5, 1]
+# alone still 2.8e-4: the rounding error grows by ~14% per bottleneck (1e-6 after layer1, 6e-4 at the end of
+# layer3), because every block adds a full-size branch to the residual stream. With the branch-closing gammas
+# small each block is close to identity plus a 10-30% branch (every weight still shows at that scale) and float32
+# is 4.5e-6 off float64.
+EVAL_DRAW = dict(gamma=(0.5, 1.0), mean_shift=0.02, var_scale=(0.9, 1.1), residual_gamma=(0.1, 0.3))
+# The reference is computed in float64 from the float32 weights and inputs (exactly representable); the float32
+# PyTorch run must agree with it to EVAL_F32_BOUND x max(1, max|ref|), a fifth of the test's 1e-4, or the draw is
+# refused (ill-conditioned: a float32 engine could not be held to 1e-4 on it).
+EVAL_F32_BOUND = 2e-5
+
+
 def eval_cases(spec, out):
     for i, m in enumerate(spec['models']):
         torch.manual_seed(m['seed'])
         model = build(m['arch'], m['classes'])
         first = m['inputs'][0]
-        randomize(model, m['seed'], first[1:])
+        randomize(model, m['seed'], first[1:], **EVAL_DRAW)
         tag = '%s_%d' % (m['arch'], i)
         oracle_io.save(os.path.join(out, tag + '.weights.safetensors'), state_dict_arrays(model))
-        store = descriptor_hook(model)
+        model64 = copy.deepcopy(model).double()  # before the hook is registered: deepcopy would carry it over
+        model64.eval()
+        store32 = descriptor_hook(model)
+        store64 = descriptor_hook(model64)
         g = torch.Generator().manual_seed(m['seed'] + 1000)
         tensors = {}
         with torch.no_grad():
             for j, (n, h, w) in enumerate(m['inputs']):
                 x = torch.rand((n, 3, h, w), generator=g)
-                logits = model(x)
+                logits64 = model64(x.double())
+                d64 = store64['d']
+                logits32 = model(x)
+                d32 = store32['d']
+                for what, a, b in (('logits', logits32, logits64), ('descriptor', d32, d64)):
+                    rel = ((a.double() - b).abs().max() / b.abs().max().clamp(min=1.0)).item()
+                    print('%s input %d %s: float32 vs float64 PyTorch %.3g relative' % (m['arch'], j, what, rel))
+                    if rel > EVAL_F32_BOUND:
+                        raise SystemExit('%s seed %d input %d: ill-conditioned draw, float32 PyTorch %s %.3g '
+                                         '(relative) off float64 (bound %g)' %
+                                         (m['arch'], m['seed'], j, what, rel, EVAL_F32_BOUND))
                 tensors['x%d' % j] = x
-                tensors['logits%d' % j] = logits
-                tensors['descriptor%d' % j] = store['d']
+                tensors['logits%d' % j] = logits64.to(torch.float32)
+                tensors['descriptor%d' % j] = d64.to(torch.float32)
+        del model64
         oracle_io.save(os.path.join(out, tag + '.io.safetensors'), tensors)
 
 
