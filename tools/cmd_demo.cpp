@@ -26,8 +26,9 @@ report. Everything goes under DIR (default ./omniloc-demo); the last line says w
 
 Defaults are chosen to finish in about ten minutes on two cores: panoramas are rendered at the paper's 512x128
 and fed to the network at --height 64 --width 256 (a quarter of the pixels; the paper's size is --height 128
---width 512), --epochs 12, --lr 0.01 (training from scratch needs a larger step than the paper's fine-tuning
-from ImageNet at 1e-3). --small is the test suite's quick path.)";
+--width 512), the paper's 30 epochs, --lr 0.01 (training from scratch needs a larger step than the paper's
+fine-tuning from ImageNet at 1e-3). On two idle cores that is about 7 minutes. --small is the test suite's
+quick path.)";
 
 void on_signal(int) { request_training_stop(); }
 
@@ -93,7 +94,7 @@ int run_demo(const std::vector<std::string>& args) {
     job.input_height = a.get_int("height", 64);
     job.input_width = a.get_int("width", 256);
     job.out_model = model.string();
-    job.options.epochs = a.get_int("epochs", small ? 3 : 12);
+    job.options.epochs = a.get_int("epochs", small ? 3 : 30);
     job.options.batch_size = a.get_int("batch", 16);
     job.options.lr = static_cast<float>(a.get_double("lr", 0.01));
     job.options.seed = seed;
