@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+#include <stdexcept>
 
 namespace omniloc::test {
 
@@ -118,6 +119,21 @@ int run_omniloc(const std::vector<std::string>& args, std::string* output) {
   if (max_diff <= tol * scale) return ::testing::AssertionSuccess();
   return ::testing::AssertionFailure() << "max |diff| " << max_diff << " at " << at << " (" << a[at] << " vs "
                                        << e[at] << ") exceeds " << tol << " x " << scale;
+}
+
+Tensor oracle(const SafetensorsFile& file, const std::string& name) {
+  const RawTensor* t = file.find(name);
+  if (!t) throw std::runtime_error("oracle file lacks " + name);
+  return t->to_float_tensor();
+}
+
+int64_t argmax_row(const Tensor& t, int64_t row) {
+  const int64_t c = t.size(1);
+  const auto v = t.to_vector();
+  int64_t best = 0;
+  for (int64_t j = 1; j < c; ++j)
+    if (v[row * c + j] > v[row * c + best]) best = j;
+  return best;
 }
 
 std::vector<uint8_t> read_file_bytes(const std::string& path) {

@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "engine/safetensors.h"
 #include "engine/tensor.h"
 
 namespace omniloc::test {
@@ -31,6 +32,11 @@ int run_omniloc(const std::vector<std::string>& args, std::string* output = null
 ::testing::AssertionResult all_close(const Tensor& actual, const Tensor& expected, double atol, double rtol);
 // max |a - b| <= tol * max(1, max |b|): the backbones' rule (a relative tolerance on the output's scale).
 ::testing::AssertionResult close_to_scale(const Tensor& actual, const Tensor& expected, double tol);
+
+// A tensor of an oracle's safetensors file as float32; throws naming the tensor when the oracle did not write it.
+Tensor oracle(const SafetensorsFile& file, const std::string& name);
+// The index of the largest entry of row `row` of a [N, C] tensor (the first on ties, as torch.argmax).
+int64_t argmax_row(const Tensor& t, int64_t row);
 
 std::vector<uint8_t> read_file_bytes(const std::string& path);
 void write_file_bytes(const std::string& path, const std::vector<uint8_t>& bytes);

@@ -15,11 +15,7 @@
 namespace omniloc {
 namespace {
 
-Tensor oracle(const SafetensorsFile& f, const std::string& name) {
-  const RawTensor* t = f.find(name);
-  if (!t) throw std::runtime_error("oracle file lacks " + name);
-  return t->to_float_tensor();
-}
+using test::oracle;
 
 // Tolerance 1e-5 of the reference's scale: the references are float64 results of the float32 inputs, and
 // float32 dot products of at most 300 terms of unit scale carry relative noise around 1e-6.

@@ -19,11 +19,7 @@
 namespace omniloc {
 namespace {
 
-Tensor oracle(const SafetensorsFile& f, const std::string& name) {
-  const RawTensor* t = f.find(name);
-  if (!t) throw std::runtime_error("oracle file lacks " + name);
-  return t->to_float_tensor();
-}
+using test::oracle;
 
 // Max-pool picks an input value, so its forward must match exactly; its gradient sums the upstream gradients of
 // the (up to 4) overlapping windows sharing an argmax, in another order than the float64 reference, hence 1e-6

@@ -35,14 +35,7 @@
 namespace omniloc {
 namespace {
 
-int64_t argmax_row(const Tensor& t, int64_t row) {
-  const int64_t c = t.size(1);
-  const auto v = t.to_vector();
-  int64_t best = 0;
-  for (int64_t j = 1; j < c; ++j)
-    if (v[row * c + j] > v[row * c + best]) best = j;
-  return best;
-}
+using test::argmax_row;
 
 TEST(EfficientNetConvNeXtParity, EvalLogitsAndDescriptorsMatchTorchvision) {
   ASSERT_TRUE(test::have_torch());
