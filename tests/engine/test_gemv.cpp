@@ -1,0 +1,245 @@
+// GEMV (sgemv_if_vector): every ISA's kernels against gemm_reference. As in test_gemm.cpp, small-integer inputs
+// (values in -4..4, K <= 1200, so every partial sum is below 2^24) make any summation order exact: the result
+// must EQUAL the reference bit for bit, padding of C included. Random floats are checked against a double
+// reference within the classical summation bound.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "engine/kernels/cpu_features.h"
+#include "engine/kernels/gemm.h"
+#include "engine/kernels/gemv.h"
+#include "engine/random.h"
+#include "engine/threading.h"
+
+namespace omniloc::kernels {
+namespace {
+
+constexpr float kSentinel = 777.25f;  // fills the padding past each row of C: must survive untouched
+
+struct Case {
+  int64_t m, n, k;
+  bool trans_a = false, trans_b = false;
+  int64_t pad = 0;  // added to every leading dimension
+  float alpha = 1.0f, beta = 0.0f;
+  bool nan_c = false;  // C starts as NaN (only meaningful with beta == 0: must not reach the result)
+};
+
+std::string describe(const Case& c) {
+  return std::to_string(c.m) + "x" + std::to_string(c.n) + "x" + std::to_string(c.k) + (c.trans_a ? " At" : "") +
+         (c.trans_b ? " Bt" : "") + " pad " + std::to_string(c.pad) + " alpha " + std::to_string(c.alpha) +
+         " beta " + std::to_string(c.beta) + (c.nan_c ? " nanC" : "");
+}
+
+// Both vector forms (m == 1 and n == 1) at sizes around every kernel edge: K below, at and past one and two
+// vectors (8, 16, 32 floats); outputs below, at and past the 4-row dot group, the 1/2/4/8-vector axpy blocks and
+// the 256-output block; 1x1; and sizes past the 2^18-element threading threshold, whose split gives uneven
+// blocks.
+std::vector<Case> integer_cases() {
+  std::vector<Case> shapes = {
+      {1, 1, 1},     {1, 1, 37},     {1, 2, 1},      {1, 7, 5},     {1, 17, 33},    {1, 100, 300},
+      {1, 300, 1},   {1, 129, 16},   {1, 513, 31},   {1, 4097, 65}, {5, 1, 3},      {4, 1, 64},
+      {100, 1, 300}, {33, 1, 1000},  {257, 1, 15},   {3, 1, 17},    {1, 1500, 700}, {1200, 1, 900},
+      {1, 40, 1200}, {999, 1, 300},
+  };
+  std::vector<Case> out;
+  for (const Case& s : shapes) {
+    out.push_back(s);
+    Case t = s;
+    t.trans_a = true;
+    t.alpha = 2.0f;
+    t.beta = 0.5f;
+    out.push_back(t);
+    t = s;
+    t.trans_b = true;
+    t.pad = 3;
+    t.nan_c = true;
+    out.push_back(t);
+    t = s;
+    t.trans_a = t.trans_b = true;
+    t.pad = 17;
+    t.alpha = -1.0f;
+    t.beta = 1.0f;
+    out.push_back(t);
+  }
+  return out;
+}
+
+struct Operands {
+  GemmShape shape;
+  std::vector<float> a, b, c;
+};
+
+Operands make_operands(const Case& cs, Rng& rng, bool integers) {
+  Operands o;
+  GemmShape& s = o.shape;
+  s = GemmShape{cs.m, cs.n, cs.k, cs.trans_a, cs.trans_b, 0, 0, 0};
+  s.lda = (cs.trans_a ? cs.m : cs.k) + cs.pad;
+  s.ldb = (cs.trans_b ? cs.k : cs.n) + cs.pad;
+  s.ldc = cs.n + cs.pad;
+  auto value = [&] { return integers ? float(rng.uniform_int(9) - 4) : rng.uniform(-1.0f, 1.0f); };
+  o.a.resize(static_cast<size_t>((cs.trans_a ? cs.k : cs.m) * s.lda));
+  o.b.resize(static_cast<size_t>((cs.trans_b ? cs.n : cs.k) * s.ldb));
+  o.c.resize(static_cast<size_t>(cs.m * s.ldc));
+  for (float& v : o.a) v = value();
+  for (float& v : o.b) v = value();
+  for (int64_t i = 0; i < cs.m; ++i)
+    for (int64_t j = 0; j < s.ldc; ++j)
+      o.c[i * s.ldc + j] = j >= cs.n ? kSentinel : cs.nan_c ? std::numeric_limits<float>::quiet_NaN() : value();
+  return o;
+}
+
+::testing::AssertionResult exactly_equal(const std::vector<float>& got, const std::vector<float>& want,
+                                         int64_t ldc) {
+  for (size_t i = 0; i < got.size(); ++i) {
+    const bool same = got[i] == want[i] || (std::isnan(got[i]) && std::isnan(want[i]));
+    if (!same)
+      return ::testing::AssertionFailure() << "C[" << i / ldc << "," << i % ldc << "] = " << got[i] << ", expected "
+                                           << want[i];
+  }
+  return ::testing::AssertionSuccess();
+}
+
+class GemvPerIsa : public ::testing::TestWithParam<Isa> {};
+
+TEST_P(GemvPerIsa, IntegerInputsMatchReferenceExactly) {
+  ScopedIsa isa(GetParam());
+  Rng rng(21);
+  for (int threads : {1, 2}) {
+    ScopedNumThreads nt(threads);
+    for (const Case& cs : integer_cases()) {
+      Operands o = make_operands(cs, rng, true);
+      std::vector<float> want = o.c;
+      gemm_reference<float>(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, want.data());
+      ASSERT_TRUE(sgemv_if_vector(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, o.c.data(), {}))
+          << describe(cs);
+      ASSERT_TRUE(exactly_equal(o.c, want, o.shape.ldc)) << describe(cs) << ", " << threads << " threads";
+    }
+  }
+}
+
+// Random floats in [-1, 1): |C - C_exact| <= 2 * (K + 2) * eps_float * (sum_p |a_ip b_pj| + |beta c|), the
+// textbook bound gamma_K for any summation order, doubled for the alpha/beta roundings (as test_gemm.cpp).
+TEST_P(GemvPerIsa, RandomFloatsWithinSummationBound) {
+  ScopedIsa isa(GetParam());
+  Rng rng(22);
+  const double eps = std::numeric_limits<float>::epsilon() / 2;
+  // AlexNet's fc6 is 1 x 4096 x 9216 with B^T; a quarter of it keeps the double references cheap and is still
+  // threaded. Then the axpy form, an SE conv (n == 1), both transposes, and one long dot product.
+  for (Case cs : {Case{1, 1024, 4608, false, true}, Case{1, 777, 1000, true, false, 2, 1.5f, 0.25f},
+                  Case{48, 1, 1152}, Case{300, 1, 777, true, true, 5, -1.0f, 1.0f}, Case{1, 1, 5000}}) {
+    Operands o = make_operands(cs, rng, false);
+    const GemmShape& s = o.shape;
+    std::vector<double> ad(o.a.begin(), o.a.end()), bd(o.b.begin(), o.b.end()), cd(o.c.begin(), o.c.end());
+    std::vector<double> abs_a(ad.size()), abs_b(bd.size()), bound(cd.size(), 0.0);
+    for (size_t i = 0; i < ad.size(); ++i) abs_a[i] = std::fabs(ad[i]);
+    for (size_t i = 0; i < bd.size(); ++i) abs_b[i] = std::fabs(bd[i]);
+    gemm_reference<double>(s, cs.alpha, ad.data(), bd.data(), cs.beta, cd.data());
+    gemm_reference<double>(s, std::fabs(cs.alpha), abs_a.data(), abs_b.data(), 0.0, bound.data());
+    for (int threads : {1, 2}) {
+      ScopedNumThreads nt(threads);
+      std::vector<float> got = o.c;
+      ASSERT_TRUE(sgemv_if_vector(s, cs.alpha, o.a.data(), o.b.data(), cs.beta, got.data(), {})) << describe(cs);
+      for (int64_t i = 0; i < cs.m; ++i)
+        for (int64_t j = 0; j < cs.n; ++j) {
+          const size_t at = static_cast<size_t>(i * s.ldc + j);
+          const double tol = 2.0 * (cs.k + 2) * eps * (bound[at] + std::fabs(cs.beta * o.c[at])) + 1e-30;
+          ASSERT_LE(std::fabs(got[at] - cd[at]), tol) << describe(cs) << " at " << i << "," << j << ", " << threads
+                                                      << " threads";
+        }
+    }
+  }
+}
+
+// Row and column bias and ReLU after alpha*AB + beta*C, on integer inputs (exact). For m == 1 the row bias has
+// one entry shared by every output, for n == 1 the column bias does.
+TEST_P(GemvPerIsa, EpilogueBiasAndReluExact) {
+  ScopedIsa isa(GetParam());
+  Rng rng(23);
+  for (int threads : {1, 2}) {
+    ScopedNumThreads nt(threads);
+    for (Case cs : {Case{1, 33, 9, false, true, 1, 1.0f, 0.0f, true}, Case{129, 1, 513, true, true, 0, 2.0f, 0.5f},
+                    Case{1, 1500, 700, true, false, 2}, Case{1200, 1, 900}, Case{1, 1, 7, false, false, 0, 1.0f, 1.0f}}) {
+      for (int mode = 0; mode < 4; ++mode) {
+        Operands o = make_operands(cs, rng, true);
+        std::vector<float> row_bias(cs.m), col_bias(cs.n);
+        for (float& v : row_bias) v = float(rng.uniform_int(9) - 4);
+        for (float& v : col_bias) v = float(rng.uniform_int(9) - 4);
+        GemmEpilogue ep;
+        if (mode & 1) ep.row_bias = row_bias.data();
+        if (mode & 2) ep.col_bias = col_bias.data();
+        ep.activation = mode == 0 || mode == 3 ? GemmActivation::Relu : GemmActivation::None;
+        std::vector<float> want = o.c;
+        gemm_reference<float>(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, want.data());
+        for (int64_t i = 0; i < cs.m; ++i)
+          for (int64_t j = 0; j < cs.n; ++j) {
+            float& w = want[i * o.shape.ldc + j];
+            if (ep.row_bias) w += row_bias[i];
+            if (ep.col_bias) w += col_bias[j];
+            if (ep.activation == GemmActivation::Relu && w < 0) w = 0;
+          }
+        ASSERT_TRUE(sgemv_if_vector(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, o.c.data(), ep));
+        ASSERT_TRUE(exactly_equal(o.c, want, o.shape.ldc)) << describe(cs) << " epilogue mode " << mode;
+      }
+    }
+  }
+}
+
+// ReLU keeps a NaN (as torch.relu and the GEMM epilogue), and a NaN or infinity in an operand reaches exactly
+// the outputs whose sums contain it.
+TEST_P(GemvPerIsa, NonFiniteOperandsPropagateLikeTheReference) {
+  ScopedIsa isa(GetParam());
+  const float nan = std::numeric_limits<float>::quiet_NaN(), inf = std::numeric_limits<float>::infinity();
+  const int64_t k = 37, n = 21;
+  std::vector<float> x(k, 1.0f), w(static_cast<size_t>(n * k), -1.0f);  // W [n, k]: every sum is -37
+  w[3 * k + 20] = nan;
+  w[7 * k + 36] = inf;
+  std::vector<float> c(n, kSentinel);
+  const GemmShape s{1, n, k, false, true, k, k, n};
+  ASSERT_TRUE(sgemv_if_vector(s, 1.0f, x.data(), w.data(), 0.0f, c.data(), {.activation = GemmActivation::Relu}));
+  for (int64_t j = 0; j < n; ++j) {
+    if (j == 3) EXPECT_TRUE(std::isnan(c[j]));
+    else if (j == 7) EXPECT_EQ(c[j], inf);
+    else EXPECT_EQ(c[j], 0.0f) << j;
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Isas, GemvPerIsa, ::testing::ValuesIn(supported_isas()),
+                         [](const ::testing::TestParamInfo<Isa>& info) { return std::string(isa_name(info.param)); });
+
+// Not a vector problem, or one sgemm must reject in its own words: false, and C untouched.
+TEST(Gemv, DeclinesWhatIsNotAWellFormedVectorProblem) {
+  std::vector<float> buf(64, 1.0f);
+  const float* p = buf.data();
+  std::vector<float> c(16, kSentinel);
+  const GemmEpilogue none{};
+  EXPECT_FALSE(sgemv_if_vector(GemmShape{2, 2, 2, false, false, 2, 2, 2}, 1.0f, p, p, 0.0f, c.data(), none));
+  EXPECT_FALSE(sgemv_if_vector(GemmShape{0, 3, 2, false, false, 2, 3, 3}, 1.0f, p, p, 0.0f, c.data(), none));
+  EXPECT_FALSE(sgemv_if_vector(GemmShape{1, 3, 0, false, false, 1, 3, 3}, 1.0f, p, p, 0.0f, c.data(), none));
+  EXPECT_FALSE(sgemv_if_vector(GemmShape{-1, 1, 2, false, false, 2, 1, 1}, 1.0f, p, p, 0.0f, c.data(), none));
+  EXPECT_FALSE(sgemv_if_vector(GemmShape{1, 3, 4, false, false, 4, 2, 3}, 1.0f, p, p, 0.0f, c.data(), none));  // ldb
+  EXPECT_FALSE(sgemv_if_vector(GemmShape{3, 1, 4, false, false, 3, 1, 1}, 1.0f, p, p, 0.0f, c.data(), none));  // lda
+  EXPECT_FALSE(sgemv_if_vector(GemmShape{1, 3, 4, false, false, 4, 3, 2}, 1.0f, p, p, 0.0f, c.data(), none));  // ldc
+  EXPECT_FALSE(sgemv_if_vector(GemmShape{1, 3, 4, false, false, 4, 3, 3}, 1.0f, nullptr, p, 0.0f, c.data(), none));
+  EXPECT_FALSE(sgemv_if_vector(GemmShape{3, 1, 4, false, false, 4, 1, 1}, 1.0f, p, p, 0.0f, nullptr, none));
+  EXPECT_EQ(c, std::vector<float>(16, kSentinel));
+}
+
+// sgemm's own vector cases agree with the GEMV: whether or not sgemm routes them here, the two paths give the
+// same result on integer inputs.
+TEST(Gemv, AgreesWithSgemm) {
+  Rng rng(24);
+  for (const Case& cs : integer_cases()) {
+    Operands o = make_operands(cs, rng, true);
+    std::vector<float> via_gemm = o.c;
+    sgemm(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, via_gemm.data());
+    ASSERT_TRUE(sgemv_if_vector(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, o.c.data(), {}));
+    ASSERT_TRUE(exactly_equal(o.c, via_gemm, o.shape.ldc)) << describe(cs);
+  }
+}
+
+}  // namespace
+}  // namespace omniloc::kernels
