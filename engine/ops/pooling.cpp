@@ -1,4 +1,6 @@
 // max_pool2d and adaptive_avg_pool2d: forward and backward over engine/kernels/pool.h. x [N, C, H, W].
+// Inference (no gradient wanted) takes the fast paths of engine/kernels/pool_fast.h: max-pool without the argmax
+// the backward needs (identical output), and the global 1x1 average with a vectorised sum.
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -6,6 +8,7 @@
 
 #include "engine/autograd.h"
 #include "engine/kernels/pool.h"
+#include "engine/kernels/pool_fast.h"
 #include "engine/ops.h"
 
 namespace omniloc::ops {
@@ -35,16 +38,18 @@ Tensor max_pool2d(const Tensor& x_in, const MaxPool2dOptions& o) {
   if (g.in_h * g.in_w > INT32_MAX) fail("planes larger than 2^31 elements");
   const Tensor x = x_in.contiguous();
   Tensor y = Tensor::empty({x.size(0), x.size(1), g.out_h, g.out_w});
+  if (!any_requires_grad({&x})) {
+    kernels::max_pool2d_forward_fast(g, x.data(), y.data());
+    return y;
+  }
   auto argmax = std::make_shared<std::vector<int32_t>>(static_cast<size_t>(y.numel()));
   kernels::max_pool2d_forward<float>(g, x.data(), y.data(), argmax->data());
-  if (any_requires_grad({&x})) {
-    record_op("max_pool2d", {x}, y, [x, g, argmax](const Tensor& grad_out) {
-      const Tensor gy = grad_out.contiguous();
-      Tensor gx = Tensor::empty(x.shape());
-      kernels::max_pool2d_backward<float>(g, gy.data(), argmax->data(), gx.data());
-      accumulate_grad(x, gx);
-    });
-  }
+  record_op("max_pool2d", {x}, y, [x, g, argmax](const Tensor& grad_out) {
+    const Tensor gy = grad_out.contiguous();
+    Tensor gx = Tensor::empty(x.shape());
+    kernels::max_pool2d_backward<float>(g, gy.data(), argmax->data(), gx.data());
+    accumulate_grad(x, gx);
+  });
   return y;
 }
 
@@ -65,7 +70,8 @@ Tensor adaptive_avg_pool2d(const Tensor& x_in, int64_t out_h, int64_t out_w) {
     throw std::invalid_argument("adaptive_avg_pool2d: empty input plane " + shape_to_string(x_in.shape()));
   const Tensor x = x_in.contiguous();
   Tensor y = Tensor::empty({x.size(0), x.size(1), out_h, out_w});
-  kernels::adaptive_avg_pool2d_forward<float>(g, x.data(), y.data());
+  if (out_h == 1 && out_w == 1) kernels::global_avg_pool2d_fast(g, x.data(), y.data());
+  else kernels::adaptive_avg_pool2d_forward<float>(g, x.data(), y.data());
   if (any_requires_grad({&x})) {
     record_op("adaptive_avg_pool2d", {x}, y, [x, g](const Tensor& grad_out) {
       const Tensor gy = grad_out.contiguous();

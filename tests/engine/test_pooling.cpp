@@ -5,16 +5,20 @@
 #include <nlohmann/json.hpp>
 
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <string>
 #include <vector>
 
 #include "common/test_util.h"
 #include "engine/autograd.h"
+#include "engine/kernels/cpu_features.h"
 #include "engine/kernels/pool.h"
+#include "engine/kernels/pool_fast.h"
 #include "engine/ops.h"
 #include "engine/random.h"
 #include "engine/safetensors.h"
+#include "engine/threading.h"
 
 namespace omniloc {
 namespace {
@@ -158,6 +162,144 @@ TEST(Pooling, BadArgumentsThrow) {
   EXPECT_THROW(ops::max_pool2d(x, {.kernel_h = 2, .kernel_w = 2, .stride_h = 0}), std::invalid_argument);
   EXPECT_THROW(ops::max_pool2d(Tensor::zeros({4, 4}), {}), std::invalid_argument);
   EXPECT_THROW(ops::adaptive_avg_pool2d(x, 0, 1), std::invalid_argument);
+}
+
+// ---- inference fast paths (engine/kernels/pool_fast.h) against the reference kernels ------------------------
+
+// Bit patterns, so -0 vs +0 and the NaN payload count too.
+::testing::AssertionResult same_bits(const std::vector<float>& got, const std::vector<float>& want) {
+  for (size_t i = 0; i < got.size(); ++i)
+    if (std::memcmp(&got[i], &want[i], sizeof(float)) != 0)
+      return ::testing::AssertionFailure() << "element " << i << ": " << got[i] << ", expected " << want[i];
+  return ::testing::AssertionSuccess();
+}
+
+// Small integers (many ties), signed zeros, +-inf and NaNs with distinct payloads: the fast max-pool must give
+// the reference's output bit for bit (same element on ties, the last NaN of the window).
+std::vector<float> awkward_values(int64_t n, Rng& rng) {
+  std::vector<float> v(static_cast<size_t>(n));
+  for (int64_t i = 0; i < n; ++i) {
+    const int r = static_cast<int>(rng.uniform_int(40));
+    if (r == 0) v[i] = std::numeric_limits<float>::infinity();
+    else if (r <= 2) v[i] = -std::numeric_limits<float>::infinity();
+    else if (r == 3) {
+      const uint32_t bits = 0x7fc00000u | static_cast<uint32_t>(rng.uniform_int(1 << 20));  // quiet NaN, own payload
+      std::memcpy(&v[i], &bits, sizeof bits);
+    } else if (r <= 8) v[i] = r % 2 ? -0.0f : 0.0f;
+    else v[i] = static_cast<float>(rng.uniform_int(7) - 3);
+  }
+  return v;
+}
+
+struct PoolCase {
+  int64_t planes, in_h, in_w;
+  int kh, kw, sh, sw, ph, pw;
+  bool ceil;
+};
+
+// The stem (3x3 s2 p1) at odd and vector-edge widths, AlexNet's 3x3 s2 (ceil too), stride 1, asymmetric
+// kernels and strides, stride 3 (the scalar row path), 1x1, and planes narrower than one vector.
+std::vector<PoolCase> max_pool_cases() {
+  return {{3, 64, 256, 3, 3, 2, 2, 1, 1, false}, {5, 9, 37, 3, 3, 2, 2, 1, 1, false}, {2, 17, 33, 3, 3, 2, 2, 1, 1, true},
+          {4, 15, 31, 3, 3, 2, 2, 0, 0, false},  {3, 14, 30, 3, 3, 2, 2, 0, 0, true},  {2, 7, 40, 3, 3, 1, 1, 1, 1, false},
+          {2, 6, 17, 2, 2, 2, 2, 0, 0, false},   {3, 8, 19, 2, 3, 1, 2, 1, 1, true},   {2, 11, 23, 5, 5, 3, 3, 2, 2, false},
+          {2, 10, 10, 3, 3, 3, 3, 1, 1, true},   {1, 5, 5, 1, 1, 1, 1, 0, 0, false},   {6, 3, 2, 3, 2, 2, 1, 1, 1, true},
+          {2, 1, 1, 1, 1, 1, 1, 0, 0, false},    {2, 4, 70, 4, 4, 2, 2, 2, 2, true}};
+}
+
+TEST(PoolFastPath, MaxPoolEqualsReferenceBitForBitOnEveryIsa) {
+  Rng rng(31);
+  for (const PoolCase& c : max_pool_cases()) {
+    kernels::PoolGeometry g;
+    g.planes = c.planes, g.in_h = c.in_h, g.in_w = c.in_w, g.kernel_h = c.kh, g.kernel_w = c.kw;
+    g.stride_h = c.sh, g.stride_w = c.sw, g.pad_h = c.ph, g.pad_w = c.pw;
+    g.out_h = kernels::pool_output_size(c.in_h, c.kh, c.sh, c.ph, c.ceil);
+    g.out_w = kernels::pool_output_size(c.in_w, c.kw, c.sw, c.pw, c.ceil);
+    const std::vector<float> x = awkward_values(g.planes * g.in_h * g.in_w, rng);
+    std::vector<float> want(static_cast<size_t>(g.planes * g.out_h * g.out_w));
+    std::vector<int32_t> argmax(want.size());
+    kernels::max_pool2d_forward<float>(g, x.data(), want.data(), argmax.data());
+    for (kernels::Isa isa : kernels::supported_isas())
+      for (int threads : {1, 2}) {
+        kernels::ScopedIsa scoped(isa);
+        ScopedNumThreads nt(threads);
+        std::vector<float> got(want.size(), 123.0f);
+        kernels::max_pool2d_forward_fast(g, x.data(), got.data());
+        EXPECT_TRUE(same_bits(got, want)) << kernels::isa_name(isa) << " " << threads << " threads, " << c.planes
+                                          << "x" << c.in_h << "x" << c.in_w << " k" << c.kh << "x" << c.kw << " s"
+                                          << c.sh << "x" << c.sw << " p" << c.ph << "x" << c.pw << " ceil " << c.ceil;
+      }
+  }
+}
+
+// The op takes the fast path under NoGradGuard or for an input that needs no gradient, the argmax path otherwise;
+// both outputs are the reference's.
+TEST(PoolFastPath, MaxPoolOpWithAndWithoutGradientAgree) {
+  Rng rng(32);
+  const std::vector<float> v = awkward_values(2 * 3 * 13 * 29, rng);
+  const ops::MaxPool2dOptions o{.kernel_h = 3, .kernel_w = 3, .stride_h = 2, .stride_w = 2, .pad_h = 1, .pad_w = 1};
+  Tensor plain = ops::max_pool2d(Tensor::from_vector({2, 3, 13, 29}, v), o);
+  Tensor with_grad = ops::max_pool2d(Tensor::from_vector({2, 3, 13, 29}, v).set_requires_grad(true), o);
+  Tensor no_grad;
+  {
+    NoGradGuard guard;
+    no_grad = ops::max_pool2d(Tensor::from_vector({2, 3, 13, 29}, v).set_requires_grad(true), o);
+  }
+  clear_tape();
+  EXPECT_TRUE(same_bits(plain.to_vector(), with_grad.to_vector()));
+  EXPECT_TRUE(same_bits(no_grad.to_vector(), with_grad.to_vector()));
+}
+
+// Global average: on small integers every partial sum is exact, so any summation order gives the reference's
+// value exactly; NaN and infinities propagate as in the reference. Sizes around 1, 4 and 8 vectors.
+TEST(PoolFastPath, GlobalAverageEqualsReferenceOnIntegersAndNonFinite) {
+  Rng rng(33);
+  for (int64_t hw : {1, 7, 15, 16, 17, 63, 64, 65, 129, 255, 4099}) {
+    kernels::PoolGeometry g;
+    g.planes = 5, g.in_h = 1, g.in_w = hw, g.out_h = 1, g.out_w = 1;
+    std::vector<float> x(static_cast<size_t>(g.planes * hw));
+    for (float& v : x) v = static_cast<float>(rng.uniform_int(9) - 4);
+    x[static_cast<size_t>(hw - 1)] = std::numeric_limits<float>::quiet_NaN();  // plane 0
+    x[static_cast<size_t>(hw + hw / 2)] = -std::numeric_limits<float>::infinity();  // plane 1
+    if (hw > 1) {  // plane 2: +inf and -inf make NaN
+      x[static_cast<size_t>(2 * hw)] = std::numeric_limits<float>::infinity();
+      x[static_cast<size_t>(3 * hw - 1)] = -std::numeric_limits<float>::infinity();
+    }
+    std::vector<float> want(5);
+    kernels::adaptive_avg_pool2d_forward<float>(g, x.data(), want.data());
+    for (kernels::Isa isa : kernels::supported_isas()) {
+      kernels::ScopedIsa scoped(isa);
+      std::vector<float> got(5);
+      kernels::global_avg_pool2d_fast(g, x.data(), got.data());
+      EXPECT_TRUE(same_bits(got, want)) << kernels::isa_name(isa) << " hw " << hw;
+    }
+  }
+}
+
+// Random floats: |fast - exact| <= (n + 1) eps mean(|x|), the summation bound for any order divided by n.
+TEST(PoolFastPath, GlobalAverageOfRandomFloatsWithinSummationBound) {
+  Rng rng(34);
+  const double eps = std::numeric_limits<float>::epsilon() / 2;
+  kernels::PoolGeometry g;
+  g.planes = 40, g.in_h = 8, g.in_w = 33, g.out_h = 1, g.out_w = 1;
+  const int64_t n = g.in_h * g.in_w;
+  std::vector<float> x(static_cast<size_t>(g.planes * n));
+  for (float& v : x) v = rng.uniform(-1.0f, 3.0f);
+  for (kernels::Isa isa : kernels::supported_isas())
+    for (int threads : {1, 2}) {
+      kernels::ScopedIsa scoped(isa);
+      ScopedNumThreads nt(threads);
+      std::vector<float> got(static_cast<size_t>(g.planes));
+      kernels::global_avg_pool2d_fast(g, x.data(), got.data());
+      for (int64_t p = 0; p < g.planes; ++p) {
+        double sum = 0, abs_sum = 0;
+        for (int64_t i = 0; i < n; ++i) {
+          sum += x[p * n + i];
+          abs_sum += std::fabs(x[p * n + i]);
+        }
+        EXPECT_NEAR(got[p], sum / n, (n + 1) * eps * abs_sum / n) << kernels::isa_name(isa) << " plane " << p;
+      }
+    }
 }
 
 }  // namespace

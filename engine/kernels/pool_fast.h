@@ -1,0 +1,48 @@
+// Inference fast paths of the pooling kernels; pool.h keeps the references (and the training path with argmax).
+//
+//   max_pool2d_forward_fast   y of max_pool2d_forward, bit for bit, without the argmax: for inference (no
+//                             gradient wanted). Separable: each input row's horizontal window maxima first
+//                             (vectorised along W for stride 1 and 2, every kernel width), then the maxima of those
+//                             over each window's rows (vectorised for any stride). It is identical to the
+//                             reference, not merely close: one step max(best, v) = (v > best || isnan(v)) ? v :
+//                             best, taken in row-major window order, is what the reference does; a row's maximum
+//                             is its first maximal element and the vertical step keeps the first maximal row, so
+//                             ties (-0 vs +0) resolve to the same element, and a NaN (the last one in window order)
+//                             wins as in PyTorch. Padding is -inf, which never changes a window's result.
+//   global_avg_pool2d_fast    adaptive_avg_pool2d to 1x1 (squeeze-excitation, every backbone's head): the plane's
+//                             mean with a vectorised sum (several float lanes instead of the reference's one running
+//                             sum: a different rounding, about sqrt(lanes) times smaller error).
+#pragma once
+
+#include <cstdint>
+
+#include "engine/kernels/pool.h"
+
+namespace omniloc::kernels {
+
+void max_pool2d_forward_fast(const PoolGeometry& g, const float* x, float* y);
+void global_avg_pool2d_fast(const PoolGeometry& g, const float* x, float* y);  // needs g.out_h == g.out_w == 1
+
+// The per-ISA whole-vector bodies (pool_fast_avx2.cpp, pool_fast_avx512.cpp). `n` is a multiple of
+// pool_vector_floats (the driver pads its rows), except for plane_sum which returns the sum of its first
+// n / width * width values and leaves the tail to the caller.
+namespace pool_detail {
+
+constexpr int64_t kVectorFloats = 16;  // rows are padded to a multiple of this (the widest vector)
+
+// Each is the vector form of the reference's step max_step(best, v) = (v > best || isnan(v)) ? v : best.
+struct PoolKernels {
+  // out[o] = max over j < kw of row[o * stride + j] (stride 1 or 2), o < n
+  void (*row_max_stride1)(const float* row, int kw, int64_t n, float* out);
+  void (*row_max_stride2)(const float* row, int kw, int64_t n, float* out);
+  // acc[i] = max_step(acc[i], row[i]), i < n
+  void (*accumulate_max)(float* acc, const float* row, int64_t n);
+  // sum of x[0 .. n / width * width); *done = that count
+  float (*plane_sum)(const float* x, int64_t n, int64_t* done);
+};
+
+const PoolKernels& avx2_pool_kernels();
+const PoolKernels& avx512_pool_kernels();
+
+}  // namespace pool_detail
+}  // namespace omniloc::kernels
