@@ -1,19 +1,21 @@
 // EfficientNetV2 and ConvNeXt against torchvision (tests/python/ref_models2.py "reference"): eval-mode logits
-// and descriptors with random weights whose BN statistics, affines, biases and layer_scale are randomised (so
-// every branch matters): convnext_tiny and convnext_large at 3x128x512 and 64x96, efficientnet_v2_s at
-// 3x128x512.
+// and descriptors of efficientnet_v2_s, efficientnet_v2_l, convnext_tiny and convnext_large, each at 3x128x512
+// and 3x64x96, with random weights on which every branch matters: every bias and affine random, ConvNeXt
+// layer_scale U(0.1, 0.3), BN running statistics calibrated at 128x512 layer by layer in one eval-mode pass and
+// then mildly perturbed (ref_models2.randomise says why: the former draw sent EfficientNetV2-L to 1e8..1e16).
 //
-// NOT covered yet (known gap): EfficientNetV2-L, and EfficientNetV2-S at 64x96. With the current oracle
-// randomisation their reference outputs reach 1e8..1e16 (the perturbed BN statistics compound over 79
-// blocks), where float32 rounding differences are amplified chaotically and the comparison says nothing;
-// the oracle needs a better-scaled randomisation (calibrate at the test size, milder perturbation) first.
+// Reference: PyTorch in float64 on the float32 weights and input. The oracle refuses a draw on which float32
+// PyTorch is more than 2e-5 x max(1, max|ref|) off float64, or whose outputs reach 1e3 (measured on this draw:
+// 1e-7..2e-6 relative, max|ref| 0.8..4.5); so the draw is well conditioned and 1e-4 is a test of omniloc.
 //
 // Tolerance: max|diff| <= 1e-4 x max(1, max|ref|) (the rule, relative to the output's scale):
-// float32 sums over ~20-40 blocks in another order than PyTorch's, with BN folded here and not there, drift
-// by a few 1e-6 relative per layer; any wrong formula, index or missing term is O(1) of the scale. Same top-1.
+// float32 sums over up to ~80 blocks in another order than PyTorch's, with BN folded here and not there, drift
+// by a few 1e-6 relative per layer; any wrong formula, index or missing term is O(1e-2..1) of the scale, since
+// each residual branch contributes 10-30 %. Same top-1.
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <map>
 #include <sstream>
@@ -40,11 +42,9 @@ using test::argmax_row;
 TEST(EfficientNetConvNeXtParity, EvalLogitsAndDescriptorsMatchTorchvision) {
   ASSERT_TRUE(test::have_torch());
   const std::string dir = test::temp_dir();
-  const std::vector<std::string> archs = {"efficientnet_v2_s", "convnext_tiny", "convnext_large"};
-  using Size = std::pair<int, int>;
-  const std::map<std::string, std::vector<Size>> sizes_of = {
-      {"efficientnet_v2_s", {{128, 512}}}, {"convnext_tiny", {{128, 512}, {64, 96}}},
-      {"convnext_large", {{128, 512}, {64, 96}}}};
+  const std::vector<std::string> archs = {"efficientnet_v2_s", "efficientnet_v2_l", "convnext_tiny",
+                                          "convnext_large"};
+  const std::vector<std::pair<int, int>> sizes = {{128, 512}, {64, 96}};
   std::vector<std::string> args = {"reference", dir, "128x512,64x96"};
   args.insert(args.end(), archs.begin(), archs.end());
   test::run_python("ref_models2.py", args);  // one torch process for all four
@@ -55,18 +55,21 @@ TEST(EfficientNetConvNeXtParity, EvalLogitsAndDescriptorsMatchTorchvision) {
     const std::string weights = dir + "/" + arch + ".weights.safetensors";
     load_state_dict_from_safetensors(*net, read_safetensors(weights),
                                      {.source = weights, .allow_missing_num_batches_tracked = true});
+    std::remove(weights.c_str());  // up to 790 MB
     net->eval();
-    for (const auto& [h, w] : sizes_of.at(arch)) {
+    for (const auto& [h, w] : sizes) {
       SCOPED_TRACE(std::to_string(h) + "x" + std::to_string(w));
       const std::string io = dir + "/" + arch + "_" + std::to_string(h) + "x" + std::to_string(w) + ".io.safetensors";
       const SafetensorsFile ref = read_safetensors(io);
-      const Tensor x = ref.find("input")->to_float_tensor();
-      const Tensor logits = ref.find("logits")->to_float_tensor();
-      const Tensor descriptor = ref.find("descriptor")->to_float_tensor();
+      const Tensor x = test::oracle(ref, "input");
+      const Tensor logits = test::oracle(ref, "logits");
+      const Tensor descriptor = test::oracle(ref, "descriptor");
+      ASSERT_EQ(x.shape(), (Shape{1, 3, h, w}));
       NoGradGuard no_grad;
       const BackboneOutput out = net->forward(x);
       ASSERT_EQ(out.logits.shape(), logits.shape());
       ASSERT_EQ(out.descriptor.shape(), descriptor.shape());
+      EXPECT_EQ(out.descriptor.size(1), net->descriptor_size());
       EXPECT_TRUE(test::close_to_scale(out.logits, logits, 1e-4));
       EXPECT_TRUE(test::close_to_scale(out.descriptor, descriptor, 1e-4));
       EXPECT_EQ(argmax_row(out.logits, 0), argmax_row(logits, 0));
