@@ -269,7 +269,10 @@ def ensure_ort(prefix):
         return ORT_VERSION, None
     if shutil.which('npm') is None:
         return None, 'npm is not installed (apt-get install npm)'
-    os.makedirs(prefix, exist_ok=True)
+    try:
+        os.makedirs(prefix, exist_ok=True)
+    except OSError as e:
+        return None, f'cannot create {prefix}: {e.strerror}'
     log(f'installing {ORT_PACKAGE}@{ORT_VERSION} into {prefix} (npm, once)')
     # The package's postinstall may download CUDA provider binaries; the CPU ones are bundled, so skip it the
     # documented way (script/install.js: ONNXRUNTIME_NODE_INSTALL=skip, same as --onnxruntime-node-install=skip).
@@ -277,8 +280,9 @@ def ensure_ort(prefix):
     i = subprocess.run(['npm', 'install', '--prefix', prefix, '--no-audit', '--no-fund', '--save-exact',
                         f'{ORT_PACKAGE}@{ORT_VERSION}'], capture_output=True, text=True, env=env)
     if i.returncode != 0:
-        tail = (i.stderr.strip().splitlines() or ['(no output)'])[-1]
-        return None, f'npm install {ORT_PACKAGE}@{ORT_VERSION} failed: {tail}'
+        lines = [l for l in i.stderr.strip().splitlines() if 'complete log' not in l and 'verbose' not in l]
+        why = '; '.join(lines[:3]) or f'exit {i.returncode}'
+        return None, f'npm install {ORT_PACKAGE}@{ORT_VERSION} failed: {why}'
     p = subprocess.run(ort_probe_cmd(prefix), capture_output=True, text=True)
     if p.returncode != 0:
         return None, f'{ORT_PACKAGE} installed but does not load: ' + (p.stderr.strip().splitlines() or ['?'])[-1]
@@ -443,12 +447,18 @@ def time_peer(peer, a, bb, threads, ort_logits_out):
 
 def measure(a, peers, skipped):
     """Every (backbone, threads) row and every backbone's logits check."""
-    rows, checks, info = [], {}, {}
+    rows, checks, info, bad_archs = [], {}, {}, {}
     shape = [a.batch, 3, a.height, a.width]
     for arch in a.archs:
         bb = Backbone(a.cache, arch, shape, a.seed)
-        flops = run_json([a.omniloc, 'flops', '--arch', arch, '--height', str(a.height), '--width', str(a.width),
-                          '--batch', str(a.batch), '--classes', str(NUM_CLASSES), '--json'], f'omniloc flops {arch}')
+        try:
+            flops = run_json([a.omniloc, 'flops', '--arch', arch, '--height', str(a.height), '--width',
+                              str(a.width), '--batch', str(a.batch), '--classes', str(NUM_CLASSES), '--json'],
+                             f'omniloc flops --arch {arch}')
+        except (RuntimeError, json.JSONDecodeError) as e:
+            log(f'{arch}: skipped, omniloc does not know it: {e}')
+            bad_archs[arch] = str(e)
+            continue
         info[arch] = {'params': flops['params'], 'macs': flops['macs'], 'weights_mb': flops['params'] * 4 / 2**20}
         arch_peers = list(peers)
         need_export = ('ort' in arch_peers) or not a.no_check
@@ -487,7 +497,7 @@ def measure(a, peers, skipped):
             except (RuntimeError, OSError, ValueError) as e:
                 checks[arch] = {'error': str(e)}
                 log(f'{arch}: logits check FAILED: {e}')
-    return rows, checks, info
+    return rows, checks, info, bad_archs
 
 
 def derive(rows, info):
@@ -530,9 +540,11 @@ COLUMNS = [  # (plain-text header, Markdown header, width, value(row, info, chec
     ('RSS PT', 'PyTorch RSS MiB', 6, lambda r, i, c: fmt(r.get('pytorch', {}).get('peak_rss_mb'), '.0f')),
     ('RSS omni', 'omniloc RSS MiB', 8, lambda r, i, c: fmt(r.get('omniloc', {}).get('peak_rss_mb'), '.0f')),
     ('weights', 'weights MiB', 7, lambda r, i, c: fmt(i[r['arch']]['weights_mb'], '.0f')),
-    ('|dORT|', 'max abs dlogit ORT', 8, lambda r, i, c: fmt(c.get(r['arch'], {}).get('ort_vs_omniloc'), '.1e')),
-    ('|dPT|', 'max abs dlogit PyTorch', 8,
+    ('|dORT|', 'max abs dlogit omniloc-ORT', 8, lambda r, i, c: fmt(c.get(r['arch'], {}).get('ort_vs_omniloc'), '.1e')),
+    ('|dPT|', 'max abs dlogit omniloc-PyTorch', 8,
      lambda r, i, c: fmt(c.get(r['arch'], {}).get('pytorch_vs_omniloc'), '.1e')),
+    ('|dORT-PT|', 'max abs dlogit ORT-PyTorch', 9,
+     lambda r, i, c: fmt(c.get(r['arch'], {}).get('ort_vs_pytorch'), '.1e')),
 ]
 
 
@@ -551,9 +563,9 @@ def print_table(rows, info, checks, markdown):
 
 def print_notes(meta, rows, checks, markdown):
     """What the run was (for the record in docs/performance.md) and anything skipped or failed."""
-    b = '' if markdown else '# '
+    b = '- ' if markdown else '# '
     print(f'{b}{meta["date"]}, commit {meta["commit"]}, {meta["cpu"]}, load average {meta["load_before"]} before / '
-          f'{meta["load_after"]} after; {meta["shape"]}, {meta["warmup"]} warm-up + {meta["runs"]} timed runs '
+          f'{meta["load_after"]} after; {meta["shape"]}, {meta["warmup"]} warm-up + {meta["runs"]} timed run(s) '
           f'per peer (median); ORT {meta["ort_version"] or "-"}, PyTorch {meta["torch_version"] or "-"}, '
           f'omniloc kernels {meta["omniloc_isa"] or "-"}; OMP_WAIT_POLICY={meta["omp_wait_policy"] or "unset"}')
     for peer, why in meta['skipped'].items():
@@ -570,8 +582,8 @@ def print_notes(meta, rows, checks, markdown):
                   f'cannot export that adaptive pool; eager max |diff| {c["onnx_patch_max_abs_diff"]:.1e})')
     if checks:
         scale = ', '.join(f'{arch} {c["max_abs_logit"]:.2g}' for arch, c in checks.items() if 'max_abs_logit' in c)
-        print(f'{b}logits check: omniloc infer on the converted state_dict vs ORT and PyTorch on the same input; '
-              f'largest |logit| per backbone: {scale}')
+        print(f'{b}logits check (dlogit columns: omniloc vs ORT, omniloc vs PyTorch, and ORT vs PyTorch for '
+              f'scale): omniloc infer on the converted state_dict, the same input; largest |logit|: {scale}')
 
 
 def main():
@@ -605,7 +617,7 @@ def main():
         if peer != 'torch-missing':
             log(f'{peer} skipped: {why}')
 
-    rows, checks, info = measure(a, peers, skipped)
+    rows, checks, info, bad_archs = measure(a, peers, skipped)
     derive(rows, info)
     skipped.pop('torch-missing', None)
     isa = next((r['omniloc'].get('isa') for r in rows if 'isa' in r.get('omniloc', {})), None)
@@ -624,7 +636,9 @@ def main():
     if a.json:
         with open(a.json, 'w') as f:
             json.dump({'meta': meta, 'backbones': info, 'checks': checks, 'rows': rows}, f, indent=1)
-    failed = any('error' in r.get(p, {}) for r in rows for p in PEERS)
+    for arch, why in bad_archs.items():
+        print(f'{"- " if a.markdown else "# "}{arch} skipped: {why}')
+    failed = bad_archs or any('error' in r.get(p, {}) for r in rows for p in PEERS)
     return 1 if failed or not peers else 0
 
 
