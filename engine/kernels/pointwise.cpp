@@ -3,6 +3,7 @@
 #include "engine/kernels/pointwise.h"
 
 #include <algorithm>
+#include <cmath>
 
 #include "engine/kernels/cpu_features.h"
 #include "engine/threading.h"
@@ -103,6 +104,49 @@ void channel_affine(const ChannelAffineShape& s, const float* x, const float* sc
   }
 #pragma omp parallel for schedule(static) num_threads(num_threads())
   for (int64_t r = 0; r < rows; ++r) row(r);
+}
+
+namespace {
+
+// The scalar twin of simd::layer_norm_positions (pointwise_simd.h), one position at a time: the same corrected
+// two-pass float math, for the scalar ISA and rows shorter than one vector.
+void layer_norm_positions_scalar(const NormShape& s, const float* x, const float* w, const float* b, float eps,
+                                 int64_t o, int64_t i0, int64_t i1, float* y, float* mean_out, float* invstd_out) {
+  const float count = static_cast<float>(s.channels);
+  const float* xo = x + o * s.channels * s.inner;
+  float* yo = y + o * s.channels * s.inner;
+  for (int64_t i = i0; i < i1; ++i) {
+    float sum = 0.0f;
+    for (int64_t c = 0; c < s.channels; ++c) sum += xo[c * s.inner + i];
+    float mean = sum / count, s1 = 0.0f, s2 = 0.0f;
+    for (int64_t c = 0; c < s.channels; ++c) {
+      const float d = xo[c * s.inner + i] - mean;
+      s1 += d;
+      s2 += d * d;
+    }
+    const float delta = s1 / count;
+    mean += delta;
+    const float var = std::max(s2 / count - delta * delta, 0.0f);
+    const float invstd = 1.0f / std::sqrt(var + eps);
+    for (int64_t c = 0; c < s.channels; ++c)
+      yo[c * s.inner + i] = (xo[c * s.inner + i] - mean) * (invstd * (w ? w[c] : 1.0f)) + (b ? b[c] : 0.0f);
+    mean_out[o * s.inner + i] = mean;
+    invstd_out[o * s.inner + i] = invstd;
+  }
+}
+
+}  // namespace
+
+void layer_norm_tile_forward_float(const NormShape& s, const float* x, const float* w, const float* b, float eps,
+                                   int64_t o, int64_t i0, int64_t i1, float* y, float* mean, float* invstd) {
+  const Isa isa = active_isa();
+  const int64_t row = o * s.channels * s.inner + i0, at = o * s.inner + i0;
+  int64_t done = 0;
+  if (isa == Isa::Avx512)
+    done = avx512::layer_norm_row(s.channels, s.inner, x + row, w, b, eps, i1 - i0, y + row, mean + at, invstd + at);
+  else if (isa == Isa::Avx2)
+    done = avx2::layer_norm_row(s.channels, s.inner, x + row, w, b, eps, i1 - i0, y + row, mean + at, invstd + at);
+  if (i0 + done < i1) layer_norm_positions_scalar(s, x, w, b, eps, o, i0 + done, i1, y, mean, invstd);
 }
 
 }  // namespace omniloc::kernels

@@ -11,6 +11,8 @@
 #include <cmath>
 #include <cstdint>
 
+#include "engine/kernels/norm_reference.h"
+
 namespace omniloc::kernels {
 
 enum class Unary { Relu, Relu6, Hardswish, Hardsigmoid, Silu, Sigmoid, Gelu };
@@ -138,10 +140,21 @@ void add_same_shape(const float* a, const float* b, float* y, int64_t n);
 void mul_same_shape(const float* a, const float* b, float* y, int64_t n);
 void channel_affine(const ChannelAffineShape& s, const float* x, const float* scale, const float* shift, float* y);
 
+// LayerNorm over C at positions [i0, i1) of row o of [outer, C, inner] (ConvNeXt's LayerNorm2d on NCHW): the
+// outputs of layer_norm_tile_forward (y, and mean and invstd per position), computed in float by the corrected
+// two-pass algorithm (pointwise_simd.h), vectorised across positions (the pixels of one channel are
+// contiguous). Ranges shorter than one vector and the scalar ISA run the same math one position at a time.
+// Against the double reference: mean and invstd within ~1e-6 relative, y within ~2e-6 of its scale at C = 1536
+// (tests/engine/test_ops_misc.cpp). Not threaded (the caller splits positions into tiles).
+void layer_norm_tile_forward_float(const NormShape& s, const float* x, const float* w, const float* b, float eps,
+                                   int64_t o, int64_t i0, int64_t i1, float* y, float* mean, float* invstd);
+
 // ---- the per-ISA whole-vector bodies (defined in pointwise_avx2.cpp / pointwise_avx512.cpp) -------------
 // Each processes a prefix of the array that is a multiple of its vector width and returns its length; the
 // caller finishes the tail with the reference. Only called when the CPU supports the ISA.
 namespace avx2 {
+int64_t layer_norm_row(int64_t channels, int64_t inner, const float* x, const float* w, const float* b, float eps,
+                       int64_t n, float* y, float* mean, float* invstd);
 int64_t unary_forward(Unary op, const float* x, float* y, int64_t n);
 int64_t unary_backward(Unary op, const float* x, const float* gy, float* gx, int64_t n);
 int64_t add(const float* a, const float* b, float* y, int64_t n);
@@ -149,6 +162,8 @@ int64_t mul(const float* a, const float* b, float* y, int64_t n);
 int64_t affine(const float* x, float a, float b, float* y, int64_t n);  // y = x * a + b
 }  // namespace avx2
 namespace avx512 {
+int64_t layer_norm_row(int64_t channels, int64_t inner, const float* x, const float* w, const float* b, float eps,
+                       int64_t n, float* y, float* mean, float* invstd);
 int64_t unary_forward(Unary op, const float* x, float* y, int64_t n);
 int64_t unary_backward(Unary op, const float* x, const float* gy, float* gx, int64_t n);
 int64_t add(const float* a, const float* b, float* y, int64_t n);

@@ -18,11 +18,20 @@ struct Vec {
   static type div(type a, type b) { return _mm256_div_ps(a, b); }
   static type fmadd(type a, type b, type c) { return _mm256_fmadd_ps(a, b, c); }
   static type max(type a, type b) { return _mm256_max_ps(a, b); }
+  static type sqrt(type a) { return _mm256_sqrt_ps(a); }
   static type min(type a, type b) { return _mm256_min_ps(a, b); }
   static type round(type a) { return _mm256_round_ps(a, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
   static type pow2i(type n) {
     const __m256i e = _mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127));
     return _mm256_castsi256_ps(_mm256_slli_epi32(e, 23));
+  }
+  static __m256i to_int(type a) { return _mm256_cvttps_epi32(a); }
+  static type to_float(__m256i i) { return _mm256_cvtepi32_ps(i); }
+  // Two 8-entry permutes (each uses the index's low 3 bits) and a blend on i > 7.
+  static type lookup16(const float* table, __m256i i) {
+    const __m256 lo = _mm256_permutevar8x32_ps(_mm256_loadu_ps(table), i);
+    const __m256 hi = _mm256_permutevar8x32_ps(_mm256_loadu_ps(table + 8), i);
+    return _mm256_blendv_ps(lo, hi, _mm256_castsi256_ps(_mm256_cmpgt_epi32(i, _mm256_set1_epi32(7))));
   }
   static type select_gt(type a, type b, type t, type f) {
     return _mm256_blendv_ps(f, t, _mm256_cmp_ps(a, b, _CMP_GT_OQ));
@@ -43,5 +52,9 @@ int64_t unary_backward(Unary op, const float* x, const float* gy, float* gx, int
 int64_t add(const float* a, const float* b, float* y, int64_t n) { return simd::add<Vec>(a, b, y, n); }
 int64_t mul(const float* a, const float* b, float* y, int64_t n) { return simd::mul<Vec>(a, b, y, n); }
 int64_t affine(const float* x, float a, float b, float* y, int64_t n) { return simd::affine<Vec>(x, a, b, y, n); }
+int64_t layer_norm_row(int64_t channels, int64_t inner, const float* x, const float* w, const float* b, float eps,
+                       int64_t n, float* y, float* mean, float* invstd) {
+  return simd::layer_norm_row<Vec>(channels, inner, x, w, b, eps, n, y, mean, invstd);
+}
 
 }  // namespace omniloc::kernels::avx2

@@ -17,14 +17,20 @@ struct Vec {
   static type mul(type a, type b) { return _mm512_mul_ps(a, b); }
   static type div(type a, type b) { return _mm512_div_ps(a, b); }
   static type fmadd(type a, type b, type c) { return _mm512_fmadd_ps(a, b, c); }
-  static type max(type a, type b) { return _mm512_max_ps(a, b); }
-  static type min(type a, type b) { return _mm512_min_ps(a, b); }
+  // max, min and sqrt zero-masked: the unmasked forms trip GCC 12's -Wuninitialized inside its own header
+  // (_mm512_undefined_ps); same instructions, same operand order.
+  static type max(type a, type b) { return _mm512_maskz_max_ps(0xFFFF, a, b); }
+  static type min(type a, type b) { return _mm512_maskz_min_ps(0xFFFF, a, b); }
+  static type sqrt(type a) { return _mm512_maskz_sqrt_ps(0xFFFF, a); }
   static type round(type a) { return _mm512_roundscale_ps(a, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
   // 2^n for integral n in [-127, 128] (n comes from the clamped exp argument).
   static type pow2i(type n) {
     const __m512i e = _mm512_add_epi32(_mm512_cvtps_epi32(n), _mm512_set1_epi32(127));
     return _mm512_castsi512_ps(_mm512_slli_epi32(e, 23));
   }
+  static __m512i to_int(type a) { return _mm512_cvttps_epi32(a); }
+  static type to_float(__m512i i) { return _mm512_cvtepi32_ps(i); }
+  static type lookup16(const float* table, __m512i i) { return _mm512_permutexvar_ps(i, _mm512_loadu_ps(table)); }
   static type select_gt(type a, type b, type t, type f) {
     return _mm512_mask_blend_ps(_mm512_cmp_ps_mask(a, b, _CMP_GT_OQ), f, t);
   }
@@ -44,5 +50,9 @@ int64_t unary_backward(Unary op, const float* x, const float* gy, float* gx, int
 int64_t add(const float* a, const float* b, float* y, int64_t n) { return simd::add<Vec>(a, b, y, n); }
 int64_t mul(const float* a, const float* b, float* y, int64_t n) { return simd::mul<Vec>(a, b, y, n); }
 int64_t affine(const float* x, float a, float b, float* y, int64_t n) { return simd::affine<Vec>(x, a, b, y, n); }
+int64_t layer_norm_row(int64_t channels, int64_t inner, const float* x, const float* w, const float* b, float eps,
+                       int64_t n, float* y, float* mean, float* invstd) {
+  return simd::layer_norm_row<Vec>(channels, inner, x, w, b, eps, n, y, mean, invstd);
+}
 
 }  // namespace omniloc::kernels::avx512

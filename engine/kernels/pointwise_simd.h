@@ -3,12 +3,13 @@
 // the AVX2 and AVX-512 instantiations are distinct symbols and the linker can never mix them up; nothing in
 // this header is a non-template inline function for the same reason.
 //
-// V provides: kWidth, load, store, set1, add, sub, mul, div, fmadd (a*b+c), max, min, exp, and
-// select_{gt,lt,le}(a, b, t, f) = (a op b) ? t : f lane-wise.
+// V provides: kWidth, load, store, set1, add, sub, mul, div, fmadd (a*b+c), max, min, sqrt, exp,
+// select_{gt,lt,le}(a, b, t, f) = (a op b) ? t : f lane-wise, to_int (truncating) / to_float between float and
+// 32-bit integer lanes, and lookup16(table, i) = table[i & 15] lane-wise.
 //
 // The bodies mirror unary_reference() in pointwise.h operation for operation (same divisions, same
 // comparisons), so relu/relu6/hardswish/hardsigmoid match the reference bit for bit; sigmoid and silu differ
-// only by the polynomial exp (a few ulp), GELU by the polynomial erfc (about 6e-7 relative).
+// only by the polynomial exp (a few ulp), GELU by the piecewise-polynomial normal CDF (~1e-7 |x|).
 #pragma once
 
 #include <cstdint>
@@ -36,36 +37,58 @@ typename V::type exp_poly(typename V::type x) {
   return V::mul(p, V::pow2i(n));
 }
 
-// Polynomial evaluation by Horner's rule, highest coefficient last in `c`.
-template <class V, int N>
-typename V::type horner(typename V::type x, const float (&c)[N]) {
-  typename V::type r = V::set1(c[N - 1]);
-  for (int k = N - 2; k >= 0; --k) r = V::fmadd(r, x, V::set1(c[k]));
-  return r;
-}
-
-// The standard normal CDF Phi(x) = erfc(-x / sqrt 2) / 2, for GELU. With z = |x| / sqrt 2:
-//   z < 1:  erfc(z) = 1 - z P(z^2)            (P: degree-7 least-squares fit of erf(z)/z on Chebyshev nodes)
-//   z >= 1: erfc(z) = exp(-z^2) R(1/z)        (R: degree-11 fit of erfc(z) exp(z^2) on z in [1, 4]; beyond 4,
-//                                              erfc < 1.6e-8 and R(1/4) keeps it tiny and positive)
-// Relative error of erfc about 6e-7 (float evaluation, measured against math.erfc). Computing the negative
-// tail as erfc(z) / 2 avoids the cancellation in 1 + erf(x / sqrt 2), so it is as accurate as the reference.
+// The standard normal CDF Phi(x) for GELU (the exact, erf form), from its tail Phi(-a), a = |x|: on [0, 6) by 16
+// polynomials of degree 6, one per interval of width 0.375, in the centred variable u = a - (i + 1/2) 0.375
+// (coefficients: least squares in relative error on 200 Chebyshev nodes per interval against double erfc,
+// rounded to float). Phi(x) = tail for x < 0, 1 - tail otherwise; beyond a = 6 the tail (< 1e-9) is 0, as the
+// float reference's erf has saturated by then. The interval's coefficients are picked by a 16-entry register
+// permute, so there is no exp, no division and no branch. Measured over 4M evenly spaced floats in [-10, 10]
+// against double (tests/engine/test_ops_misc.cpp): |GELU - exact| <= 9.1e-8 |x| (the CDF's error plus the
+// product's rounding), relative <= 1.7e-7 for x > 0; 1.7x faster than the erfc/exp formulation it replaced
+// (0.47 -> 0.28 ns per element on one Zen 5 core). The tail's relative error is ~2e-7 for a < 4, 4e-6 near 6.
 template <class V>
 typename V::type normal_cdf(typename V::type x) {
   using T = typename V::type;
-  static constexpr float kP[] = {1.128379167e+00f,  -3.761263848e-01f, 1.128378262e-01f,  -2.686543831e-02f,
-                                 5.221053413e-03f,  -8.484396555e-04f, 1.126825393e-04f,  -9.673590925e-06f};
-  static constexpr float kR[] = {-1.023718615e-05f, 5.645414333e-01f,  -5.264400550e-03f, -2.363925395e-01f,
-                                 -2.562643421e-01f, 1.389015724e+00f,  -2.417826980e+00f, 2.562922558e+00f,
-                                 -1.804105368e+00f, 8.302111116e-01f,  -2.274798996e-01f, 2.823651625e-02f};
-  const T one = V::set1(1.0f), half = V::set1(0.5f);
-  const T z = V::mul(V::max(x, V::sub(V::set1(0.0f), x)), V::set1(0.70710678118654752f));
-  const T z2 = V::mul(z, z);
-  const T erfc_small = V::sub(one, V::mul(z, horner<V>(z2, kP)));
-  const T zc = V::min(V::max(z, one), V::set1(4.0f));
-  const T erfc_large = V::mul(exp_poly<V>(V::sub(V::set1(0.0f), z2)), horner<V>(V::div(one, zc), kR));
-  const T tail = V::mul(half, V::select_lt(z, one, erfc_small, erfc_large));  // Phi(-|x|)
-  return V::select_lt(x, V::set1(0.0f), tail, V::sub(one, tail));
+  // kTail[k][i]: coefficient of u^k on interval i.
+  static constexpr float kTail[7][16] = {
+      {4.256343246e-01f, 2.868877053e-01f, 1.742507070e-01f, 9.467574209e-02f, 4.575362429e-02f,
+       1.958007924e-02f, 7.394607179e-03f, 2.457901137e-03f, 7.175423088e-04f, 1.836699521e-04f,
+       4.116747004e-05f, 8.070945114e-06f, 1.382814048e-06f, 2.068972123e-07f, 2.701671953e-08f,
+       3.077343269e-09f},
+      {-3.919909000e-01f, -3.405675888e-01f, -2.570739090e-01f, -1.685931832e-01f, -9.606150538e-02f,
+       -4.755388945e-02f, -2.045267262e-02f, -7.642605342e-03f, -2.481190721e-03f, -6.998521276e-04f,
+       -1.715062099e-04f, -3.651581210e-05f, -6.754756214e-06f, -1.085590611e-06f, -1.515829240e-07f,
+       -1.838917818e-08f},
+      {3.674915805e-02f, 9.578463435e-02f, 1.205033809e-01f, 1.106392592e-01f, 8.105188608e-02f,
+       4.903995618e-02f, 2.492670529e-02f, 1.074741967e-02f, 3.954398911e-03f, 1.246610191e-03f,
+       3.376513778e-04f, 7.873636787e-05f, 1.583111043e-05f, 2.747791314e-06f, 4.120883261e-07f,
+       5.343783727e-08f},
+      {6.303387135e-02f, 3.880148381e-02f, 5.189079326e-03f, -2.030500211e-02f, -2.958114445e-02f,
+       -2.578949183e-02f, -1.684444211e-02f, -8.802092634e-03f, -3.788044909e-03f, -1.363684074e-03f,
+       -4.145583371e-04f, -1.070843937e-04f, -2.360536746e-05f, -4.454531336e-06f, -7.213134836e-07f,
+       -1.004079166e-07f},
+      {-9.080224670e-03f, -2.142021060e-02f, -2.129871026e-02f, -1.177592576e-02f, -1.028734376e-03f,
+       5.123767070e-03f, 6.109293550e-03f, 4.397259094e-03f, 2.359467791e-03f, 1.006884151e-03f,
+       3.519294551e-04f, 1.023978475e-04f, 2.505262819e-05f, 5.188835075e-06f, 9.141435271e-07f,
+       1.374736485e-07f},
+      {-9.050821885e-03f, -3.401156049e-03f, 3.173098201e-03f, 6.090259179e-03f, 4.767522216e-03f,
+       1.764846151e-03f, -4.355162382e-04f, -1.144013600e-03f, -9.342722478e-04f, -5.142822047e-04f,
+       -2.164884063e-04f, -7.308249042e-05f, -2.026292714e-05f, -4.679293397e-06f, -9.081944654e-07f,
+       -1.490787724e-07f},
+      {1.499302918e-03f, 3.154307138e-03f, 2.307772636e-03f, 2.108659974e-04f, -1.205419772e-03f,
+       -1.272559166e-03f, -6.189311971e-04f, -4.076163896e-05f, 1.821715559e-04f, 1.680361893e-04f,
+       9.235183825e-05f, 3.735036807e-05f, 1.188103579e-05f, 3.066147428e-06f, 6.532894190e-07f,
+       1.161963397e-07f},
+  };
+  const T zero = V::set1(0.0f), one = V::set1(1.0f);
+  const T a = V::max(x, V::sub(zero, x));
+  const T clamped = V::min(a, V::set1(5.99999952f));  // the largest float below 6: the index stays <= 15
+  const auto interval = V::to_int(V::mul(clamped, V::set1(16.0f / 6.0f)));  // truncates
+  const T u = V::sub(clamped, V::fmadd(V::to_float(interval), V::set1(0.375f), V::set1(0.1875f)));
+  T tail = V::lookup16(kTail[6], interval);
+  for (int k = 5; k >= 0; --k) tail = V::fmadd(tail, u, V::lookup16(kTail[k], interval));
+  tail = V::select_lt(a, V::set1(6.0f), tail, zero);  // also 0 for a NaN x: the result is x * 1 = NaN
+  return V::select_lt(x, zero, tail, V::sub(one, tail));
 }
 
 template <class V>
@@ -160,6 +183,77 @@ int64_t affine(const float* x, float a, float b, float* y, int64_t n) {
   const auto va = V::set1(a), vb = V::set1(b);
   for (int64_t i = 0; i < full; i += w) V::store(y + i, V::fmadd(V::load(x + i), va, vb));
   return full;
+}
+
+// LayerNorm over C of NV vectors of consecutive positions of one row of [outer, C, inner] (`x`, `y` point at
+// the row's first channel, offset to the first position). Float, three passes over the C x (NV * kWidth)
+// block, each lane summing its channels in order:
+//   1. m = sum x / C
+//   2. d = x - m:  s1 = sum d, s2 = sum d^2;  mean = m + s1 / C,  var = s2 / C - (s1 / C)^2
+//      (the corrected two-pass algorithm: s1 / C removes the rounding error of m, which would otherwise grow
+//      with C |mean| eps; what is left grows with C std eps)
+//   3. y = (x - mean) * (invstd * w[c]) + b[c]
+// NV accumulators per pass are NV independent add chains.
+template <class V, int NV>
+void layer_norm_positions(int64_t channels, int64_t inner, const float* x, const float* w, const float* b, float eps,
+                          float* y, float* mean_out, float* invstd_out) {
+  using T = typename V::type;
+  constexpr int64_t W = V::kWidth;
+  T mean[NV], s1[NV], s2[NV];
+#pragma GCC unroll 8
+  for (int v = 0; v < NV; ++v) s1[v] = V::set1(0.0f);
+  for (int64_t c = 0; c < channels; ++c)
+#pragma GCC unroll 8
+    for (int v = 0; v < NV; ++v) s1[v] = V::add(s1[v], V::load(x + c * inner + v * W));
+  const T count = V::set1(static_cast<float>(channels));
+#pragma GCC unroll 8
+  for (int v = 0; v < NV; ++v) {
+    mean[v] = V::div(s1[v], count);
+    s1[v] = s2[v] = V::set1(0.0f);
+  }
+  for (int64_t c = 0; c < channels; ++c)
+#pragma GCC unroll 8
+    for (int v = 0; v < NV; ++v) {
+      const T d = V::sub(V::load(x + c * inner + v * W), mean[v]);
+      s1[v] = V::add(s1[v], d);
+      s2[v] = V::fmadd(d, d, s2[v]);
+    }
+  T invstd[NV];
+#pragma GCC unroll 8
+  for (int v = 0; v < NV; ++v) {
+    const T delta = V::div(s1[v], count);
+    mean[v] = V::add(mean[v], delta);
+    const T var = V::max(V::sub(V::div(s2[v], count), V::mul(delta, delta)), V::set1(0.0f));
+    invstd[v] = V::div(V::set1(1.0f), V::sqrt(V::add(var, V::set1(eps))));
+    V::store(mean_out + v * W, mean[v]);
+    V::store(invstd_out + v * W, invstd[v]);
+  }
+  for (int64_t c = 0; c < channels; ++c) {
+    const T wc = V::set1(w ? w[c] : 1.0f), bc = V::set1(b ? b[c] : 0.0f);
+#pragma GCC unroll 8
+    for (int v = 0; v < NV; ++v)
+      V::store(y + c * inner + v * W,
+               V::fmadd(V::sub(V::load(x + c * inner + v * W), mean[v]), V::mul(invstd[v], wc), bc));
+  }
+}
+
+// Positions [0, n) of one row: blocks of 4 vectors, then single vectors, then (n >= kWidth) one last vector
+// ending at n that overlaps the previous one (recomputing those positions gives the same values). Returns how
+// many positions were done: n, or 0 when n < kWidth (the caller does them).
+template <class V>
+int64_t layer_norm_row(int64_t channels, int64_t inner, const float* x, const float* w, const float* b, float eps,
+                       int64_t n, float* y, float* mean, float* invstd) {
+  constexpr int64_t W = V::kWidth;
+  if (n < W) return 0;
+  int64_t i = 0;
+  for (; i + 4 * W <= n; i += 4 * W)
+    layer_norm_positions<V, 4>(channels, inner, x + i, w, b, eps, y + i, mean + i, invstd + i);
+  for (; i + W <= n; i += W) layer_norm_positions<V, 1>(channels, inner, x + i, w, b, eps, y + i, mean + i, invstd + i);
+  if (i < n) {
+    i = n - W;
+    layer_norm_positions<V, 1>(channels, inner, x + i, w, b, eps, y + i, mean + i, invstd + i);
+  }
+  return n;
 }
 
 }  // namespace omniloc::kernels::simd

@@ -5,8 +5,10 @@
 //   forward   mean, var (biased) over C;  y = (x - mean) / sqrt(var + eps) * w + b;  saves mean, invstd
 //   backward  gxhat = gy w;  gx = invstd (gxhat - mean_C(gxhat) - xhat mean_C(gxhat xhat));
 //             gw = sum over positions of gy xhat;  gb = sum of gy
-// Float tensors accumulate in double. Positions run in parallel in tiles; the parameter gradients in parallel
-// over channel blocks (each sum has one fixed order, so results do not depend on the thread count).
+// The forward runs in float, vectorised across positions (engine/kernels/pointwise.h), when a row has at least
+// one vector of positions (ConvNeXt's NCHW maps); otherwise (nn.LayerNorm over the last dim, 1x1 maps) and in
+// the backward, float tensors accumulate in double. Positions run in parallel in tiles; the parameter gradients
+// in parallel over channel blocks (each sum has one fixed order, so results do not depend on the thread count).
 #include <algorithm>
 #include <stdexcept>
 #include <string>
@@ -14,6 +16,7 @@
 
 #include "engine/autograd.h"
 #include "engine/kernels/norm_reference.h"
+#include "engine/kernels/pointwise.h"
 #include "engine/ops.h"
 #include "engine/threading.h"
 
@@ -23,6 +26,8 @@ namespace {
 
 // Positions per tile: enough contiguous pixels for the c-outer loops to stream, small enough for L1.
 constexpr int64_t kTile = 256;
+// Rows with at least this many positions take the float, vectorised forward (one AVX-512 vector).
+constexpr int64_t kVectorPositions = 16;
 
 void check_param(const Tensor& t, int64_t channels, const char* op, const char* what, const Shape& x_shape) {
   if (!t.defined()) return;
@@ -51,11 +56,15 @@ Tensor layer_norm_impl(const char* op, const Tensor& x_in, const kernels::NormSh
     float* py = y.data();
     float* pm = mean.data();
     float* pr = invstd.data();
+    const bool vectorised = s.inner >= kVectorPositions;
 #pragma omp parallel for schedule(static) num_threads(num_threads()) if (x.numel() > (1 << 15))
     for (int64_t t = 0; t < tiles; ++t) {
       const int64_t o = t / tiles_per_row, i0 = (t % tiles_per_row) * kTile;
-      kernels::layer_norm_tile_forward<float, double>(s, px, w, b, eps, o, i0, std::min(s.inner, i0 + kTile), py,
-                                                      pm, pr);
+      if (vectorised)
+        kernels::layer_norm_tile_forward_float(s, px, w, b, eps, o, i0, std::min(s.inner, i0 + kTile), py, pm, pr);
+      else
+        kernels::layer_norm_tile_forward<float, double>(s, px, w, b, eps, o, i0, std::min(s.inner, i0 + kTile), py,
+                                                        pm, pr);
     }
   }
 

@@ -1,14 +1,19 @@
 // Ops whose checks need no PyTorch: dropout / stochastic-depth statistics and determinism, the shape ops'
 // gradients and errors, error messages for bad input, in-place activations, non-contiguous inputs, and the
-// BatchNorm fold against the unfolded conv + BN.
+// BatchNorm fold against the unfolded conv + BN, and the float fast paths of GELU and LayerNorm against double.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <string>
 #include <vector>
 
 #include "common/test_util.h"
 #include "engine/autograd.h"
+#include "engine/kernels/cpu_features.h"
+#include "engine/kernels/norm_reference.h"
+#include "engine/kernels/pointwise.h"
 #include "engine/ops.h"
 #include "engine/ops/fold_batch_norm.h"
 #include "engine/random.h"
@@ -181,6 +186,101 @@ TEST(FoldBatchNorm, FoldedConvEqualsConvThenEvalBatchNorm) {
     EXPECT_TRUE(test::close_to_scale(folded, unfolded, 1e-5)) << "with_bias " << with_bias;
   }
   EXPECT_THROW(ops::fold_batch_norm(w, b, Tensor::ones({4}), beta, rm, rv, eps), std::invalid_argument);
+}
+
+// The vectorised GELU (piecewise-polynomial normal CDF, pointwise_simd.h) over 4M evenly spaced floats in
+// [-10, 10] against x Phi(x) in double (std::erfc). Measured on AVX2 and AVX-512: |y - exact| <= 9.1e-8 |x| (the
+// CDF's error plus the rounding of the product), relative error <= 1.7e-7 for x > 0 and <= 2.3e-7 for
+// -4 < x < 0 (where the float reference's 1 + erf cancels down to 5e-4); tolerances 1.2e-7 |x|, 2.5e-7 and
+// 3e-7. The derivative (same CDF, polynomial exp) within 2e-7 absolute (measured 1.4e-7). The scalar ISA runs the
+// std::erf reference, checked elsewhere.
+TEST(FastPath, GeluIsAccurateOverADenseSweep) {
+  const int64_t n = 4000001;
+  std::vector<float> x(n), ones(n, 1.0f);
+  for (int64_t i = 0; i < n; ++i) x[i] = -10.0f + 20.0f * static_cast<float>(i) / static_cast<float>(n - 1);
+  std::vector<double> exact(n), slope(n);
+  for (int64_t i = 0; i < n; ++i) {
+    const double xd = x[i], phi = 0.5 * std::erfc(-xd / std::sqrt(2.0));
+    exact[i] = xd * phi;
+    slope[i] = phi + xd * std::exp(-0.5 * xd * xd) / std::sqrt(2.0 * M_PI);
+  }
+  for (kernels::Isa isa : kernels::supported_isas()) {
+    if (isa == kernels::Isa::Scalar) continue;
+    kernels::ScopedIsa scoped(isa);
+    std::vector<float> y(n), g(n);
+    kernels::unary_forward(kernels::Unary::Gelu, x.data(), y.data(), n);
+    kernels::unary_backward(kernels::Unary::Gelu, x.data(), ones.data(), g.data(), n);
+    for (int64_t i = 0; i < n; ++i) {
+      const double err = std::fabs(y[i] - exact[i]), xd = x[i];
+      ASSERT_LE(err, 1.2e-7 * std::fabs(xd)) << kernels::isa_name(isa) << " x=" << xd;
+      if (xd > 0) {
+        ASSERT_LE(err, 2.5e-7 * exact[i]) << kernels::isa_name(isa) << " x=" << xd;
+      }
+      if (xd < 0 && xd > -4) {
+        ASSERT_LE(err, 3e-7 * std::fabs(exact[i])) << kernels::isa_name(isa) << " x=" << xd;
+      }
+      ASSERT_LE(std::fabs(g[i] - slope[i]), 2e-7) << kernels::isa_name(isa) << " grad x=" << xd;
+    }
+    // Far tails and non-finite inputs: 0 below -6 (as the float reference), x above 6, NaN stays NaN.
+    const float special[] = {-7.0f, -1e30f, 7.0f, 1e30f, std::numeric_limits<float>::infinity(),
+                             std::numeric_limits<float>::quiet_NaN(), 0.0f};
+    float out[7];
+    kernels::unary_forward(kernels::Unary::Gelu, special, out, 7);
+    EXPECT_EQ(out[0], 0.0f);
+    EXPECT_EQ(out[1], 0.0f);
+    EXPECT_EQ(out[2], 7.0f);
+    EXPECT_EQ(out[3], 1e30f);
+    EXPECT_EQ(out[4], std::numeric_limits<float>::infinity());
+    EXPECT_TRUE(std::isnan(out[5]));
+    EXPECT_EQ(out[6], 0.0f);
+  }
+}
+
+// LayerNorm over channels in float (the corrected two-pass algorithm, vectorised across positions) against the
+// double reference, on x = 5 + 2 N(0, 1), so a plain one-pass or uncorrected float mean would show. Rounding
+// errors of C terms add like a random walk, ~sqrt(C) eps = 2.3e-6 at C = 1536 (the worst case C eps / 2 is
+// 4.6e-5). Measured up to C = 1536: mean within 6e-8 relative, invstd 7.5e-7 relative, y 6e-7 of its scale.
+// Tolerances: mean 1e-6 (|mean| + std), invstd 3e-6 relative, y 3e-6 of max(1, max |y|). Shapes: rows shorter
+// than, equal to and longer than a vector (the overlapping last vector), N = 2, ConvNeXt's C = 192 and 1536.
+TEST(FastPath, LayerNormChannelsFloatMatchesDoubleReference) {
+  Rng rng(41);
+  struct Shape3 {
+    int64_t outer, channels, inner;
+  };
+  for (const Shape3 sh : {Shape3{2, 5, 21}, Shape3{1, 192, 300}, Shape3{1, 768, 67}, Shape3{2, 33, 16},
+                          Shape3{1, 1536, 64}, Shape3{1, 3, 7}, Shape3{3, 17, 8}}) {
+    const kernels::NormShape s{sh.outer, sh.channels, sh.inner};
+    const int64_t n = sh.outer * sh.channels * sh.inner, positions = sh.outer * sh.inner;
+    std::vector<float> x(n), w(sh.channels), b(sh.channels);
+    for (float& v : x) v = 5.0f + 2.0f * rng.normal();
+    for (float& v : w) v = rng.uniform(0.5f, 1.5f);
+    for (float& v : b) v = rng.uniform(-1.0f, 1.0f);
+    std::vector<double> xd(x.begin(), x.end()), wd(w.begin(), w.end()), bd(b.begin(), b.end());
+    std::vector<double> yd(n), md(positions), rd(positions);
+    kernels::layer_norm_reference<double>(s, xd.data(), wd.data(), bd.data(), 1e-6, yd.data(), md.data(), rd.data());
+    double scale = 1.0;
+    for (double v : yd) scale = std::max(scale, std::fabs(v));
+    for (kernels::Isa isa : kernels::supported_isas()) {
+      kernels::ScopedIsa scoped(isa);
+      std::vector<float> y(n), m(positions), r(positions);
+      for (int64_t o = 0; o < sh.outer; ++o)
+        kernels::layer_norm_tile_forward_float(s, x.data(), w.data(), b.data(), 1e-6f, o, 0, sh.inner, y.data(),
+                                               m.data(), r.data());
+      const std::string where = std::string(kernels::isa_name(isa)) + " " + std::to_string(sh.outer) + "x" +
+                                std::to_string(sh.channels) + "x" + std::to_string(sh.inner);
+      for (int64_t i = 0; i < positions; ++i) {
+        ASSERT_LE(std::fabs(m[i] - md[i]), 1e-6 * (std::fabs(md[i]) + 1.0 / rd[i])) << where << " mean " << i;
+        ASSERT_LE(std::fabs(r[i] - rd[i]), 3e-6 * rd[i]) << where << " invstd " << i;
+      }
+      for (int64_t i = 0; i < n; ++i) ASSERT_LE(std::fabs(y[i] - yd[i]), 3e-6 * scale) << where << " y " << i;
+    }
+    // Through the op (tiles, threads), when the shape is NCHW-like.
+    const Tensor y_op = ops::layer_norm_channels(Tensor::from_vector({sh.outer, sh.channels, 1, sh.inner}, x),
+                                                 Tensor::from_vector({sh.channels}, w),
+                                                 Tensor::from_vector({sh.channels}, b), 1e-6f);
+    const std::vector<float> yv = y_op.to_vector();
+    for (int64_t i = 0; i < n; ++i) ASSERT_LE(std::fabs(yv[i] - yd[i]), 3e-6 * scale) << "op, y " << i;
+  }
 }
 
 }  // namespace
