@@ -91,14 +91,21 @@ const std::vector<Layer>& layers() {
 constexpr double kPeakFlopsPerCore = 232e9;
 constexpr double kBandwidth = 39e9;
 
-void run_layer(benchmark::State& state, const Layer& layer, ConvAlgorithm algo) {
+// packed: the inference path (weights packed once before timing, conv2d_forward_packed).
+void run_layer(benchmark::State& state, const Layer& layer, ConvAlgorithm algo, bool packed = false) {
   const ConvGeometry& g = layer.g;
   omniloc::Rng rng(1);
   omniloc::Tensor x = omniloc::Tensor::randn({g.batch, g.in_channels, g.in_h, g.in_w}, rng);
   omniloc::Tensor w = omniloc::Tensor::randn({g.out_channels, g.in_per_group(), g.kernel_h, g.kernel_w}, rng);
   omniloc::Tensor b = omniloc::Tensor::randn({g.out_channels}, rng);
   omniloc::Tensor y = omniloc::Tensor::empty({g.batch, g.out_channels, g.out_h(), g.out_w()});
-  omniloc::kernels::conv2d_forward(g, x.data(), w.data(), b.data(), y.data(), algo);  // warm-up
+  const omniloc::kernels::PackedConvWeights pw =
+      packed ? omniloc::kernels::pack_conv_weights(g, w.data()) : omniloc::kernels::PackedConvWeights{};
+  auto forward = [&] {
+    if (packed) omniloc::kernels::conv2d_forward_packed(g, x.data(), pw, w.data(), b.data(), y.data());
+    else omniloc::kernels::conv2d_forward(g, x.data(), w.data(), b.data(), y.data(), algo);
+  };
+  forward();  // warm-up
   const char* clock_env = std::getenv("OMNILOC_BENCH_CLOCK");
   const bool cpu_clock = clock_env && std::strcmp(clock_env, "cpu") == 0;
   auto now = [cpu_clock] {
@@ -110,7 +117,7 @@ void run_layer(benchmark::State& state, const Layer& layer, ConvAlgorithm algo) 
   double seconds = 0;
   for (auto _ : state) {
     const double t0 = now();
-    omniloc::kernels::conv2d_forward(g, x.data(), w.data(), b.data(), y.data(), algo);
+    forward();
     benchmark::DoNotOptimize(y.data());
     seconds += now() - t0;
   }
@@ -123,7 +130,7 @@ void run_layer(benchmark::State& state, const Layer& layer, ConvAlgorithm algo) 
     state.counters["GB/s"] = bytes / per_iter / 1e9;
     state.counters["roofline_x"] = per_iter / roofline;
   }
-  state.SetLabel(std::string(cpu_clock ? "cpu-clock " : "wall-clock ") +
+  state.SetLabel(std::string(cpu_clock ? "cpu-clock " : "wall-clock ") + (packed ? "packed " : "") +
                  omniloc::kernels::conv_algorithm_name(algo == ConvAlgorithm::Auto
                                                            ? omniloc::kernels::choose_conv_algorithm(g)
                                                            : algo) +
@@ -137,7 +144,13 @@ const int kRegistered = [] {
                                  [&layer](benchmark::State& s) { run_layer(s, layer, ConvAlgorithm::Auto); })
         ->Unit(benchmark::kMicrosecond)
         ->UseRealTime();
-    if (omniloc::kernels::choose_conv_algorithm(layer.g) != ConvAlgorithm::Im2colGemm)
+    const ConvAlgorithm chosen = omniloc::kernels::choose_conv_algorithm(layer.g);
+    if (chosen == ConvAlgorithm::Im2colGemm || chosen == ConvAlgorithm::Pointwise)
+      benchmark::RegisterBenchmark((layer.name + "/packed").c_str(),
+                                   [&layer](benchmark::State& s) { run_layer(s, layer, ConvAlgorithm::Auto, true); })
+          ->Unit(benchmark::kMicrosecond)
+          ->UseRealTime();
+    if (chosen != ConvAlgorithm::Im2colGemm)
       benchmark::RegisterBenchmark((layer.name + "/im2col_gemm").c_str(),
                                    [&layer](benchmark::State& s) { run_layer(s, layer, ConvAlgorithm::Im2colGemm); })
           ->Unit(benchmark::kMicrosecond)

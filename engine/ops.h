@@ -15,6 +15,9 @@
 namespace omniloc {
 class Rng;
 }
+namespace omniloc::kernels {
+struct PackedConvWeights;
+}
 
 namespace omniloc::ops {
 
@@ -29,6 +32,13 @@ struct Conv2dOptions {
 
 // x [N, Cin, H, W], weight [Cout, Cin/G, Kh, Kw], bias [Cout] or undefined -> [N, Cout, Ho, Wo].
 Tensor conv2d(const Tensor& x, const Tensor& weight, const Tensor& bias, const Conv2dOptions& options);
+
+// Inference only (no tape: throws std::logic_error if grad mode is on and an input requires grad): the same
+// convolution with the weights packed once (pack_conv2d_weight, kept by the layer), and max(0, .) fused in
+// when `relu`.
+kernels::PackedConvWeights pack_conv2d_weight(const Tensor& weight, const Conv2dOptions& options);
+Tensor conv2d_inference(const Tensor& x, const Tensor& weight, const kernels::PackedConvWeights& packed,
+                        const Tensor& bias, const Conv2dOptions& options, bool relu = false);
 
 // x [..., in], weight [out, in], bias [out] or undefined -> [..., out]   (y = x W^T + b, as nn.Linear)
 Tensor linear(const Tensor& x, const Tensor& weight, const Tensor& bias);

@@ -4,6 +4,7 @@
 #include "engine/ops.h"
 #include "engine/random.h"
 #include "layers/layer.h"
+#include "layers/packed_conv_cache.h"
 
 namespace omniloc {
 
@@ -22,7 +23,10 @@ class Conv2d : public Layer {
   explicit Conv2d(const Conv2dConfig& config);
   Tensor forward(const Tensor& x) override;
   // Runs the convolution with other weights of this layer's geometry (the BN-folded ones in eval mode).
-  Tensor forward_with(const Tensor& x, const Tensor& weight, const Tensor& bias) const;
+  // With `packed` (the caller's cache for `weight`) and nothing requiring grad, it runs the inference
+  // kernels on the packed weights, with max(0, .) fused in when `relu` (else relu must be false).
+  Tensor forward_with(const Tensor& x, const Tensor& weight, const Tensor& bias, PackedConvCache* packed = nullptr,
+                      bool relu = false) const;
   void reset_default(Rng& rng);  // nn.Conv2d.reset_parameters
 
   const Conv2dConfig& config() const { return config_; }
@@ -31,8 +35,12 @@ class Conv2d : public Layer {
   Tensor weight;
   Tensor bias;  // undefined without bias
 
+ protected:
+  void on_mode_change() override { packed_.invalidate(); }
+
  private:
   Conv2dConfig config_;
+  PackedConvCache packed_;  // this layer's own weights, eval mode only
   ops::Conv2dOptions options_;
 };
 

@@ -4,6 +4,8 @@
 #include <vector>
 
 #include "engine/autograd.h"
+#include "layers/activation.h"
+#include "layers/layer_trace.h"
 
 namespace omniloc {
 
@@ -30,6 +32,7 @@ void ConvBnFold::compute(const Conv2d& conv, const BatchNorm2d& bn) {
     const float conv_bias = b.defined() ? b.data()[co] : 0.0f;
     bias_.data()[co] = conv_bias * scale[co] + shift[co];
   }
+  packed_.invalidate();
   valid_ = true;
 }
 
@@ -46,7 +49,15 @@ const Tensor& ConvBnFold::folded_bias(const Conv2d& conv, const BatchNorm2d& bn)
 Tensor ConvBnFold::forward(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn) {
   if (!can_fold(x, conv, bn)) return bn.forward(const_cast<Conv2d&>(conv).forward(x));
   if (!valid_) compute(conv, bn);
-  return conv.forward_with(x, weight_, bias_);
+  return conv.forward_with(x, weight_, bias_, &packed_);
+}
+
+Tensor ConvBnFold::forward_relu(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn, const Module& owner) {
+  if (!can_fold(x, conv, bn)) return apply_activation(Activation::ReLU, bn.forward(const_cast<Conv2d&>(conv).forward(x)), owner);
+  if (!valid_) compute(conv, bn);
+  Tensor y = conv.forward_with(x, weight_, bias_, &packed_, /*relu=*/true);
+  layer_trace::record_layer(owner, "ReLU", y, y);
+  return y;
 }
 
 }  // namespace omniloc

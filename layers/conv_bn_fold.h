@@ -16,10 +16,16 @@ class ConvBnFold {
  public:
   // conv then bn, folded when allowed (see above), unfolded otherwise.
   Tensor forward(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn);
+  // relu(bn(conv(x))); when folded, the ReLU runs in the convolution's epilogue. The ReLU is reported to the
+  // layer trace as `owner`'s, as apply_activation(ReLU, ., owner) would.
+  Tensor forward_relu(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn, const Module& owner);
   // The folded weight [Cout, Cin/G, kh, kw] and bias [Cout] (computes them if needed).
   const Tensor& folded_weight(const Conv2d& conv, const BatchNorm2d& bn);
   const Tensor& folded_bias(const Conv2d& conv, const BatchNorm2d& bn);
-  void invalidate() { valid_ = false; }
+  void invalidate() {
+    valid_ = false;
+    packed_.invalidate();
+  }
   bool valid() const { return valid_; }
 
   static bool can_fold(const Tensor& x, const Conv2d& conv, const BatchNorm2d& bn);
@@ -27,6 +33,7 @@ class ConvBnFold {
  private:
   void compute(const Conv2d& conv, const BatchNorm2d& bn);
   Tensor weight_, bias_;
+  PackedConvCache packed_;  // weight_ packed for the inference kernels
   bool valid_ = false;
 };
 

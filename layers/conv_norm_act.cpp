@@ -20,6 +20,7 @@ Conv2dNormActivation::Conv2dNormActivation(const ConvNormActConfig& config)
 }
 
 Tensor Conv2dNormActivation::forward(const Tensor& x) {
+  if (bn_ && config_.activation == Activation::ReLU) return fold_.forward_relu(x, conv_, *bn_, *this);
   Tensor y = bn_ ? fold_.forward(x, conv_, *bn_) : conv_.forward(x);
   return apply_activation(config_.activation, y, *this);
 }

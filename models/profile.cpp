@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <ctime>
 #include <cstdio>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -17,7 +18,15 @@ namespace omniloc {
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
+// Wall time (steady_clock) or this process's CPU time, in milliseconds.
+double now_ms(bool cpu_time) {
+  if (cpu_time) {
+    timespec ts{};
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
+  }
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
 
 struct TimedEvent {
   layer_trace::LayerEvent event;
@@ -26,19 +35,21 @@ struct TimedEvent {
 
 class Stopwatch : public layer_trace::Recorder {
  public:
+  explicit Stopwatch(bool cpu_time) : cpu_time_(cpu_time) {}
   void start() {
     events.clear();
-    last_ = Clock::now();
+    last_ = now_ms(cpu_time_);
   }
   void on_layer(const layer_trace::LayerEvent& e) override {
-    const auto now = Clock::now();
-    events.push_back({e, std::chrono::duration<double, std::milli>(now - last_).count()});
-    last_ = Clock::now();  // the recorder's own bookkeeping is not charged to the next layer
+    const double now = now_ms(cpu_time_);
+    events.push_back({e, now - last_});
+    last_ = now_ms(cpu_time_);  // the recorder's own bookkeeping is not charged to the next layer
   }
   std::vector<TimedEvent> events;
 
  private:
-  Clock::time_point last_;
+  bool cpu_time_;
+  double last_ = 0;
 };
 
 double median_of(std::vector<double> v) {
@@ -81,15 +92,16 @@ ProfileReport profile_forward(Backbone& net, const Tensor& x, const ProfileOptio
 
   NoGradGuard no_grad;
   for (int i = 0; i < options.warmup; ++i) net.forward(x);
-  Stopwatch watch;
+  Stopwatch watch(options.cpu_time);
+  r.cpu_time = options.cpu_time;
   std::vector<std::vector<TimedEvent>> runs;
   std::vector<double> forward_ms;
   for (int i = 0; i < options.runs; ++i) {
     layer_trace::TraceScope scope(watch);
-    const auto t0 = Clock::now();
+    const double t0 = now_ms(options.cpu_time);
     watch.start();
     net.forward(x);
-    forward_ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
+    forward_ms.push_back(now_ms(options.cpu_time) - t0);
     if (!runs.empty() && watch.events.size() != runs.front().size())
       throw std::runtime_error("profile_forward: " + r.arch + " reported a different number of layers per run");
     runs.push_back(watch.events);
@@ -135,9 +147,10 @@ std::string format_profile(const ProfileReport& r, int top, double peak_gflops) 
   std::ostringstream o;
   char line[320];
   std::snprintf(line, sizeof line,
-                "%s  input %s  threads %d  %d runs: forward median %.2f ms, layers sum %.2f ms, %.3f G MACs\n"
+                "%s  input %s  threads %d  %d runs (%s): forward median %.2f ms, layers sum %.2f ms, %.3f G MACs\n"
                 "(a layer's time includes the unreported work just before it: residual adds, reshapes)\n\n",
-                r.arch.c_str(), shape_to_string(r.input_shape).c_str(), r.threads, r.runs, r.forward_median_ms,
+                r.arch.c_str(), shape_to_string(r.input_shape).c_str(), r.threads, r.runs,
+                r.cpu_time ? "process CPU time" : "wall time", r.forward_median_ms,
                 r.total_ms, static_cast<double>(r.macs) / 1e9);
   o << line;
   std::snprintf(line, sizeof line, "%-18s %6s %10s %7s %10s %8s\n", "by kind", "calls", "ms", "share", "GFLOP/s",
@@ -176,6 +189,7 @@ std::string profile_json(const ProfileReport& r, double peak_gflops) {
   j["input_shape"] = r.input_shape;
   j["threads"] = r.threads;
   j["runs"] = r.runs;
+  j["clock"] = r.cpu_time ? "process_cpu" : "wall";
   j["forward_median_ms"] = r.forward_median_ms;
   j["layers_total_ms"] = r.total_ms;
   j["macs"] = r.macs;

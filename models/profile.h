@@ -22,6 +22,9 @@ namespace omniloc {
 struct ProfileOptions {
   int warmup = 1;
   int runs = 5;
+  // Process CPU time instead of wall time: on a loaded machine a one-thread run's CPU time excludes the
+  // time the OS gave to other processes (sums over threads, so not for multi-thread runs).
+  bool cpu_time = false;
 };
 
 struct ProfiledLayer {
@@ -46,6 +49,7 @@ struct ProfileReport {
   Shape input_shape;
   int threads = 1;
   int runs = 0;
+  bool cpu_time = false;
   double total_ms = 0;           // sum of the layers' medians
   double forward_median_ms = 0;  // median of the whole forward calls (the two differ by the tail after the
                                  // last report and by the medians not adding up exactly)

@@ -70,7 +70,7 @@ void BasicBlock::on_mode_change() {
 }
 
 Tensor BasicBlock::forward(const Tensor& x) {
-  Tensor y = relu_traced(fold1_.forward(x, conv1, bn1), *this);
+  Tensor y = fold1_.forward_relu(x, conv1, bn1, *this);
   y = fold2_.forward(y, conv2, bn2);
   const Tensor identity = downsample ? downsample->forward(x) : x;
   return relu_traced(ops::add(y, identity), *this);
@@ -108,8 +108,8 @@ void Bottleneck::on_mode_change() {
 }
 
 Tensor Bottleneck::forward(const Tensor& x) {
-  Tensor y = relu_traced(fold1_.forward(x, conv1, bn1), *this);
-  y = relu_traced(fold2_.forward(y, conv2, bn2), *this);
+  Tensor y = fold1_.forward_relu(x, conv1, bn1, *this);
+  y = fold2_.forward_relu(y, conv2, bn2, *this);
   y = fold3_.forward(y, conv3, bn3);
   const Tensor identity = downsample ? downsample->forward(x) : x;
   return relu_traced(ops::add(y, identity), *this);
@@ -154,7 +154,7 @@ BackboneOutput ResNet::forward(const Tensor& x) {
   if (x.dim() != 4 || x.size(1) != 3)
     throw std::invalid_argument(spec_.arch + ": input of shape " + shape_to_string(x.shape()) +
                                 ", expected [N, 3, H, W]");
-  Tensor y = apply_activation(Activation::ReLU, stem_fold_.forward(x, conv1, bn1), *this);
+  Tensor y = stem_fold_.forward_relu(x, conv1, bn1, *this);
   y = maxpool.forward(y);
   y = layer4.forward(layer3.forward(layer2.forward(layer1.forward(y))));
   BackboneOutput out;

@@ -23,12 +23,13 @@ namespace omniloc::cli {
 
 const char* const kBenchModelUsage =
     "usage: omniloc bench --arch A [--height 128 --width 512 --batch 1 --threads T --classes 9]\n"
-    "                     [--warmup 2 --runs 5 --seed 1] [--json] [--profile [--top 25] [--peak-gflops G]]\n"
+    "                     [--warmup 2 --runs 5 --seed 1] [--json] [--profile [--top 25] [--peak-gflops G] [--cpu-time]]\n"
     "  Times eval-mode forward passes of backbone A with random weights (no model file). Prints min / median /\n"
     "  max ms, GFLOP/s (2 x conv+linear MACs / median) and peak memory (VmHWM and engine storage peak).\n"
     "  --profile: per-layer median times instead, summed by kind (pointwise, depthwise, ... conv, linear, the\n"
     "  other layer types) with GFLOP/s and % of the FP32 peak (--peak-gflops, default 232 per core x threads),\n"
-    "  then the --top slowest layers (0: all); with --json, every layer as JSON.";
+    "  then the --top slowest layers (0: all); with --json, every layer as JSON. --cpu-time: process CPU time\n"
+    "  instead of wall time (robust to other load for one-thread runs).";
 
 namespace {
 
@@ -45,7 +46,7 @@ double peak_rss_mib() {
 
 int run_bench_model(const std::vector<std::string>& args) {
   ArgParser p(args, {"arch", "height", "width", "batch", "threads", "classes", "warmup", "runs", "seed", "top", "peak-gflops"},
-              {"json", "profile"});
+              {"json", "profile", "cpu-time"});
   if (!p.positionals().empty()) throw UsageError("unexpected argument '" + p.positionals()[0] + "'");
   const std::string arch = p.required("arch");
   const int64_t height = p.get_int64("height", 128), width = p.get_int64("width", 512);
@@ -67,7 +68,7 @@ int run_bench_model(const std::vector<std::string>& args) {
   if (p.flag("profile")) {
     // 232 GFLOP/s per core: 2 FMA pipes x 16 floats x 2 FLOPs x 3.6 GHz on this machine (issue 7).
     const double peak = p.get_double("peak-gflops", 232.0 * num_threads());
-    const ProfileReport prof = profile_forward(*net, x, {.warmup = warmup, .runs = runs});
+    const ProfileReport prof = profile_forward(*net, x, {.warmup = warmup, .runs = runs, .cpu_time = p.flag("cpu-time")});
     if (p.flag("json"))
       std::printf("%s\n", profile_json(prof, peak).c_str());
     else

@@ -192,6 +192,49 @@ void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const
   }
 }
 
+PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
+  g.validate();
+  PackedConvWeights p;
+  p.algorithm = choose_conv_algorithm(g);
+  if (p.algorithm != ConvAlgorithm::Pointwise && p.algorithm != ConvAlgorithm::Im2colGemm) return p;
+  const int64_t cout_g = g.out_per_group(), k = g.in_per_group() * g.kernel_area();
+  for (int64_t grp = 0; grp < g.groups; ++grp)
+    p.groups.push_back(pack_a({.m = cout_g, .k = k, .trans_a = false, .lda = k}, w + grp * cout_g * k));
+  return p;
+}
+
+void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedConvWeights& packed, const float* w,
+                           const float* bias, float* y, ConvActivation act) {
+  g.validate();
+  const ConvAlgorithm algo = choose_conv_algorithm(g);
+  if (packed.algorithm != algo || (algo != ConvAlgorithm::Pointwise && algo != ConvAlgorithm::Im2colGemm) ||
+      static_cast<int64_t>(packed.groups.size()) != g.groups) {
+    conv2d_forward(g, x, w, bias, y, algo, act);
+    return;
+  }
+  const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
+  const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
+  for (int64_t grp = 0; grp < g.groups; ++grp)
+    if (packed.groups[grp].m() != cout_g || packed.groups[grp].k() != k)
+      throw std::invalid_argument("conv2d_forward_packed: packed weights of another shape for " + g.to_string());
+  const bool direct = needs_no_panel(g);
+  for (int64_t n = 0; n < g.batch; ++n)
+    for (int64_t grp = 0; grp < g.groups; ++grp) {
+      const float* xg = x + (n * g.in_channels + grp * cin_g) * in_plane;
+      float* yg = y + (n * g.out_channels + grp * cout_g) * hw_out;
+      GemmEpilogue epilogue;
+      epilogue.row_bias = bias ? bias + grp * cout_g : nullptr;
+      epilogue.activation = act == ConvActivation::Relu ? GemmActivation::Relu : GemmActivation::None;
+      if (direct) {
+        sgemm_packed_a(packed.groups[grp], PackedGemmShape{.n = hw_out, .trans_b = false, .ldb = hw_out, .ldc = hw_out},
+                       1.0f, xg, 0.0f, yg, epilogue);
+      } else {
+        const Im2colPanels panels(g, xg);
+        sgemm_packed_a(packed.groups[grp], hw_out, panels, 1.0f, 0.0f, yg, hw_out, epilogue);
+      }
+    }
+}
+
 void conv2d_backward_input(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x,
                            ConvAlgorithm algo) {
   switch (resolve(g, algo)) {

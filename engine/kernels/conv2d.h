@@ -14,6 +14,9 @@
 
 #include <cstdint>
 #include <string>
+#include <vector>
+
+#include "engine/kernels/gemm.h"
 
 namespace omniloc::kernels {
 
@@ -64,6 +67,21 @@ enum class ConvActivation { None, Relu };
 
 void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
                     ConvAlgorithm algo = ConvAlgorithm::Auto, ConvActivation act = ConvActivation::None);
+// Inference with the weights packed once (at load, or on the first eval-mode call) instead of on every call:
+// for the GEMM-based algorithms (Pointwise, Im2colGemm) one PackedA per group, and the im2col panel gathered
+// straight into the GEMM's B panels. Depthwise and Grouped run their direct kernels on the plain weights, so
+// they pack nothing. The packing depends only on the kernel, stride, padding, groups and channels, not on
+// the input's size.
+struct PackedConvWeights {
+  ConvAlgorithm algorithm = ConvAlgorithm::Auto;  // what pack_conv_weights chose; Auto = nothing packed yet
+  std::vector<PackedA> groups;                   // GEMM-based algorithms only
+  bool empty() const { return algorithm == ConvAlgorithm::Auto; }
+};
+PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w);
+// As conv2d_forward with Auto; `w` (the plain weights) is still needed by the direct kernels.
+void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedConvWeights& packed, const float* w,
+                           const float* bias, float* y, ConvActivation act = ConvActivation::None);
+
 void conv2d_backward_input(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x,
                            ConvAlgorithm algo = ConvAlgorithm::Auto);
 void conv2d_backward_weight(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w,

@@ -83,4 +83,80 @@ void col2im_add(const ConvGeometry& g, const float* col, float* grad_x) {
   }
 }
 
+void Im2colPanels::pack(int64_t p0, int64_t kc, int64_t j0, int64_t cols, int nr, float* dst) const {
+  const ConvGeometry& g = g_;
+  const int64_t wo = g.out_w(), kk = g.kernel_area();
+  // A panel's nr output pixels run along output rows: cut them into per-row segments once, reuse for every p.
+  struct Segment {
+    int64_t oh, ow, len, offset;  // output row, first column, length, position in the panel row
+  };
+  Segment segments[64];
+  // The valid output columns of each kernel column, once (integer divisions are dear in this inner loop).
+  constexpr int kMaxKw = 16;
+  int64_t lo_of[kMaxKw], hi_of[kMaxKw];
+  const bool table = g.kernel_w <= kMaxKw;
+  if (table)
+    for (int64_t kw = 0; kw < g.kernel_w; ++kw)
+      valid_range(wo, g.in_w, g.stride_w, g.pad_w, kw * g.dilation_w, &lo_of[kw], &hi_of[kw]);
+  const int64_t c0 = p0 / kk, kh0 = (p0 % kk) / g.kernel_w, kw0 = p0 % g.kernel_w;
+  for (int64_t q = j0; q < j0 + cols; q += nr, dst += static_cast<int64_t>(nr) * kc) {
+    const int live = static_cast<int>(std::min<int64_t>(nr, j0 + cols - q));
+    int count = 0;
+    for (int64_t j = q, done = 0; done < live && count < 64;) {
+      const int64_t oh = j / wo, ow = j % wo, len = std::min<int64_t>(live - done, wo - ow);
+      segments[count++] = {oh, ow, len, done};
+      j += len;
+      done += len;
+    }
+    // p = (c * Kh + kh) * Kw + kw, walked with counters.
+    int64_t c = c0, kh = kh0, kw = kw0;
+    for (int64_t p = p0; p < p0 + kc; ++p) {
+      const float* plane = x_ + c * g.in_h * g.in_w;
+      int64_t lo, hi;
+      if (table) {
+        lo = lo_of[kw];
+        hi = hi_of[kw];
+      } else {
+        valid_range(wo, g.in_w, g.stride_w, g.pad_w, kw * g.dilation_w, &lo, &hi);
+      }
+      const int64_t base = kw * g.dilation_w - g.pad_w, row_off = kh * g.dilation_h - g.pad_h;
+      float* out = dst + (p - p0) * nr;
+      for (int s = 0; s < count; ++s) {
+        const Segment& seg = segments[s];
+        float* o = out + seg.offset - seg.ow;  // o[ow] for ow in the segment
+        const int64_t ih = seg.oh * g.stride_h + row_off, end = seg.ow + seg.len;
+        if (ih < 0 || ih >= g.in_h) {
+          for (int64_t ow = seg.ow; ow < end; ++ow) o[ow] = 0.0f;
+          continue;
+        }
+        const float* row = plane + ih * g.in_w;
+        const int64_t a = std::clamp(lo, seg.ow, end), b = std::clamp(hi, a, end);
+        if (g.stride_w == 1 && a == seg.ow && b == end && seg.len == 32) {
+          // The common case (a whole panel row inside the image, stride 1): a fixed-size copy the compiler
+          // turns into a few vector moves, instead of three loops of unknown length.
+          std::memcpy(o + a, row + base + a, 32 * sizeof(float));
+          continue;
+        }
+        for (int64_t ow = seg.ow; ow < a; ++ow) o[ow] = 0.0f;
+        if (g.stride_w == 1) {
+          const float* src = row + base;
+          for (int64_t ow = a; ow < b; ++ow) o[ow] = src[ow];
+        } else {
+          const int64_t sw = g.stride_w;
+          for (int64_t ow = a; ow < b; ++ow) o[ow] = row[ow * sw + base];
+        }
+        for (int64_t ow = b; ow < end; ++ow) o[ow] = 0.0f;
+      }
+      for (int j = live; j < nr; ++j) out[j] = 0.0f;
+      if (++kw == g.kernel_w) {
+        kw = 0;
+        if (++kh == g.kernel_h) {
+          kh = 0;
+          ++c;
+        }
+      }
+    }
+  }
+}
+
 }  // namespace omniloc::kernels

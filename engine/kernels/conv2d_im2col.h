@@ -11,6 +11,7 @@
 #include <cstdint>
 
 #include "engine/kernels/conv2d.h"
+#include "engine/kernels/gemm.h"
 
 namespace omniloc::kernels {
 
@@ -18,5 +19,17 @@ namespace omniloc::kernels {
 void im2col(const ConvGeometry& g, const float* x, float* col);
 // grad_x += col scattered back (the adjoint of im2col); grad_x points like x above.
 void col2im_add(const ConvGeometry& g, const float* col, float* grad_x);
+
+// The same panel for one image and group, gathered on demand straight into the GEMM's B panels (the
+// BPanelSource contract of gemm.h): the forward pass then never writes the [K, HoWo] matrix.
+class Im2colPanels : public BPanelSource {
+ public:
+  Im2colPanels(const ConvGeometry& g, const float* x) : g_(g), x_(x) {}
+  void pack(int64_t p0, int64_t kc, int64_t j0, int64_t cols, int nr, float* dst) const override;
+
+ private:
+  ConvGeometry g_;
+  const float* x_;
+};
 
 }  // namespace omniloc::kernels

@@ -91,6 +91,7 @@ struct Problem {
   bool trans_b;
   int64_t ldb;
   const float* b_packed;
+  const BPanelSource* b_source;  // when set, op(B) comes from it (b, trans_b, ldb unused)
   float* c;
   int64_t ldc;
   GemmEpilogue epilogue;
@@ -169,12 +170,27 @@ void pack_b_panels(const float* b, bool trans_b, int64_t ldb, int64_t p0, int64_
   }
 }
 
+// op(B)[p0 : p0+kc, j0 : j0+cols] of the problem into panels, from its matrix or its source.
+void pack_b(const Problem& pr, int64_t p0, int64_t kc, int64_t j0, int64_t cols, int nr, float* dst) {
+  if (pr.b_source) pr.b_source->pack(p0, kc, j0, cols, nr, dst);
+  else pack_b_panels(pr.b, pr.trans_b, pr.ldb, p0, kc, j0, cols, nr, dst);
+}
+
 // C[m0:m1, n0:n1] on the calling thread. m0 is a multiple of MR when A is pre-packed, n0 a multiple of NR
 // when B is.
 void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64_t n1) {
   static thread_local ScratchBuffer a_scratch, b_scratch;
   const MicroKernel& mk = *pr.kernel;
-  const int64_t mc_max = m_block(mk, pr.kc), nc_max = mk.blocks.nc, kc_max = pr.kc;
+  const int64_t mc_max = m_block(mk, pr.kc), kc_max = pr.kc;
+  // When all of this range's rows fit one A block, each B block meets that one A block only: a B block small
+  // enough to stay in L2 beside it then beats a big one that spills to L3 between its packing and its use
+  // (small-M convolutions: ResNet's 64- and 128-channel 3x3 layers, the stems).
+  int64_t nc_max = mk.blocks.nc;
+  if (m1 - m0 <= mc_max) {
+    const int64_t l2_budget = 768 << 10, a_bytes = round_up(m1 - m0, mk.mr) * kc_max * 4;
+    const int64_t fit = (l2_budget - a_bytes) / (kc_max * 4) / mk.nr * mk.nr;
+    nc_max = std::clamp<int64_t>(fit, 4 * mk.nr, nc_max);
+  }
   float* b_buf = pr.b_packed ? nullptr : b_scratch.get(kc_max * round_up(std::min(nc_max, n1 - n0), mk.nr));
   float* a_buf = pr.a_packed ? nullptr : a_scratch.get(kc_max * round_up(std::min(mc_max, m1 - m0), mk.mr));
   const int64_t m_padded = round_up(pr.m, mk.mr), n_padded = round_up(pr.n, mk.nr);
@@ -187,7 +203,7 @@ void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64
       if (pr.b_packed) {
         b_block = pr.b_packed + pc * n_padded + jc * kc;
       } else {
-        pack_b_panels(pr.b, pr.trans_b, pr.ldb, pc, kc, jc, nc, mk.nr, b_buf);
+        pack_b(pr, pc, kc, jc, nc, mk.nr, b_buf);
         b_block = b_buf;
       }
       for (int64_t ic = m0; ic < m1; ic += mc_max) {
@@ -282,7 +298,7 @@ void run_parallel(const Problem& pr) {
           const int64_t first = r * shared_panel, rows = std::min<int64_t>(shared_panel, shared_extent - first);
           float* dst = shared + pc * shared_padded + first * kc;
           if (split_n) pack_a_panels(pr.a, pr.trans_a, pr.lda, first, rows, pc, kc, mk.mr, dst);
-          else pack_b_panels(pr.b, pr.trans_b, pr.ldb, pc, kc, first, rows, mk.nr, dst);
+          else pack_b(pr, pc, kc, first, rows, mk.nr, dst);
         }
     }  // the implicit barrier of the omp for: the shared panels are complete
 #pragma omp for schedule(dynamic, 1)
@@ -327,8 +343,8 @@ void sgemm(const GemmShape& s, float alpha, const float* a, const float* b, floa
   }
   check_operand("C", c, s.m, s.n, s.ldc);
   const MicroKernel& mk = micro_kernel_for(active_isa());
-  Problem pr{&mk,  s.m,       s.n, s.k, k_block(mk, s.k), alpha, beta, a,     s.trans_a, s.lda,
-             nullptr, b,      s.trans_b,           s.ldb, nullptr,   c,     s.ldc, epilogue};
+  Problem pr{&mk,    s.m,      s.n,       s.k,   k_block(mk, s.k), alpha, beta, a, s.trans_a, s.lda,
+             nullptr, b,        s.trans_b, s.ldb, nullptr,          nullptr, c,  s.ldc, epilogue};
   run(pr);
 }
 
@@ -371,7 +387,19 @@ void sgemm_packed_a(const PackedA& a, const PackedGemmShape& s, float alpha, con
   check_operand("C", c, a.m(), s.n, s.ldc);
   const MicroKernel& mk = micro_kernel_for(a.isa());
   Problem pr{&mk,    a.m(), s.n,       a.k(), PackedAAccess::kc(a), alpha, beta, nullptr, false, 0,
-             PackedAAccess::panels(a), b,     s.trans_b, s.ldb, nullptr, c,     s.ldc, epilogue};
+             PackedAAccess::panels(a), b,     s.trans_b, s.ldb, nullptr, nullptr, c, s.ldc, epilogue};
+  run(pr);
+}
+
+void sgemm_packed_a(const PackedA& a, int64_t n, const BPanelSource& b, float alpha, float beta, float* c,
+                    int64_t ldc, const GemmEpilogue& epilogue) {
+  if (a.empty()) throw std::invalid_argument("sgemm_packed_a: the PackedA is empty (default-constructed)");
+  if (n < 0) throw std::invalid_argument("sgemm_packed_a: negative n=" + std::to_string(n));
+  if (a.m() == 0 || n == 0) return;
+  check_operand("C", c, a.m(), n, ldc);
+  const MicroKernel& mk = micro_kernel_for(a.isa());
+  Problem pr{&mk,    a.m(), n,     a.k(), PackedAAccess::kc(a), alpha, beta, nullptr, false, 0,
+             PackedAAccess::panels(a), nullptr, false, 0, nullptr, &b, c, ldc, epilogue};
   run(pr);
 }
 

@@ -80,6 +80,22 @@ struct PackedGemmShape {
 void sgemm_packed_a(const PackedA& a, const PackedGemmShape& s, float alpha, const float* b, float beta, float* c,
                     const GemmEpilogue& epilogue = {});
 
+// op(B) produced on demand instead of read from memory: the driver asks for one block of B panels at a time,
+// where it would otherwise pack them from a matrix. Convolution uses it to gather the im2col panel of an image
+// straight into the micro-kernel's panel order (no intermediate column matrix). pack() fills
+// op(B)[p0 : p0+kc, j0 : j0+cols] as ceil(cols / nr) panels of kc x nr (element (p, j) of a panel at
+// p * nr + j), zero-padded past the last column. It is called concurrently from the GEMM's threads, on
+// disjoint blocks.
+class BPanelSource {
+ public:
+  virtual ~BPanelSource() = default;
+  virtual void pack(int64_t p0, int64_t kc, int64_t j0, int64_t cols, int nr, float* dst) const = 0;
+};
+
+// C[M, N] = alpha * A x op(B) + beta * C + epilogue, with A pre-packed and op(B) [K, N] from `b`.
+void sgemm_packed_a(const PackedA& a, int64_t n, const BPanelSource& b, float alpha, float beta, float* c,
+                    int64_t ldc, const GemmEpilogue& epilogue = {});
+
 // Convenience: no transposes, tight leading dimensions.
 inline void sgemm(int64_t m, int64_t n, int64_t k, const float* a, const float* b, float* c, float beta = 0.0f) {
   sgemm(GemmShape{m, n, k, false, false, k, n, n}, 1.0f, a, b, beta, c);

@@ -76,4 +76,28 @@ Tensor conv2d(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in
   return y;
 }
 
+kernels::PackedConvWeights pack_conv2d_weight(const Tensor& weight_in, const Conv2dOptions& o) {
+  if (weight_in.dim() != 4 || o.groups < 1)
+    throw std::invalid_argument("pack_conv2d_weight: weight must be [Cout, Cin/groups, Kh, Kw], got " +
+                                shape_to_string(weight_in.shape()));
+  const Tensor weight = weight_in.contiguous();
+  // The packing needs only the kernel's geometry: any input the kernel fits in will do.
+  const Tensor probe = Tensor::empty({1, weight.size(1) * o.groups, o.dilation_h * (weight.size(2) - 1) + 1,
+                                      o.dilation_w * (weight.size(3) - 1) + 1});
+  return kernels::pack_conv_weights(conv_geometry(probe, weight, Tensor(), o), weight.data());
+}
+
+Tensor conv2d_inference(const Tensor& x_in, const Tensor& weight_in, const kernels::PackedConvWeights& packed,
+                        const Tensor& bias_in, const Conv2dOptions& options, bool relu) {
+  if (any_requires_grad({&x_in, &weight_in, &bias_in}))
+    throw std::logic_error("conv2d_inference: an input requires grad under grad mode; use conv2d");
+  const kernels::ConvGeometry g = conv_geometry(x_in, weight_in, bias_in, options);
+  const Tensor x = x_in.contiguous(), weight = weight_in.contiguous();
+  const Tensor bias = bias_in.defined() ? bias_in.contiguous() : Tensor();
+  Tensor y = Tensor::empty({g.batch, g.out_channels, g.out_h(), g.out_w()});
+  kernels::conv2d_forward_packed(g, x.data(), packed, weight.data(), bias.defined() ? bias.data() : nullptr, y.data(),
+                                 relu ? kernels::ConvActivation::Relu : kernels::ConvActivation::None);
+  return y;
+}
+
 }  // namespace omniloc::ops

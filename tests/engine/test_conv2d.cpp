@@ -109,6 +109,47 @@ TEST(ConvKernels, EveryFastPathEqualsTheReferenceExactlyOnSmallIntegers) {
   }
 }
 
+// The inference path (weights packed once, the im2col panel gathered straight into the GEMM's B panels)
+// against the reference, exactly on small integers, for every ISA and 1 and 2 threads. Beyond the shapes
+// above: K deeper than one K block (1170 > 1024), panels of 32 pixels spanning several output rows (Wo 9,
+// 23), stride 2 with odd sizes, and enough work for the GEMM to thread.
+TEST(ConvKernels, PackedInferencePathEqualsTheReferenceExactlyOnSmallIntegers) {
+  Rng rng(12);
+  std::vector<ConvGeometry> cases = exact_cases();
+  cases.push_back(geom(1, 130, 10, 45, 40, 3, 1, 1));
+  cases.push_back(geom(2, 33, 17, 23, 70, 3, 2, 1));
+  cases.push_back(geom(1, 3, 37, 51, 64, 7, 2, 3));
+  cases.push_back(geom(1, 96, 9, 23, 100, 1, 1, 0));
+  cases.push_back(geom(1, 64, 6, 9, 130, 3, 1, 1, 1, 2));  // grouped, 65 outputs a group: per-group GEMMs
+  for (const ConvGeometry& g : cases) {
+    const int64_t nx = g.batch * g.in_channels * g.in_h * g.in_w;
+    const int64_t nw = g.out_channels * g.in_per_group() * g.kernel_area();
+    const int64_t ny = g.batch * g.out_channels * g.out_h() * g.out_w();
+    const auto x = small_ints(nx, rng), w = small_ints(nw, rng), b = small_ints(g.out_channels, rng);
+    std::vector<float> y_ref(ny);
+    kernels::conv2d_forward_reference<float>(g, x.data(), w.data(), b.data(), y_ref.data());
+    std::vector<float> relu_ref = y_ref;
+    for (auto& v : relu_ref) v = v > 0 ? v : 0;
+    for (kernels::Isa isa : kernels::supported_isas()) {
+      kernels::ScopedIsa scoped(isa);
+      const kernels::PackedConvWeights packed = kernels::pack_conv_weights(g, w.data());
+      for (int threads : {1, 2}) {
+        ScopedNumThreads scoped_threads(threads);
+        SCOPED_TRACE(g.to_string() + " isa " + kernels::isa_name(isa) + " threads " + std::to_string(threads));
+        std::vector<float> y(ny, NAN);
+        kernels::conv2d_forward_packed(g, x.data(), packed, w.data(), b.data(), y.data());
+        EXPECT_EQ(y, y_ref);
+        kernels::conv2d_forward_packed(g, x.data(), packed, w.data(), nullptr, y.data(),
+                                       kernels::ConvActivation::Relu);
+        std::vector<float> y_nobias(ny);
+        kernels::conv2d_forward_reference<float>(g, x.data(), w.data(), nullptr, y_nobias.data());
+        for (auto& v : y_nobias) v = v > 0 ? v : 0;
+        EXPECT_EQ(y, y_nobias);
+      }
+    }
+  }
+}
+
 TEST(ConvKernels, AutoPicksTheDirectKernelsForTheirShapes) {
   EXPECT_EQ(kernels::choose_conv_algorithm(geom(1, 64, 8, 8, 64, 3, 1, 1, 1, 64)), ConvAlgorithm::Depthwise);
   EXPECT_EQ(kernels::choose_conv_algorithm(geom(1, 64, 8, 8, 128, 1, 1, 0)), ConvAlgorithm::Pointwise);
@@ -205,6 +246,23 @@ TEST(ConvVsTorch, ForwardAndAllGradientsOnAwkwardShapes) {
       EXPECT_TRUE(test::close_to_scale(b.grad(), tensor_of(f, p + "gb"), 1e-4)) << "grad b";
     }
   }
+}
+
+// The inference op: the same numbers as conv2d (same kernels, the packing changes no sum's order within a
+// K block, so on these random floats the results agree to float rounding: 1e-5 of the output scale), the
+// ReLU fused, and a clear refusal when something needs a gradient.
+TEST(Conv2dOp, InferenceOpMatchesConv2dAndRefusesATapedInput) {
+  Rng rng(5);
+  Tensor x = Tensor::randn({2, 20, 11, 37}, rng), w = Tensor::randn({48, 20, 3, 3}, rng), b = Tensor::randn({48}, rng);
+  const ops::Conv2dOptions o{.stride_h = 2, .stride_w = 2, .pad_h = 1, .pad_w = 1};
+  const kernels::PackedConvWeights packed = ops::pack_conv2d_weight(w, o);
+  const Tensor y_ref = ops::conv2d(x, w, b, o);
+  EXPECT_TRUE(test::close_to_scale(ops::conv2d_inference(x, w, packed, b, o), y_ref, 1e-5));
+  EXPECT_TRUE(test::close_to_scale(ops::conv2d_inference(x, w, packed, b, o, true), ops::relu(y_ref), 1e-5));
+  w.set_requires_grad(true);
+  EXPECT_THROW(ops::conv2d_inference(x, w, packed, b, o), std::logic_error);
+  NoGradGuard no_grad;
+  EXPECT_NO_THROW(ops::conv2d_inference(x, w, packed, b, o));
 }
 
 TEST(Conv2dOp, NonContiguousInputGetsItsGradientThroughTheView) {

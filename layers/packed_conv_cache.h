@@ -1,0 +1,31 @@
+// A layer's convolution weights packed for inference (ops::conv2d_inference), computed on first use and
+// kept until invalidate(): the owner calls invalidate() from on_mode_change() (train(), eval(),
+// load_state_dict() and Module::weights_changed() all reach it), exactly like the BN-folded weights.
+// Only used in eval mode, where the weights do not change between calls.
+#pragma once
+
+#include "engine/kernels/conv2d.h"
+#include "engine/ops.h"
+
+namespace omniloc {
+
+class PackedConvCache {
+ public:
+  const kernels::PackedConvWeights& get(const Tensor& weight, const ops::Conv2dOptions& options) {
+    if (!valid_) {
+      packed_ = ops::pack_conv2d_weight(weight, options);
+      valid_ = true;
+    }
+    return packed_;
+  }
+  void invalidate() {
+    valid_ = false;
+    packed_ = {};
+  }
+
+ private:
+  kernels::PackedConvWeights packed_;
+  bool valid_ = false;
+};
+
+}  // namespace omniloc
