@@ -364,8 +364,13 @@ def logits_check(bb, omniloc, ort_logits, threads):
 
 
 def git_commit():
+    """HEAD, marked when tracked files differ from it (the binary may then hold more than the commit)."""
     p = subprocess.run(['git', '-C', REPO, 'rev-parse', '--short', 'HEAD'], capture_output=True, text=True)
-    return p.stdout.strip() if p.returncode == 0 else 'unknown'
+    if p.returncode != 0:
+        return 'unknown'
+    d = subprocess.run(['git', '-C', REPO, 'status', '--porcelain', '--untracked-files=no'], capture_output=True,
+                       text=True)
+    return p.stdout.strip() + (' + uncommitted changes' if d.stdout.strip() else '')
 
 
 def load_average():
@@ -567,7 +572,7 @@ def print_notes(meta, rows, checks, markdown):
     print(f'{b}{meta["date"]}, commit {meta["commit"]}, {meta["cpu"]}, load average {meta["load_before"]} before / '
           f'{meta["load_after"]} after; {meta["shape"]}, {meta["warmup"]} warm-up + {meta["runs"]} timed run(s) '
           f'per peer (median); ORT {meta["ort_version"] or "-"}, PyTorch {meta["torch_version"] or "-"}, '
-          f'omniloc kernels {meta["omniloc_isa"] or "-"}; OMP_WAIT_POLICY={meta["omp_wait_policy"] or "unset"}')
+          f'omniloc kernels {meta["omniloc_isa"] or "-"} (binary built {meta["omniloc_built"]}); OMP_WAIT_POLICY={meta["omp_wait_policy"] or "unset"}')
     for peer, why in meta['skipped'].items():
         print(f'{b}{peer} skipped: {why}')
     for r in rows:
@@ -627,7 +632,9 @@ def main():
             'load_before': load_before, 'load_after': load_average(),
             'shape': f'{a.batch}x3x{a.height}x{a.width}', 'warmup': a.warmup, 'runs': a.runs, 'seed': a.seed,
             'peers': peers, 'skipped': skipped, 'ort_version': ort_version, 'torch_version': torch_version,
-            'omniloc_isa': isa, 'omp_wait_policy': os.environ.get('OMP_WAIT_POLICY'),
+            'omniloc_isa': isa, 'omniloc_binary': a.omniloc,
+            'omniloc_built': datetime.datetime.fromtimestamp(os.path.getmtime(a.omniloc), datetime.timezone.utc)
+            .strftime('%Y-%m-%d %H:%M UTC'), 'omp_wait_policy': os.environ.get('OMP_WAIT_POLICY'),
             'peak_gflops_per_core': PEAK_GFLOPS_PER_CORE}
     print_notes(meta, rows, checks, a.markdown)
     if a.markdown:
