@@ -222,9 +222,21 @@ def pytorch_worker(argv):
 # Orchestrator
 # ---------------------------------------------------------------------------------------------------------------
 
+PROCESS_TIMEOUT_S = 1800  # a hung peer must not hang the table; ConvNeXt-L's export takes ~3 min under load
+
+
+def run(cmd, what, env=None):
+    try:
+        return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=PROCESS_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        raise RuntimeError(f'{what} did not finish within {PROCESS_TIMEOUT_S} s')
+    except OSError as e:
+        raise RuntimeError(f'{what} could not start {cmd[0]}: {e.strerror}')
+
+
 def run_json(cmd, what, env=None):
-    """Runs cmd, returns its last stdout line parsed as JSON; raises RuntimeError with the tail of stderr."""
-    p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    """Runs cmd, returns its stdout parsed as JSON; raises RuntimeError with the tail of stderr."""
+    p = run(cmd, what, env)
     if p.returncode != 0:
         tail = '\n'.join(p.stderr.strip().splitlines()[-6:])
         raise RuntimeError(f'{what} failed (exit {p.returncode}): {tail}')
@@ -238,7 +250,7 @@ def run_json(cmd, what, env=None):
 
 
 def run_quiet(cmd, what, env=None):
-    p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    p = run(cmd, what, env)
     if p.returncode != 0:
         tail = '\n'.join((p.stderr.strip() or p.stdout.strip()).splitlines()[-6:])
         raise RuntimeError(f'{what} failed (exit {p.returncode}): {tail}')
