@@ -8,7 +8,7 @@ count, each peer is timed in its own process (so its peak RSS is its own), with 
 
   ort      onnxruntime-node (npm, installed once into --ort-prefix): intraOpNumThreads=T, interOpNumThreads=1,
            graphOptimizationLevel 'all', sequential execution (bench/ort_bench.mjs)
-  pytorch  torchvision, torch.set_num_threads(T), torch.no_grad()
+  pytorch  torchvision, torch.set_num_threads(T), torch.no_grad(), the exported weights
   omniloc  `omniloc bench --arch A --threads T --json` (its own random weights: the timing needs no file)
 
 A peer that cannot be installed or imported is skipped, with the reason printed. Equal work is checked too:
@@ -171,6 +171,8 @@ def export_worker(argv):
         atomic_write(os.path.join(a.dir, 'input.f32'), lambda p: x.numpy().astype('<f4').tofile(p))
         atomic_write(os.path.join(a.dir, 'pytorch_logits.f32'), lambda p: logits.numpy().astype('<f4').tofile(p))
         atomic_write(os.path.join(a.dir, 'state.safetensors'), lambda p: oracle_io.save(p, model.state_dict()))
+        stats = {k: v for k, v in model.state_dict().items() if k.endswith(('running_mean', 'running_var'))}
+        atomic_write(os.path.join(a.dir, 'batchnorm_stats.safetensors'), lambda p: oracle_io.save(p, stats))
     if 'onnx' in what:
         t0 = time.time()
         with torch.no_grad():
@@ -198,13 +200,22 @@ def pytorch_worker(argv):
     ap.add_argument('--threads', type=int, required=True)
     ap.add_argument('--warmup', type=int, required=True)
     ap.add_argument('--runs', type=int, required=True)
+    ap.add_argument('--bn-stats', help='BatchNorm running statistics to load (.safetensors)')
     a = ap.parse_args(argv)
     import torch
     import torchvision
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
+    shape = [int(s) for s in a.shape.split(',')]
     model = getattr(torchvision.models, a.arch)(num_classes=NUM_CLASSES).eval()
-    x = torch.rand(*[int(s) for s in a.shape.split(',')], generator=torch.Generator().manual_seed(a.seed + 1))
+    if a.bn_stats:
+        # The exported BatchNorm statistics (a small file; calibrating here would raise this process's peak RSS),
+        # so PyTorch runs the very numbers ORT and omniloc's check run.
+        sys.path.insert(0, os.path.join(REPO, 'tests', 'python'))
+        import oracle_io
+        stats, _ = oracle_io.load(a.bn_stats)
+        model.load_state_dict({k: torch.from_numpy(v) for k, v in stats.items()}, strict=False)
+    x = torch.rand(*shape, generator=torch.Generator().manual_seed(a.seed + 1))
     times = []
     with torch.no_grad():
         for _ in range(a.warmup):
@@ -319,7 +330,8 @@ class Backbone:
             return ['state', 'onnx'] if want_onnx else ['state']
         need = []
         if not all(os.path.exists(self.path(f)) for f in
-                   ['state.safetensors', 'input.npy', 'input.f32', 'pytorch_logits.f32', 'meta.json']):
+                   ['state.safetensors', 'batchnorm_stats.safetensors', 'input.npy', 'input.f32',
+                    'pytorch_logits.f32', 'meta.json']):
             need.append('state')
         if want_onnx and not os.path.exists(self.path('model.onnx')):
             need.append('onnx')
@@ -455,8 +467,10 @@ def time_peer(peer, a, bb, threads, ort_logits_out):
             cmd += ['--logits-out', ort_logits_out]
         return run_json(cmd, f'ORT on {bb.arch}')
     if peer == 'pytorch':
+        stats = bb.path('batchnorm_stats.safetensors')
         return run_json([sys.executable, os.path.abspath(__file__), '_time_pytorch', '--arch', bb.arch, '--shape',
-                         shape, '--seed', str(bb.seed), *common], f'PyTorch on {bb.arch}')
+                         shape, '--seed', str(bb.seed), *common,
+                         *(['--bn-stats', stats] if os.path.exists(stats) else [])], f'PyTorch on {bb.arch}')
     return run_json([a.omniloc, 'bench', '--arch', bb.arch, '--height', str(a.height), '--width', str(a.width),
                      '--batch', str(a.batch), '--classes', str(NUM_CLASSES), *common, '--json'],
                     f'omniloc bench on {bb.arch}')
