@@ -245,12 +245,17 @@ def run(cmd, what, env=None):
         raise RuntimeError(f'{what} could not start {cmd[0]}: {e.strerror}')
 
 
+def brief(text):
+    """A failed process's message: its first and last lines (a stack trace names the error first)."""
+    lines = [l for l in text.strip().splitlines() if l.strip()]
+    return ' | '.join(lines if len(lines) <= 6 else lines[:3] + ['...'] + lines[-2:])
+
+
 def run_json(cmd, what, env=None):
     """Runs cmd, returns its stdout parsed as JSON; raises RuntimeError with the tail of stderr."""
     p = run(cmd, what, env)
     if p.returncode != 0:
-        tail = '\n'.join(p.stderr.strip().splitlines()[-6:])
-        raise RuntimeError(f'{what} failed (exit {p.returncode}): {tail}')
+        raise RuntimeError(f'{what} failed (exit {p.returncode}): {brief(p.stderr)}')
     out = p.stdout.strip()
     if not out:
         raise RuntimeError(f'{what} printed nothing')
@@ -263,8 +268,7 @@ def run_json(cmd, what, env=None):
 def run_quiet(cmd, what, env=None):
     p = run(cmd, what, env)
     if p.returncode != 0:
-        tail = '\n'.join((p.stderr.strip() or p.stdout.strip()).splitlines()[-6:])
-        raise RuntimeError(f'{what} failed (exit {p.returncode}): {tail}')
+        raise RuntimeError(f'{what} failed (exit {p.returncode}): {brief(p.stderr or p.stdout)}')
     return p.stdout
 
 

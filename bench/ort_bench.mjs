@@ -101,6 +101,8 @@ async function main() {
 }
 
 main().catch((e) => {
-  process.stderr.write(`${e && e.stack ? e.stack : e}\n`);
+  // Our own errors (bad arguments, input size) read best as one line; anything else keeps its stack.
+  const own = e instanceof Error && e.message.startsWith('ort_bench:');
+  process.stderr.write(`${own ? e.message : e && e.stack ? e.stack : e}\n`);
   process.exit(1);
 });
