@@ -37,8 +37,10 @@ Tensor conv2d(const Tensor& x, const Tensor& weight, const Tensor& bias, const C
 // convolution with the weights packed once (pack_conv2d_weight, kept by the layer), and max(0, .) fused in
 // when `relu`.
 kernels::PackedConvWeights pack_conv2d_weight(const Tensor& weight, const Conv2dOptions& options);
+// With `residual` (defined, the output's shape), y = act(conv(x) + bias + residual): a ResNet block's sum.
 Tensor conv2d_inference(const Tensor& x, const Tensor& weight, const kernels::PackedConvWeights& packed,
-                        const Tensor& bias, const Conv2dOptions& options, bool relu = false);
+                        const Tensor& bias, const Conv2dOptions& options, bool relu = false,
+                        const Tensor& residual = Tensor());
 
 // x [..., in], weight [out, in], bias [out] or undefined -> [..., out]   (y = x W^T + b, as nn.Linear)
 Tensor linear(const Tensor& x, const Tensor& weight, const Tensor& bias);

@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <map>
+#include <iterator>
 #include <mutex>
 #include <new>
 #include <sstream>
@@ -100,8 +101,11 @@ Storage::Storage(size_t numel) : numel_(numel) {
   auto& c = cache();
   {
     std::lock_guard<std::mutex> lock(c.mutex);
-    auto it = c.free_blocks.lower_bound(capacity_);
-    if (it != c.free_blocks.end() && it->first == capacity_) {
+    // The most recently freed block of this size (multimap keeps equal keys in insertion order): it is the
+    // likeliest to be still in cache, so a layer writes its output into lines the last layers just used.
+    const auto range = c.free_blocks.equal_range(capacity_);
+    if (range.first != range.second) {
+      const auto it = std::prev(range.second);
       data_ = it->second;
       c.free_blocks.erase(it);
       c.cached_bytes -= capacity_ * sizeof(float);

@@ -3,6 +3,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "engine/autograd.h"
 #include "engine/ops.h"
 #include "layers/activation.h"
 #include "layers/layer_trace.h"
@@ -45,11 +46,43 @@ Tensor linear_over_channels(Linear& fc, const Tensor& x) {
 }
 }  // namespace
 
+void CNBlock::on_mode_change() {
+  pw1_packed_.invalidate();
+  pw2_packed_.invalidate();
+  pw1_weight_ = pw2_weight_ = pw2_bias_ = Tensor();
+}
+
+Tensor CNBlock::forward_inference(const Tensor& x) {
+  Linear& fc1 = pwconv1();
+  Linear& fc2 = pwconv2();
+  if (!pw1_weight_.defined()) {
+    NoGradGuard no_grad;
+    pw1_weight_ = ops::reshape(fc1.weight, {fc1.out_features(), fc1.in_features(), 1, 1}).contiguous();
+    const Tensor scale = ops::reshape(layer_scale, {config_.dim, 1});  // one factor per output row
+    pw2_weight_ = ops::reshape(ops::mul(fc2.weight, scale), {fc2.out_features(), fc2.in_features(), 1, 1});
+    pw2_bias_ = fc2.bias.defined() ? ops::mul(fc2.bias, ops::reshape(layer_scale, {config_.dim}))
+                                   : Tensor::zeros({config_.dim});
+  }
+  Tensor h = dwconv().forward(x);
+  h = norm().forward_channels(h);
+  Tensor y = ops::conv2d_inference(h, pw1_weight_, pw1_packed_.get(pw1_weight_, {}), fc1.bias, {});
+  layer_trace::record_linear(fc1, h, y, fc1.weight, fc1.bias.defined());
+  Tensor g = ops::gelu(y);
+  layer_trace::record_layer(block[4], "GELU", y, g);
+  h = ops::conv2d_inference(g, pw2_weight_, pw2_packed_.get(pw2_weight_, {}), pw2_bias_, {});
+  layer_trace::record_linear(fc2, g, h, fc2.weight, fc2.bias.defined());
+  return ops::add(stochastic_depth.forward(h), x);
+}
+
 Tensor CNBlock::forward(const Tensor& x) {
   if (x.dim() != 4 || x.size(1) != config_.dim)
     throw std::invalid_argument("CNBlock(" + std::to_string(config_.dim) + "): input of shape " +
                                 shape_to_string(x.shape()) + ", expected [N, " + std::to_string(config_.dim) +
                                 ", H, W]");
+  if (!is_training() && !layer_trace::shape_only() &&
+      !any_requires_grad({&x, &layer_scale, &pwconv1().weight, &pwconv1().bias, &pwconv2().weight,
+                          &pwconv2().bias, &dwconv().weight, &dwconv().bias, &norm().weight, &norm().bias}))
+    return forward_inference(x);
   Tensor h = dwconv().forward(x);
   h = norm().forward_channels(h);
   h = linear_over_channels(pwconv1(), h);

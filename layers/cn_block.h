@@ -12,7 +12,8 @@
 //
 // forward() computes the same thing without leaving NCHW: the LayerNorm runs over channels and the two
 // Linears run as 1x1 convolutions (GEMMs over channels) with the Linear weights viewed as [out, in, 1, 1],
-// which saves two full-tensor transposes per block. forward_reference() runs `block` literally (permutes and
+// which saves two full-tensor transposes per block. In eval mode without a tape, layer_scale is also folded
+// into the second Linear (ls * (W h + b) = (ls W) h + ls b) and both run on weights packed once. forward_reference() runs `block` literally (permutes and
 // all), as torchvision does; the tests check the two agree.
 #pragma once
 
@@ -23,6 +24,7 @@
 #include "layers/layer.h"
 #include "layers/layer_norm.h"
 #include "layers/linear.h"
+#include "layers/packed_conv_cache.h"
 #include "layers/sequential.h"
 #include "layers/stochastic_depth.h"
 
@@ -60,8 +62,16 @@ class CNBlock : public Layer {
   Sequential block;
   StochasticDepth stochastic_depth;
 
+ protected:
+  void on_mode_change() override;
+
  private:
+  // Eval mode without a tape: the two 1x1 GEMMs on weights packed once, layer_scale folded into the second.
+  Tensor forward_inference(const Tensor& x);
+
   CNBlockConfig config_;
+  PackedConvCache pw1_packed_, pw2_packed_;
+  Tensor pw1_weight_, pw2_weight_, pw2_bias_;  // [out, in, 1, 1] views / layer_scale-folded copies
 };
 
 }  // namespace omniloc

@@ -37,7 +37,7 @@ Conv2d::Conv2d(const Conv2dConfig& config) : config_(config) {
 Tensor Conv2d::forward(const Tensor& x) { return forward_with(x, weight, bias, is_training() ? nullptr : &packed_); }
 
 Tensor Conv2d::forward_with(const Tensor& x, const Tensor& w, const Tensor& b, PackedConvCache* packed,
-                            bool relu) const {
+                            bool relu, const Tensor& residual) const {
   if (x.dim() != 4 || x.size(1) != config_.in_channels)
     throw std::invalid_argument("Conv2d(" + std::to_string(config_.in_channels) + " -> " +
                                 std::to_string(config_.out_channels) + "): input of shape " +
@@ -50,9 +50,10 @@ Tensor Conv2d::forward_with(const Tensor& x, const Tensor& w, const Tensor& b, P
     layer_trace::record_conv(*this, x, y, weight, o.groups, config_.bias);
     return y;
   }
-  const bool inference = packed != nullptr && !any_requires_grad({&x, &w, &b});
-  if (relu && !inference) throw std::logic_error("Conv2d: a fused ReLU needs the inference path");
-  Tensor y = inference ? ops::conv2d_inference(x, w, packed->get(w, o), b, o, relu) : ops::conv2d(x, w, b, o);
+  const bool inference = packed != nullptr && !any_requires_grad({&x, &w, &b, &residual});
+  if ((relu || residual.defined()) && !inference)
+    throw std::logic_error("Conv2d: a fused ReLU or residual needs the inference path");
+  Tensor y = inference ? ops::conv2d_inference(x, w, packed->get(w, o), b, o, relu, residual) : ops::conv2d(x, w, b, o);
   layer_trace::record_conv(*this, x, y, weight, o.groups, config_.bias);
   return y;
 }

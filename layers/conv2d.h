@@ -25,8 +25,9 @@ class Conv2d : public Layer {
   // Runs the convolution with other weights of this layer's geometry (the BN-folded ones in eval mode).
   // With `packed` (the caller's cache for `weight`) and nothing requiring grad, it runs the inference
   // kernels on the packed weights, with max(0, .) fused in when `relu` (else relu must be false).
+  // `residual` (inference path only) is added before the ReLU.
   Tensor forward_with(const Tensor& x, const Tensor& weight, const Tensor& bias, PackedConvCache* packed = nullptr,
-                      bool relu = false) const;
+                      bool relu = false, const Tensor& residual = Tensor()) const;
   void reset_default(Rng& rng);  // nn.Conv2d.reset_parameters
 
   const Conv2dConfig& config() const { return config_; }

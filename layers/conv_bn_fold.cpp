@@ -4,6 +4,7 @@
 #include <vector>
 
 #include "engine/autograd.h"
+#include "engine/ops.h"
 #include "layers/activation.h"
 #include "layers/layer_trace.h"
 
@@ -56,6 +57,16 @@ Tensor ConvBnFold::forward_relu(const Tensor& x, const Conv2d& conv, BatchNorm2d
   if (!can_fold(x, conv, bn)) return apply_activation(Activation::ReLU, bn.forward(const_cast<Conv2d&>(conv).forward(x)), owner);
   if (!valid_) compute(conv, bn);
   Tensor y = conv.forward_with(x, weight_, bias_, &packed_, /*relu=*/true);
+  layer_trace::record_layer(owner, "ReLU", y, y);
+  return y;
+}
+
+Tensor ConvBnFold::forward_add_relu(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn, const Tensor& identity,
+                                    const Module& owner) {
+  if (!can_fold(x, conv, bn) || any_requires_grad({&identity}))
+    return apply_activation(Activation::ReLU, ops::add(forward(x, conv, bn), identity), owner);
+  if (!valid_) compute(conv, bn);
+  Tensor y = conv.forward_with(x, weight_, bias_, &packed_, /*relu=*/true, identity);
   layer_trace::record_layer(owner, "ReLU", y, y);
   return y;
 }

@@ -27,8 +27,6 @@ std::unique_ptr<Conv2dNormActivation> make_downsample(int64_t in, int64_t out, i
                                                                   .activation = Activation::None});
 }
 
-Tensor relu_traced(const Tensor& x, const Module& owner) { return apply_activation(Activation::ReLU, x, owner); }
-
 }  // namespace
 
 // ---- spec --------------------------------------------------------------------------------------------------
@@ -71,9 +69,8 @@ void BasicBlock::on_mode_change() {
 
 Tensor BasicBlock::forward(const Tensor& x) {
   Tensor y = fold1_.forward_relu(x, conv1, bn1, *this);
-  y = fold2_.forward(y, conv2, bn2);
   const Tensor identity = downsample ? downsample->forward(x) : x;
-  return relu_traced(ops::add(y, identity), *this);
+  return fold2_.forward_add_relu(y, conv2, bn2, identity, *this);
 }
 
 // ---- Bottleneck ----------------------------------------------------------------------------------------------
@@ -110,9 +107,8 @@ void Bottleneck::on_mode_change() {
 Tensor Bottleneck::forward(const Tensor& x) {
   Tensor y = fold1_.forward_relu(x, conv1, bn1, *this);
   y = fold2_.forward_relu(y, conv2, bn2, *this);
-  y = fold3_.forward(y, conv3, bn3);
   const Tensor identity = downsample ? downsample->forward(x) : x;
-  return relu_traced(ops::add(y, identity), *this);
+  return fold3_.forward_add_relu(y, conv3, bn3, identity, *this);
 }
 
 // ---- ResNet --------------------------------------------------------------------------------------------------

@@ -204,15 +204,24 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
 }
 
 void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedConvWeights& packed, const float* w,
-                           const float* bias, float* y, ConvActivation act) {
+                           const float* bias, float* y, ConvActivation act, const float* residual) {
   g.validate();
   const ConvAlgorithm algo = choose_conv_algorithm(g);
+  const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
+  // A single output pixel (the SE blocks' 1x1 convs on pooled vectors) is a matrix-vector product: sgemm's
+  // vector path reads the plain weights once, which beats the panels; so do the direct kernels' shapes.
   if (packed.algorithm != algo || (algo != ConvAlgorithm::Pointwise && algo != ConvAlgorithm::Im2colGemm) ||
-      static_cast<int64_t>(packed.groups.size()) != g.groups) {
-    conv2d_forward(g, x, w, bias, y, algo, act);
+      static_cast<int64_t>(packed.groups.size()) != g.groups || hw_out == 1) {
+    conv2d_forward(g, x, w, bias, y, algo, residual ? ConvActivation::None : act);
+    if (residual) {
+      const int64_t n = g.batch * g.out_channels * hw_out;
+      for (int64_t i = 0; i < n; ++i) {
+        const float v = y[i] + residual[i];
+        y[i] = act == ConvActivation::Relu && v < 0.0f ? 0.0f : v;
+      }
+    }
     return;
   }
-  const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
   const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
   for (int64_t grp = 0; grp < g.groups; ++grp)
     if (packed.groups[grp].m() != cout_g || packed.groups[grp].k() != k)
@@ -225,6 +234,10 @@ void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedCo
       GemmEpilogue epilogue;
       epilogue.row_bias = bias ? bias + grp * cout_g : nullptr;
       epilogue.activation = act == ConvActivation::Relu ? GemmActivation::Relu : GemmActivation::None;
+      if (residual) {
+        epilogue.residual = residual + (n * g.out_channels + grp * cout_g) * hw_out;
+        epilogue.ldr = hw_out;
+      }
       if (direct) {
         sgemm_packed_a(packed.groups[grp], PackedGemmShape{.n = hw_out, .trans_b = false, .ldb = hw_out, .ldc = hw_out},
                        1.0f, xg, 0.0f, yg, epilogue);

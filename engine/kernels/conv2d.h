@@ -79,8 +79,10 @@ struct PackedConvWeights {
 };
 PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w);
 // As conv2d_forward with Auto; `w` (the plain weights) is still needed by the direct kernels.
+// `residual` (null, or [N, Cout, Ho, Wo] like y, not aliasing it) is added before the activation.
 void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedConvWeights& packed, const float* w,
-                           const float* bias, float* y, ConvActivation act = ConvActivation::None);
+                           const float* bias, float* y, ConvActivation act = ConvActivation::None,
+                           const float* residual = nullptr);
 
 void conv2d_backward_input(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x,
                            ConvAlgorithm algo = ConvAlgorithm::Auto);

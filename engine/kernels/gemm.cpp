@@ -16,6 +16,7 @@
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/gemm.h"
 #include "engine/kernels/gemm_microkernel.h"
+#include "engine/kernels/gemv.h"
 #include "engine/threading.h"
 
 namespace omniloc::kernels {
@@ -226,6 +227,10 @@ void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64
             if (last_k) {
               if (pr.epilogue.row_bias) store.row_bias = pr.epilogue.row_bias + ic + ir;
               if (pr.epilogue.col_bias) store.col_bias = pr.epilogue.col_bias + jc + jr;
+              if (pr.epilogue.residual) {
+                store.residual = pr.epilogue.residual + (ic + ir) * pr.epilogue.ldr + jc + jr;
+                store.ldr = pr.epilogue.ldr;
+              }
               store.relu = pr.epilogue.activation == GemmActivation::Relu;
             }
             mk.run(kc, a_block + ir * kc, b_panel, pr.c + (ic + ir) * pr.ldc + jc + jr, pr.ldc, mr, nr, store);
@@ -244,6 +249,7 @@ void scale_only(const Problem& pr) {
       float v = pr.beta == 0.0f ? 0.0f : pr.beta * out;
       if (pr.epilogue.row_bias) v += pr.epilogue.row_bias[i];
       if (pr.epilogue.col_bias) v += pr.epilogue.col_bias[j];
+      if (pr.epilogue.residual) v += pr.epilogue.residual[i * pr.epilogue.ldr + j];
       if (pr.epilogue.activation == GemmActivation::Relu && v < 0.0f) v = 0.0f;
       out = v;
     }
@@ -342,6 +348,9 @@ void sgemm(const GemmShape& s, float alpha, const float* a, const float* b, floa
     check_operand("B", b, s.trans_b ? s.n : s.k, s.trans_b ? s.k : s.n, s.ldb);
   }
   check_operand("C", c, s.m, s.n, s.ldc);
+  // A row or column vector (batch-1 linear layers, SE blocks' 1x1 convs): read the matrix once instead of
+  // packing it for a tile that would be 13/14 or 31/32 padding (engine/kernels/gemv.h).
+  if (epilogue.residual == nullptr && sgemv_if_vector(s, alpha, a, b, beta, c, epilogue)) return;
   const MicroKernel& mk = micro_kernel_for(active_isa());
   Problem pr{&mk,    s.m,      s.n,       s.k,   k_block(mk, s.k), alpha, beta, a, s.trans_a, s.lda,
              nullptr, b,        s.trans_b, s.ldb, nullptr,          nullptr, c,  s.ldc, epilogue};

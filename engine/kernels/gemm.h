@@ -32,10 +32,13 @@ void sgemm(const GemmShape& s, float alpha, const float* a, const float* b, floa
 
 enum class GemmActivation { None, Relu };
 
-// Applied in this order after alpha*AB + beta*C: + row_bias[i], + col_bias[j], then the activation.
+// Applied in this order after alpha*AB + beta*C: + row_bias[i], + col_bias[j], + residual[i * ldr + j], then
+// the activation (a ResNet block's "conv3 + BN, + identity, ReLU" in one pass over C).
 struct GemmEpilogue {
   const float* row_bias = nullptr;  // [M] or null
   const float* col_bias = nullptr;  // [N] or null
+  const float* residual = nullptr;  // [M, N] with leading dimension ldr, or null; may not alias C
+  int64_t ldr = 0;
   GemmActivation activation = GemmActivation::None;
 };
 

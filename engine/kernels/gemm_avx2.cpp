@@ -11,11 +11,13 @@ namespace {
 
 constexpr int kMr = 6, kNr = 16;
 
-inline __m256 finish(const TileStore& s, __m256 acc, const float* c, float row_bias, const float* col_bias) {
+inline __m256 finish(const TileStore& s, __m256 acc, const float* c, float row_bias, const float* col_bias,
+                     const float* residual) {
   __m256 v = _mm256_mul_ps(_mm256_set1_ps(s.alpha), acc);
   if (s.beta != 0.0f) v = _mm256_fmadd_ps(_mm256_set1_ps(s.beta), _mm256_loadu_ps(c), v);
   if (s.row_bias) v = _mm256_add_ps(v, _mm256_set1_ps(row_bias));
   if (col_bias) v = _mm256_add_ps(v, _mm256_loadu_ps(col_bias));
+  if (residual) v = _mm256_add_ps(v, _mm256_loadu_ps(residual));
   if (s.relu) v = _mm256_max_ps(_mm256_setzero_ps(), v);  // second operand returned on NaN: NaN stays NaN
   return v;
 }
@@ -43,8 +45,10 @@ void tile_6x16(int64_t kc, const float* a, const float* b, float* c, int64_t ldc
     for (int i = 0; i < kMr; ++i) {
       float* row = c + i * ldc;
       const float rb = s.row_bias ? s.row_bias[i] : 0.0f;
-      _mm256_storeu_ps(row, finish(s, c0[i], row, rb, s.col_bias));
-      _mm256_storeu_ps(row + 8, finish(s, c1[i], row + 8, rb, s.col_bias ? s.col_bias + 8 : nullptr));
+      const float* res = s.residual ? s.residual + i * s.ldr : nullptr;
+      _mm256_storeu_ps(row, finish(s, c0[i], row, rb, s.col_bias, res));
+      _mm256_storeu_ps(row + 8, finish(s, c1[i], row + 8, rb, s.col_bias ? s.col_bias + 8 : nullptr,
+                                       res ? res + 8 : nullptr));
     }
     return;
   }

@@ -14,11 +14,12 @@ namespace {
 constexpr int kMr = 14, kNv = 2, kNr = 16 * kNv;
 
 inline __m512 finish(const TileStore& s, __m512 acc, const float* c, __mmask16 mask, float row_bias,
-                     const float* col_bias) {
+                     const float* col_bias, const float* residual) {
   __m512 v = _mm512_mul_ps(_mm512_set1_ps(s.alpha), acc);
   if (s.beta != 0.0f) v = _mm512_fmadd_ps(_mm512_set1_ps(s.beta), _mm512_maskz_loadu_ps(mask, c), v);
   if (s.row_bias) v = _mm512_add_ps(v, _mm512_set1_ps(row_bias));
   if (col_bias) v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, col_bias));
+  if (residual) v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, residual));
   // relu as a blend on v < 0 (false for NaN, so NaN stays NaN, as torch.relu)
   if (s.relu) v = _mm512_mask_blend_ps(_mm512_cmp_ps_mask(v, _mm512_setzero_ps(), _CMP_LT_OQ), v, _mm512_setzero_ps());
   return v;
@@ -65,11 +66,13 @@ void tile(int64_t kc, const float* a, const float* b, float* c, int64_t ldc, int
     if (i >= mr) break;
     float* row = c + i * ldc;
     const float rb = s.row_bias ? s.row_bias[i] : 0.0f;
+    const float* res = s.residual ? s.residual + i * s.ldr : nullptr;
 #pragma GCC unroll 4
     for (int v = 0; v < NV; ++v)
       if (mask[v])
         _mm512_mask_storeu_ps(row + 16 * v, mask[v],
-                              finish(s, acc[i][v], row + 16 * v, mask[v], rb, s.col_bias ? s.col_bias + 16 * v : nullptr));
+                              finish(s, acc[i][v], row + 16 * v, mask[v], rb, s.col_bias ? s.col_bias + 16 * v : nullptr,
+                                     res ? res + 16 * v : nullptr));
   }
 }
 

@@ -12,13 +12,15 @@
 namespace omniloc::kernels::gemm_detail {
 
 // What a micro-kernel does with its MR x NR accumulator tile `acc` when writing C:
-//   C = act(alpha*acc + beta*C + row_bias[i] + col_bias[j]); beta == 0 never reads C.
+//   C = act(alpha*acc + beta*C + row_bias[i] + col_bias[j] + residual[i * ldr + j]); beta == 0 never reads C.
 // For all but the last K block the driver passes beta = 1 (accumulate), no bias and no activation.
 struct TileStore {
   float alpha = 1.0f;
   float beta = 0.0f;
   const float* row_bias = nullptr;  // already offset to the tile's first row
   const float* col_bias = nullptr;  // already offset to the tile's first column
+  const float* residual = nullptr;  // already offset to the tile's first element; rows ldr apart
+  int64_t ldr = 0;
   bool relu = false;
 };
 
@@ -50,6 +52,7 @@ inline float store_one(const TileStore& s, float acc, float old_c, int i, int j)
   if (s.beta != 0.0f) v += s.beta * old_c;
   if (s.row_bias) v += s.row_bias[i];
   if (s.col_bias) v += s.col_bias[j];
+  if (s.residual) v += s.residual[i * s.ldr + j];
   if (s.relu && v < 0.0f) v = 0.0f;  // NaN stays NaN, as torch.relu
   return v;
 }

@@ -88,15 +88,24 @@ kernels::PackedConvWeights pack_conv2d_weight(const Tensor& weight_in, const Con
 }
 
 Tensor conv2d_inference(const Tensor& x_in, const Tensor& weight_in, const kernels::PackedConvWeights& packed,
-                        const Tensor& bias_in, const Conv2dOptions& options, bool relu) {
-  if (any_requires_grad({&x_in, &weight_in, &bias_in}))
+                        const Tensor& bias_in, const Conv2dOptions& options, bool relu,
+                        const Tensor& residual_in) {
+  if (any_requires_grad({&x_in, &weight_in, &bias_in, &residual_in}))
     throw std::logic_error("conv2d_inference: an input requires grad under grad mode; use conv2d");
   const kernels::ConvGeometry g = conv_geometry(x_in, weight_in, bias_in, options);
   const Tensor x = x_in.contiguous(), weight = weight_in.contiguous();
   const Tensor bias = bias_in.defined() ? bias_in.contiguous() : Tensor();
   Tensor y = Tensor::empty({g.batch, g.out_channels, g.out_h(), g.out_w()});
+  Tensor residual;
+  if (residual_in.defined()) {
+    if (residual_in.shape() != y.shape())
+      throw std::invalid_argument("conv2d_inference: residual of shape " + shape_to_string(residual_in.shape()) +
+                                  " for an output of shape " + shape_to_string(y.shape()));
+    residual = residual_in.contiguous();
+  }
   kernels::conv2d_forward_packed(g, x.data(), packed, weight.data(), bias.defined() ? bias.data() : nullptr, y.data(),
-                                 relu ? kernels::ConvActivation::Relu : kernels::ConvActivation::None);
+                                 relu ? kernels::ConvActivation::Relu : kernels::ConvActivation::None,
+                                 residual.defined() ? residual.data() : nullptr);
   return y;
 }
 

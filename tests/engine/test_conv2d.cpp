@@ -4,6 +4,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 #include <vector>
@@ -109,8 +110,8 @@ TEST(ConvKernels, EveryFastPathEqualsTheReferenceExactlyOnSmallIntegers) {
   }
 }
 
-// The inference path (weights packed once, the im2col panel gathered straight into the GEMM's B panels)
-// against the reference, exactly on small integers, for every ISA and 1 and 2 threads. Beyond the shapes
+// The inference path (weights packed once, the im2col panel gathered straight into the GEMM's B panels, bias,
+// residual and ReLU in the epilogue) against the reference, exactly on small integers, for every ISA and 1 and 2 threads. Beyond the shapes
 // above: K deeper than one K block (1170 > 1024), panels of 32 pixels spanning several output rows (Wo 9,
 // 23), stride 2 with odd sizes, and enough work for the GEMM to thread.
 TEST(ConvKernels, PackedInferencePathEqualsTheReferenceExactlyOnSmallIntegers) {
@@ -121,6 +122,7 @@ TEST(ConvKernels, PackedInferencePathEqualsTheReferenceExactlyOnSmallIntegers) {
   cases.push_back(geom(1, 3, 37, 51, 64, 7, 2, 3));
   cases.push_back(geom(1, 96, 9, 23, 100, 1, 1, 0));
   cases.push_back(geom(1, 64, 6, 9, 130, 3, 1, 1, 1, 2));  // grouped, 65 outputs a group: per-group GEMMs
+  cases.push_back(geom(2, 96, 1, 1, 24, 1, 1, 0));         // an SE block's 1x1 output: the vector path
   for (const ConvGeometry& g : cases) {
     const int64_t nx = g.batch * g.in_channels * g.in_h * g.in_w;
     const int64_t nw = g.out_channels * g.in_per_group() * g.kernel_area();
@@ -130,6 +132,9 @@ TEST(ConvKernels, PackedInferencePathEqualsTheReferenceExactlyOnSmallIntegers) {
     kernels::conv2d_forward_reference<float>(g, x.data(), w.data(), b.data(), y_ref.data());
     std::vector<float> relu_ref = y_ref;
     for (auto& v : relu_ref) v = v > 0 ? v : 0;
+    const auto residual = small_ints(ny, rng);
+    std::vector<float> residual_ref(ny);
+    for (int64_t i = 0; i < ny; ++i) residual_ref[i] = std::max(0.0f, y_ref[i] + residual[i]);
     for (kernels::Isa isa : kernels::supported_isas()) {
       kernels::ScopedIsa scoped(isa);
       const kernels::PackedConvWeights packed = kernels::pack_conv_weights(g, w.data());
@@ -145,6 +150,10 @@ TEST(ConvKernels, PackedInferencePathEqualsTheReferenceExactlyOnSmallIntegers) {
         kernels::conv2d_forward_reference<float>(g, x.data(), w.data(), nullptr, y_nobias.data());
         for (auto& v : y_nobias) v = v > 0 ? v : 0;
         EXPECT_EQ(y, y_nobias);
+        // A residual block's end: relu(conv + bias + identity), the sum in the epilogue.
+        kernels::conv2d_forward_packed(g, x.data(), packed, w.data(), b.data(), y.data(),
+                                       kernels::ConvActivation::Relu, residual.data());
+        EXPECT_EQ(y, residual_ref);
       }
     }
   }

@@ -150,7 +150,7 @@ TEST_P(GemmPerIsa, RandomFloatsWithinSummationBound) {
   }
 }
 
-// Bias per row or column and relu, applied after alpha*AB + beta*C: integer inputs, so exact.
+// Bias per row or column, a residual matrix and relu, applied after alpha*AB + beta*C: integer inputs, so exact.
 TEST_P(GemmPerIsa, EpilogueBiasAndReluExact) {
   ScopedIsa isa(GetParam());
   Rng rng(13);
@@ -158,15 +158,23 @@ TEST_P(GemmPerIsa, EpilogueBiasAndReluExact) {
     ScopedNumThreads nt(threads);
     for (Case cs : {Case{15, 33, 9, false, false, 1, 1.0f, 0.0f, true}, Case{257, 129, 513, true, true, 0, 2.0f, 0.5f},
                     Case{5, 7, 0, false, false, 0, 1.0f, 0.5f}, Case{130, 2000, 9}}) {
-      for (int mode = 0; mode < 4; ++mode) {
+      for (int mode = 0; mode < 8; ++mode) {
         Operands o = make_operands(cs, rng, true);
         std::vector<float> row_bias(cs.m), col_bias(cs.n);
         for (float& v : row_bias) v = float(rng.uniform_int(9) - 4);
         for (float& v : col_bias) v = float(rng.uniform_int(9) - 4);
+        // A residual with its own leading dimension (wider than N), so its indexing is checked too.
+        const int64_t ldr = cs.n + 3;
+        std::vector<float> residual(static_cast<size_t>(cs.m * ldr));
+        for (float& v : residual) v = float(rng.uniform_int(9) - 4);
         GemmEpilogue ep;
         if (mode & 1) ep.row_bias = row_bias.data();
         if (mode & 2) ep.col_bias = col_bias.data();
-        ep.activation = mode == 0 || mode == 3 ? GemmActivation::Relu : GemmActivation::None;
+        if (mode & 4) {
+          ep.residual = residual.data();
+          ep.ldr = ldr;
+        }
+        ep.activation = (mode & 3) == 0 || (mode & 3) == 3 ? GemmActivation::Relu : GemmActivation::None;
         std::vector<float> want = o.c;
         gemm_reference<float>(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, want.data());
         for (int64_t i = 0; i < cs.m; ++i)
@@ -174,6 +182,7 @@ TEST_P(GemmPerIsa, EpilogueBiasAndReluExact) {
             float& w = want[i * o.shape.ldc + j];
             if (ep.row_bias) w += row_bias[i];
             if (ep.col_bias) w += col_bias[j];
+            if (ep.residual) w += residual[i * ldr + j];
             if (ep.activation == GemmActivation::Relu && w < 0) w = 0;
           }
         sgemm(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, o.c.data(), ep);
