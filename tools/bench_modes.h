@@ -1,5 +1,6 @@
 // `omniloc bench` has two modes, each in its own file: `omniloc bench gemm ...` (tools/cli_bench_gemm.cpp)
-// and `omniloc bench --arch A ...` (tools/cli_bench_model.cpp).
+// `omniloc bench --arch A ...` (tools/cli_bench_model.cpp) and `omniloc bench localize ...`
+// (tools/cli_bench_localize.cpp).
 #pragma once
 
 #include <string>
@@ -8,6 +9,8 @@
 namespace omniloc::cli {
 int run_bench_gemm(const std::vector<std::string>& args);   // args after "gemm"
 int run_bench_model(const std::vector<std::string>& args);
+int run_bench_localize(const std::vector<std::string>& args);  // args after "localize"
 extern const char* const kBenchGemmUsage;
 extern const char* const kBenchModelUsage;
+extern const char* const kBenchLocalizeUsage;
 }  // namespace omniloc::cli

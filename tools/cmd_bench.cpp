@@ -7,10 +7,13 @@
 namespace {
 int run_bench(const std::vector<std::string>& args) {
   if (!args.empty() && args[0] == "gemm") return omniloc::cli::run_bench_gemm({args.begin() + 1, args.end()});
+  if (!args.empty() && args[0] == "localize")
+    return omniloc::cli::run_bench_localize({args.begin() + 1, args.end()});
   return omniloc::cli::run_bench_model(args);
 }
 const omniloc::cli::Command kBench{{"bench", "time a backbone with random weights, or the SGEMM kernel",
                                     std::string(omniloc::cli::kBenchModelUsage) + "\n\n" +
-                                        omniloc::cli::kBenchGemmUsage,
+                                        omniloc::cli::kBenchGemmUsage + "\n\n" +
+                                        omniloc::cli::kBenchLocalizeUsage,
                                     run_bench}};
 }  // namespace
