@@ -10,8 +10,9 @@
 //                             ties (-0 vs +0) resolve to the same element, and a NaN (the last one in window order)
 //                             wins as in PyTorch. Padding is -inf, which never changes a window's result.
 //   global_avg_pool2d_fast    adaptive_avg_pool2d to 1x1 (squeeze-excitation, every backbone's head): the plane's
-//                             mean with a vectorised sum (several float lanes instead of the reference's one running
-//                             sum: a different rounding, about sqrt(lanes) times smaller error).
+//                             mean with a vectorised sum (4 vectors of float lanes, i.e. 64 or 32 partial sums,
+//                             instead of the reference's one running sum: a different rounding, in general a smaller
+//                             error; equal to the reference whenever the sums are exact, e.g. on small integers).
 #pragma once
 
 #include <cstdint>
