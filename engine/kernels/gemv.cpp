@@ -56,10 +56,12 @@ struct VectorProblem {
   const float* row_bias = nullptr;
   const float* col_bias = nullptr;
   int64_t row_bias_step = 0, col_bias_step = 0;
+  const float* residual = nullptr;  // residual[i * ldr + j]: stepped by ldr along a column, 1 along the row
+  int64_t residual_step = 0;
   bool relu = false;
 };
 
-// C = act(alpha * sum + beta * C + row_bias + col_bias), in the order of the GEMM micro-kernels' store.
+// C = act(alpha * sum + beta * C + row_bias + col_bias + residual), in the order of the GEMM's epilogue.
 void finish_block(const VectorProblem& vp, int64_t first, int64_t count, const float* sums) {
   for (int64_t r = 0; r < count; ++r) {
     float& c = vp.out[(first + r) * vp.out_stride];
@@ -67,6 +69,7 @@ void finish_block(const VectorProblem& vp, int64_t first, int64_t count, const f
     if (vp.beta != 0.0f) v += vp.beta * c;
     if (vp.row_bias) v += vp.row_bias[(first + r) * vp.row_bias_step];
     if (vp.col_bias) v += vp.col_bias[(first + r) * vp.col_bias_step];
+    if (vp.residual) v += vp.residual[(first + r) * vp.residual_step];
     if (vp.relu && v < 0.0f) v = 0.0f;  // NaN stays NaN, as torch.relu
     c = v;
   }
@@ -121,6 +124,7 @@ bool sgemv_if_vector(const GemmShape& s, float alpha, const float* a, const floa
   vp.relu = epilogue.activation == GemmActivation::Relu;
   vp.row_bias = epilogue.row_bias;
   vp.col_bias = epilogue.col_bias;
+  vp.residual = epilogue.residual;
   // The vector operand: element p and its stride in memory.
   const float* vec;
   int64_t vec_stride;
@@ -136,6 +140,7 @@ bool sgemv_if_vector(const GemmShape& s, float alpha, const float* a, const floa
     vp.out = c;
     vp.out_stride = s.ldc;
     vp.row_bias_step = 1;
+    vp.residual_step = epilogue.ldr;
   } else {
     // m == 1: outputs are the N columns of op(B), the vector is op(A)'s one row.
     vp.dot = s.trans_b;
@@ -147,6 +152,7 @@ bool sgemv_if_vector(const GemmShape& s, float alpha, const float* a, const floa
     vp.out = c;
     vp.out_stride = 1;
     vp.col_bias_step = 1;
+    vp.residual_step = 1;
   }
   // The kernels read x contiguously; a strided one (a column of a row-major matrix) is copied once.
   static thread_local std::vector<float> gathered;

@@ -4,7 +4,8 @@
 // the matrix once, straight from memory, and is bound by memory bandwidth instead.
 //
 // sgemv_if_vector() is the entry point sgemm() calls first: same arguments, same result definition
-//   C = act(alpha * op(A) op(B) + beta * C + row_bias[i] + col_bias[j])       (beta == 0 never reads C)
+//   C = act(alpha * op(A) op(B) + beta * C + row_bias[i] + col_bias[j] + residual[i * ldr + j])
+// (beta == 0 never reads C)
 // and it returns false, doing nothing, for anything that is not a well-formed vector problem with K > 0
 // (m and n both > 1, an empty problem, K == 0, a null operand or a too-small leading dimension), so the
 // general path runs and reports errors in its own words.
@@ -17,7 +18,7 @@
 //     n == 1, !trans_a:  dot  over A (rows = outputs i),   x = op(B) column
 //     n == 1, trans_a:   axpy over A,                      x = op(B) column
 // The per-ISA kernels compute the raw sums for a block of outputs; the epilogue (alpha, beta, biases, ReLU) is
-// applied by the driver in gemv.cpp, in the order the GEMM micro-kernels use. OpenMP splits the outputs into
+// applied by the driver in gemv.cpp, in the order the GEMM's epilogue uses. OpenMP splits the outputs into
 // blocks when the matrix is big enough to pay for waking the other threads.
 #pragma once
 
@@ -27,7 +28,8 @@
 
 namespace omniloc::kernels {
 
-// C = act(alpha * op(A) op(B) + beta * C + bias) when m == 1 or n == 1 (see above); false when not handled.
+// C = act(alpha * op(A) op(B) + beta * C + biases + residual) when m == 1 or n == 1 (see above); false when not
+// handled.
 bool sgemv_if_vector(const GemmShape& s, float alpha, const float* a, const float* b, float beta, float* c,
                      const GemmEpilogue& epilogue);
 

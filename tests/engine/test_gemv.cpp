@@ -154,8 +154,8 @@ TEST_P(GemvPerIsa, RandomFloatsWithinSummationBound) {
   }
 }
 
-// Row and column bias and ReLU after alpha*AB + beta*C, on integer inputs (exact). For m == 1 the row bias has
-// one entry shared by every output, for n == 1 the column bias does.
+// Row and column bias, a residual (with its own leading dimension) and ReLU after alpha*AB + beta*C, on integer
+// inputs (exact). For m == 1 the row bias has one entry shared by every output, for n == 1 the column bias does.
 TEST_P(GemvPerIsa, EpilogueBiasAndReluExact) {
   ScopedIsa isa(GetParam());
   Rng rng(23);
@@ -163,15 +163,22 @@ TEST_P(GemvPerIsa, EpilogueBiasAndReluExact) {
     ScopedNumThreads nt(threads);
     for (Case cs : {Case{1, 33, 9, false, true, 1, 1.0f, 0.0f, true}, Case{129, 1, 513, true, true, 0, 2.0f, 0.5f},
                     Case{1, 1500, 700, true, false, 2}, Case{1200, 1, 900}, Case{1, 1, 7, false, false, 0, 1.0f, 1.0f}}) {
-      for (int mode = 0; mode < 4; ++mode) {
+      for (int mode = 0; mode < 8; ++mode) {
         Operands o = make_operands(cs, rng, true);
         std::vector<float> row_bias(cs.m), col_bias(cs.n);
         for (float& v : row_bias) v = float(rng.uniform_int(9) - 4);
         for (float& v : col_bias) v = float(rng.uniform_int(9) - 4);
+        const int64_t ldr = cs.n + 5;
+        std::vector<float> residual(static_cast<size_t>(cs.m * ldr));
+        for (float& v : residual) v = float(rng.uniform_int(9) - 4);
         GemmEpilogue ep;
         if (mode & 1) ep.row_bias = row_bias.data();
         if (mode & 2) ep.col_bias = col_bias.data();
-        ep.activation = mode == 0 || mode == 3 ? GemmActivation::Relu : GemmActivation::None;
+        if (mode & 4) {
+          ep.residual = residual.data();
+          ep.ldr = ldr;
+        }
+        ep.activation = mode % 4 == 0 || mode % 4 == 3 ? GemmActivation::Relu : GemmActivation::None;
         std::vector<float> want = o.c;
         gemm_reference<float>(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, want.data());
         for (int64_t i = 0; i < cs.m; ++i)
@@ -179,6 +186,7 @@ TEST_P(GemvPerIsa, EpilogueBiasAndReluExact) {
             float& w = want[i * o.shape.ldc + j];
             if (ep.row_bias) w += row_bias[i];
             if (ep.col_bias) w += col_bias[j];
+            if (ep.residual) w += residual[i * ldr + j];
             if (ep.activation == GemmActivation::Relu && w < 0) w = 0;
           }
         ASSERT_TRUE(sgemv_if_vector(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, o.c.data(), ep));
