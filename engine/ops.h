@@ -38,6 +38,7 @@ Tensor conv2d(const Tensor& x, const Tensor& weight, const Tensor& bias, const C
 // when `relu`.
 kernels::PackedConvWeights pack_conv2d_weight(const Tensor& weight, const Conv2dOptions& options);
 // With `residual` (defined, the output's shape), y = act(conv(x) + bias + residual): a ResNet block's sum.
+// `weight` may be undefined when packed.holds_weights() (the layer released its plain copy).
 Tensor conv2d_inference(const Tensor& x, const Tensor& weight, const kernels::PackedConvWeights& packed,
                         const Tensor& bias, const Conv2dOptions& options, bool relu = false,
                         const Tensor& residual = Tensor());

@@ -67,8 +67,8 @@ Tensor CNBlock::forward_inference(const Tensor& x) {
   h = norm().forward_channels(h);
   Tensor y = ops::conv2d_inference(h, pw1_weight_, pw1_packed_.get(pw1_weight_, {}), fc1.bias, {});
   layer_trace::record_linear(fc1, h, y, fc1.weight, fc1.bias.defined());
-  Tensor g = ops::gelu(y);
-  layer_trace::record_layer(block[4], "GELU", y, g);
+  Tensor& g = ops::gelu_(y);  // in place: y is this block's own temporary
+  layer_trace::record_layer(block[4], "GELU", g, g);
   h = ops::conv2d_inference(g, pw2_weight_, pw2_packed_.get(pw2_weight_, {}), pw2_bias_, {});
   layer_trace::record_linear(fc2, g, h, fc2.weight, fc2.bias.defined());
   return ops::add(stochastic_depth.forward(h), x);

@@ -38,7 +38,7 @@ void ConvBnFold::compute(const Conv2d& conv, const BatchNorm2d& bn) {
 }
 
 const Tensor& ConvBnFold::folded_weight(const Conv2d& conv, const BatchNorm2d& bn) {
-  if (!valid_) compute(conv, bn);
+  if (!valid_ || !weight_.defined()) compute(conv, bn);
   return weight_;
 }
 
@@ -50,13 +50,16 @@ const Tensor& ConvBnFold::folded_bias(const Conv2d& conv, const BatchNorm2d& bn)
 Tensor ConvBnFold::forward(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn) {
   if (!can_fold(x, conv, bn)) return bn.forward(const_cast<Conv2d&>(conv).forward(x));
   if (!valid_) compute(conv, bn);
-  return conv.forward_with(x, weight_, bias_, &packed_);
+  Tensor y = conv.forward_with(x, weight_, bias_, &packed_);
+  release_if_packed();
+  return y;
 }
 
 Tensor ConvBnFold::forward_relu(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn, const Module& owner) {
   if (!can_fold(x, conv, bn)) return apply_activation(Activation::ReLU, bn.forward(const_cast<Conv2d&>(conv).forward(x)), owner);
   if (!valid_) compute(conv, bn);
   Tensor y = conv.forward_with(x, weight_, bias_, &packed_, /*relu=*/true);
+  release_if_packed();
   layer_trace::record_layer(owner, "ReLU", y, y);
   return y;
 }
@@ -67,6 +70,7 @@ Tensor ConvBnFold::forward_add_relu(const Tensor& x, const Conv2d& conv, BatchNo
     return apply_activation(Activation::ReLU, ops::add(forward(x, conv, bn), identity), owner);
   if (!valid_) compute(conv, bn);
   Tensor y = conv.forward_with(x, weight_, bias_, &packed_, /*relu=*/true, identity);
+  release_if_packed();
   layer_trace::record_layer(owner, "ReLU", y, y);
   return y;
 }

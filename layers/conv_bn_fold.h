@@ -36,6 +36,11 @@ class ConvBnFold {
 
  private:
   void compute(const Conv2d& conv, const BatchNorm2d& bn);
+  // Once the folded weights are packed for a GEMM-based kernel, the plain folded copy is dead weight (a
+  // third copy of the model's weights beside the parameters and the panels): drop it.
+  void release_if_packed() {
+    if (packed_.holds_weights()) weight_ = Tensor();
+  }
   Tensor weight_, bias_;
   PackedConvCache packed_;  // weight_ packed for the inference kernels
   bool valid_ = false;

@@ -18,6 +18,8 @@ class PackedConvCache {
     }
     return packed_;
   }
+  // Packed, and the panels are all the forward pass needs (the plain weights may be released).
+  bool holds_weights() const { return valid_ && packed_.holds_weights(); }
   void invalidate() {
     valid_ = false;
     packed_ = {};

@@ -196,6 +196,10 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
   g.validate();
   PackedConvWeights p;
   p.algorithm = choose_conv_algorithm(g);
+  p.out_channels = g.out_channels;
+  p.in_per_group = g.in_per_group();
+  p.kernel_h = g.kernel_h;
+  p.kernel_w = g.kernel_w;
   if (p.algorithm != ConvAlgorithm::Pointwise && p.algorithm != ConvAlgorithm::Im2colGemm) return p;
   const int64_t cout_g = g.out_per_group(), k = g.in_per_group() * g.kernel_area();
   for (int64_t grp = 0; grp < g.groups; ++grp)
@@ -210,8 +214,13 @@ void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedCo
   const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
   // A single output pixel (the SE blocks' 1x1 convs on pooled vectors) is a matrix-vector product: sgemm's
   // vector path reads the plain weights once, which beats the panels; so do the direct kernels' shapes.
-  if (packed.algorithm != algo || (algo != ConvAlgorithm::Pointwise && algo != ConvAlgorithm::Im2colGemm) ||
-      static_cast<int64_t>(packed.groups.size()) != g.groups || hw_out == 1) {
+  const bool packed_fits = packed.algorithm == algo && packed.holds_weights() &&
+                           static_cast<int64_t>(packed.groups.size()) == g.groups;
+  if (!packed_fits || (hw_out == 1 && w != nullptr)) {
+    if (w == nullptr)
+      throw std::invalid_argument("conv2d_forward_packed: no plain weights, and the packed ones (" +
+                                  std::string(conv_algorithm_name(packed.algorithm)) + ") do not fit " +
+                                  g.to_string());
     conv2d_forward(g, x, w, bias, y, algo, residual ? ConvActivation::None : act);
     if (residual) {
       const int64_t n = g.batch * g.out_channels * hw_out;

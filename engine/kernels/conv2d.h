@@ -75,10 +75,14 @@ void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const
 struct PackedConvWeights {
   ConvAlgorithm algorithm = ConvAlgorithm::Auto;  // what pack_conv_weights chose; Auto = nothing packed yet
   std::vector<PackedA> groups;                   // GEMM-based algorithms only
+  int64_t out_channels = 0, in_per_group = 0, kernel_h = 0, kernel_w = 0;  // the weights' [Cout, Cin/G, Kh, Kw]
   bool empty() const { return algorithm == ConvAlgorithm::Auto; }
+  // True when the packed panels are all the forward pass needs: the plain weights may then be released.
+  bool holds_weights() const { return !groups.empty(); }
 };
 PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w);
-// As conv2d_forward with Auto; `w` (the plain weights) is still needed by the direct kernels.
+// As conv2d_forward with Auto. `w`, the plain weights, is needed by the direct kernels; when
+// packed.holds_weights() it may be null (a single output pixel then runs on the panels instead of the GEMV).
 // `residual` (null, or [N, Cout, Ho, Wo] like y, not aliasing it) is added before the activation.
 void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedConvWeights& packed, const float* w,
                            const float* bias, float* y, ConvActivation act = ConvActivation::None,

@@ -350,7 +350,7 @@ void sgemm(const GemmShape& s, float alpha, const float* a, const float* b, floa
   check_operand("C", c, s.m, s.n, s.ldc);
   // A row or column vector (batch-1 linear layers, SE blocks' 1x1 convs): read the matrix once instead of
   // packing it for a tile that would be 13/14 or 31/32 padding (engine/kernels/gemv.h).
-  if (epilogue.residual == nullptr && sgemv_if_vector(s, alpha, a, b, beta, c, epilogue)) return;
+  if (sgemv_if_vector(s, alpha, a, b, beta, c, epilogue)) return;
   const MicroKernel& mk = micro_kernel_for(active_isa());
   Problem pr{&mk,    s.m,      s.n,       s.k,   k_block(mk, s.k), alpha, beta, a, s.trans_a, s.lda,
              nullptr, b,        s.trans_b, s.ldb, nullptr,          nullptr, c,  s.ldc, epilogue};

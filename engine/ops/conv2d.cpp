@@ -11,28 +11,27 @@ namespace omniloc::ops {
 
 namespace {
 
-kernels::ConvGeometry conv_geometry(const Tensor& x, const Tensor& weight, const Tensor& bias,
-                                    const Conv2dOptions& o) {
+kernels::ConvGeometry conv_geometry(const Tensor& x, const Shape& weight, const Tensor& bias, const Conv2dOptions& o) {
   auto fail = [&](const std::string& why) {
     throw std::invalid_argument("conv2d: " + why + " (x " + shape_to_string(x.shape()) + ", weight " +
-                                shape_to_string(weight.shape()) +
+                                shape_to_string(weight) +
                                 (bias.defined() ? ", bias " + shape_to_string(bias.shape()) : std::string()) + ")");
   };
   if (x.dim() != 4) fail("x must be [N, C, H, W]");
-  if (weight.dim() != 4) fail("weight must be [Cout, Cin/groups, Kh, Kw]");
+  if (static_cast<int64_t>(weight.size()) != 4) fail("weight must be [Cout, Cin/groups, Kh, Kw]");
   if (o.groups < 1) fail("groups must be >= 1");
-  if (x.size(1) != weight.size(1) * o.groups) fail("x has " + std::to_string(x.size(1)) +
+  if (x.size(1) != weight[1] * o.groups) fail("x has " + std::to_string(x.size(1)) +
                                                   " channels but weight expects Cin/groups * groups = " +
-                                                  std::to_string(weight.size(1) * o.groups));
-  if (bias.defined() && (bias.dim() != 1 || bias.size(0) != weight.size(0))) fail("bias must be [Cout]");
+                                                  std::to_string(weight[1] * o.groups));
+  if (bias.defined() && (bias.dim() != 1 || bias.size(0) != weight[0])) fail("bias must be [Cout]");
   kernels::ConvGeometry g;
   g.batch = x.size(0);
   g.in_channels = x.size(1);
   g.in_h = x.size(2);
   g.in_w = x.size(3);
-  g.out_channels = weight.size(0);
-  g.kernel_h = weight.size(2);
-  g.kernel_w = weight.size(3);
+  g.out_channels = weight[0];
+  g.kernel_h = weight[2];
+  g.kernel_w = weight[3];
   g.stride_h = o.stride_h;
   g.stride_w = o.stride_w;
   g.pad_h = o.pad_h;
@@ -42,6 +41,11 @@ kernels::ConvGeometry conv_geometry(const Tensor& x, const Tensor& weight, const
   g.groups = o.groups;
   g.validate();
   return g;
+}
+
+kernels::ConvGeometry conv_geometry(const Tensor& x, const Tensor& weight, const Tensor& bias,
+                                    const Conv2dOptions& o) {
+  return conv_geometry(x, weight.shape(), bias, o);
 }
 
 }  // namespace
@@ -92,8 +96,14 @@ Tensor conv2d_inference(const Tensor& x_in, const Tensor& weight_in, const kerne
                         const Tensor& residual_in) {
   if (any_requires_grad({&x_in, &weight_in, &bias_in, &residual_in}))
     throw std::logic_error("conv2d_inference: an input requires grad under grad mode; use conv2d");
-  const kernels::ConvGeometry g = conv_geometry(x_in, weight_in, bias_in, options);
-  const Tensor x = x_in.contiguous(), weight = weight_in.contiguous();
+  if (!weight_in.defined() && !packed.holds_weights())
+    throw std::invalid_argument("conv2d_inference: no weight tensor and no packed weights to run on");
+  const Shape weight_shape = weight_in.defined() ? weight_in.shape()
+                                                 : Shape{packed.out_channels, packed.in_per_group, packed.kernel_h,
+                                                         packed.kernel_w};
+  const kernels::ConvGeometry g = conv_geometry(x_in, weight_shape, bias_in, options);
+  const Tensor x = x_in.contiguous();
+  const Tensor weight = weight_in.defined() ? weight_in.contiguous() : Tensor();
   const Tensor bias = bias_in.defined() ? bias_in.contiguous() : Tensor();
   Tensor y = Tensor::empty({g.batch, g.out_channels, g.out_h(), g.out_w()});
   Tensor residual;
@@ -103,7 +113,7 @@ Tensor conv2d_inference(const Tensor& x_in, const Tensor& weight_in, const kerne
                                   " for an output of shape " + shape_to_string(y.shape()));
     residual = residual_in.contiguous();
   }
-  kernels::conv2d_forward_packed(g, x.data(), packed, weight.data(), bias.defined() ? bias.data() : nullptr, y.data(),
+  kernels::conv2d_forward_packed(g, x.data(), packed, weight.defined() ? weight.data() : nullptr, bias.defined() ? bias.data() : nullptr, y.data(),
                                  relu ? kernels::ConvActivation::Relu : kernels::ConvActivation::None,
                                  residual.defined() ? residual.data() : nullptr);
   return y;

@@ -131,5 +131,26 @@ TEST(BenchModel, JsonReportsTimesAndMemory) {
   EXPECT_NE(test::run_omniloc({"bench", "--arch", "alexnet", "--runs", "0"}, &err), 0);
 }
 
+// --profile --json: every conv and linear layer with its MACs (summing to the FLOP counter's total) and a time.
+TEST(BenchModel, ProfileJsonListsEveryLayer) {
+  std::string js;
+  ASSERT_EQ(test::run_omniloc({"bench", "--arch", "mobilenet_v3_small", "--height", "64", "--width", "96",
+                               "--threads", "1", "--warmup", "0", "--runs", "2", "--profile", "--cpu-time",
+                               "--json"},
+                              &js),
+            0)
+      << js;
+  const auto j = nlohmann::json::parse(js);
+  EXPECT_EQ(j["clock"], "process_cpu");
+  int64_t macs = 0, convs = 0;
+  for (const auto& l : j["layers"]) {
+    macs += l["macs"].get<int64_t>();
+    if (l["type"] == "Conv2d") ++convs;
+    EXPECT_GE(l["median_ms"].get<double>(), 0.0);
+  }
+  EXPECT_EQ(macs, j["macs"].get<int64_t>());
+  EXPECT_EQ(convs, 52);  // mobilenet_v3_small's Conv2d modules (torchvision), each run once
+}
+
 }  // namespace
 }  // namespace omniloc
