@@ -1,5 +1,8 @@
 #include "weights_converter/converter.h"
 
+#include <cmath>
+#include <map>
+#include <memory>
 #include <stdexcept>
 
 #include "models/backbone.h"
@@ -13,6 +16,56 @@ namespace {
 
 bool under(const std::string& name, const std::string& prefix) {
   return name.size() > prefix.size() && name.compare(0, prefix.size(), prefix) == 0 && name[prefix.size()] == '.';
+}
+
+// The classifier's state_dict prefix (classifier.6, fc, ...) is a property of the family (each family's class
+// returns a constant), so it is read from the family's first, smallest registered member: building `arch`
+// itself only for this would cost a second full random initialisation (convnext_large: ~5 s and 790 MB).
+std::string classifier_prefix_of(const std::string& arch) {
+  const auto registry = backbone_registry();
+  std::string family;
+  for (const auto& info : registry)
+    if (info.name == arch) family = info.family;
+  for (const auto& info : registry)
+    if (!family.empty() && info.family == family) return create_backbone(info.name, 1)->classifier_prefix();
+  return create_backbone(arch, 1)->classifier_prefix();  // unknown name: throws the registry's error
+}
+
+bool is_float_dtype(DType d) { return d == DType::F32 || d == DType::F16 || d == DType::BF16 || d == DType::F64; }
+bool is_integer_dtype(DType d) {
+  return d == DType::I64 || d == DType::I32 || d == DType::I16 || d == DType::I8 || d == DType::U8;
+}
+
+RawTensor int64_scalar(int64_t value) {
+  RawTensor r;
+  r.dtype = DType::I64;
+  r.shape = {};
+  r.bytes.resize(8);
+  for (int i = 0; i < 8; ++i) r.bytes[i] = static_cast<uint8_t>(static_cast<uint64_t>(value) >> (8 * i));
+  return r;
+}
+
+// True when every expected key is given (num_batches_tracked may be absent) with its shape and an acceptable
+// dtype, and nothing else is: the rules of load_state_dict_from_safetensors, which is called to report the
+// differences when this is false.
+bool matches_exactly(const std::vector<StateEntry>& expected, const SafetensorsFile& given) {
+  std::map<std::string, const RawTensor*> by_name;
+  for (const auto& [name, t] : given.tensors) by_name[name] = &t;
+  size_t found = 0;
+  for (const auto& e : expected) {
+    auto it = by_name.find(e.name);
+    if (it == by_name.end()) {
+      if (e.dtype != DType::I64) return false;
+      continue;
+    }
+    ++found;
+    const RawTensor& t = *it->second;
+    const bool dtype_ok = e.dtype == DType::I64 ? (is_integer_dtype(t.dtype) || is_float_dtype(t.dtype))
+                                                : is_float_dtype(t.dtype);
+    if (t.shape != e.shape || !dtype_ok || (e.dtype == DType::I64 && t.dtype == DType::I64 && t.bytes.size() != 8))
+      return false;
+  }
+  return found == by_name.size() && by_name.size() == given.tensors.size();
 }
 
 }  // namespace
@@ -34,7 +87,7 @@ ConvertReport convert_checkpoint(const ConvertOptions& opt) {
   report.whole_model = ck.whole_model;
 
   // The checkpoint's class count is the row count of its last classifier layer.
-  const std::string head = create_backbone(opt.arch, 1)->classifier_prefix();
+  const std::string head = classifier_prefix_of(opt.arch);
   const RawTensor* ck_head = nullptr;
   for (const auto& [name, t] : ck.tensors)
     if (name == head + ".weight") ck_head = &t;
@@ -48,6 +101,9 @@ ConvertReport convert_checkpoint(const ConvertOptions& opt) {
   report.num_classes = classes;
   report.head_replaced = classes != report.checkpoint_classes;
 
+  // The network gives the expected keys, shapes and order, and a replaced head; the checkpoint's tensors are
+  // written from the checkpoint itself (not copied into the network and back), so the peak memory is the
+  // checkpoint's tensors plus one network, not twice the tensors plus the network.
   std::unique_ptr<Backbone> net = create_backbone(opt.arch, classes);
   SafetensorsFile weights;
   weights.tensors.reserve(ck.tensors.size());
@@ -78,14 +134,13 @@ ConvertReport convert_checkpoint(const ConvertOptions& opt) {
   ck.tensors.clear();
   ck.tensors.shrink_to_fit();
 
-  // Every expected key present, none unexpected, every shape right (the error lists all differences).
-  // Checkpoints from before PyTorch 0.4.1 have no num_batches_tracked: those counters are written as 0.
+  // Every expected key present, none unexpected, every shape right; otherwise the loader's error lists all
+  // differences. Checkpoints from before PyTorch 0.4.1 have no num_batches_tracked: those counters are 0.
   const auto expected = expected_state_dict(*net);
-  for (const auto& e : expected)
-    if (e.dtype == DType::I64 && !weights.find(e.name)) report.counters_added.push_back(e.name);
-  load_state_dict_from_safetensors(*net, weights,
-                                   {.source = opt.input, .allow_missing_num_batches_tracked = true});
-  weights = {};
+  if (!matches_exactly(expected, weights)) {
+    load_state_dict_from_safetensors(*net, weights, {.source = opt.input, .allow_missing_num_batches_tracked = true});
+    throw std::invalid_argument(opt.input + ": the tensors do not match " + opt.arch);  // not reached
+  }
 
   ModelMetadata meta;
   meta.arch = opt.arch;
@@ -94,15 +149,39 @@ ConvertReport convert_checkpoint(const ConvertOptions& opt) {
   meta.input_height = opt.input_height;
   meta.input_width = opt.input_width;
   meta.normalization = opt.normalization;
-  if (opt.dtype == DType::F32) {
-    save_model(opt.output, *net, meta);
-  } else {
-    // Same file as save_model writes, with the float tensors narrowed.
-    SafetensorsFile out = state_dict_to_safetensors(*net, model_metadata_strings(meta));
-    for (auto& [name, t] : out.tensors)
-      if (t.dtype == DType::F32) t = RawTensor::from_tensor(t.to_float_tensor(), opt.dtype);
-    write_safetensors(opt.output, out);
+  // The file save_model writes (keys in the network's order, float tensors as opt.dtype, counters int64),
+  // from the checkpoint's tensors: float32 ones are moved as they are, others converted.
+  std::map<std::string, RawTensor*> by_name;
+  for (auto& [name, t] : weights.tensors) by_name[name] = &t;
+  SafetensorsFile out;
+  out.metadata = model_metadata_strings(meta);
+  out.tensors.reserve(expected.size());
+  for (const auto& e : expected) {
+    auto it = by_name.find(e.name);
+    if (it == by_name.end()) {
+      report.counters_added.push_back(e.name);
+      out.tensors.emplace_back(e.name, int64_scalar(0));
+      continue;
+    }
+    RawTensor& t = *it->second;
+    if (e.dtype == DType::I64 && t.dtype == DType::I64) {
+      out.tensors.emplace_back(e.name, std::move(t));  // exact, also above float32's 2^24
+    } else if (e.dtype == DType::I64) {
+      const float v = t.to_float_tensor().item();  // a counter stored as another integer or a float type
+      if (!std::isfinite(v) || std::fabs(v) > 9.0e18f)
+        throw std::invalid_argument(opt.input + ": counter '" + e.name + "' holds " + std::to_string(v) +
+                                    ", not an int64 count");
+      out.tensors.emplace_back(e.name, int64_scalar(static_cast<int64_t>(v)));
+    } else if (t.dtype == opt.dtype) {
+      out.tensors.emplace_back(e.name, std::move(t));
+    } else {
+      out.tensors.emplace_back(e.name, RawTensor::from_tensor(t.to_float_tensor(), opt.dtype));
+      t = RawTensor{};
+    }
   }
+  net.reset();
+  weights = {};
+  write_safetensors(opt.output, out);
   for (const auto& e : expected) {
     ++report.tensors;
     if (e.dtype != DType::I64) report.parameters += shape_numel(e.shape);

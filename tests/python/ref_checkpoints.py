@@ -2,6 +2,7 @@
 omniloc convert reads, plus hand-made malformed files. One python run writes everything (torch start-up is slow).
 
   ref_checkpoints.py OUTDIR ARCH[,ARCH...] [--imagenet ARCH] [--reference ARCH]
+  ref_checkpoints.py OUTDIR --paper ARCH[,ARCH...] --omniloc BIN
 
 For each ARCH (9 classes, seed 0): ARCH.zip.pth (torch.save(state_dict)), ARCH.legacy.pth
 (_use_new_zipfile_serialization=False), ARCH.whole.pth (torch.save(model)), ARCH.safetensors, and ARCH.keys.txt
@@ -9,14 +10,28 @@ For each ARCH (9 classes, seed 0): ARCH.zip.pth (torch.save(state_dict)), ARCH.l
 --reference ARCH adds ARCH.ref.safetensors with the input, logits and descriptor of the 9-class model on one
 1x3x64x96 image (eval mode, after calibrating and perturbing BN statistics so the numbers stay O(1)).
 Malformed files (bad_*.pth) are described in the test that reads them.
+
+--paper (the paper's six, up to 790 MB per file, so never four files of one model on disk at once): per ARCH,
+the well-conditioned random weights of ref_models2.randomise (calibrated at 128x512; num_batches_tracked
+random above 2^24), the float64 PyTorch reference on one 1x3x128x512 input (paper_ARCH.ref.safetensors: input,
+logits, descriptor; paper_ARCH.input.npy), then the four formats one after another: each is written, converted
+with `BIN convert`, and deleted, the converted output's SHA-256 recorded and the output deleted, except the
+zip one, which is compared with the state_dict tensor by tensor, run by `BIN infer --logits
+paper_ARCH.logits.npy --descriptor paper_ARCH.descriptor.npy`, and then deleted. paper_manifest.json: per ARCH
+and format, the convert exit code, its output, the checkpoint's size and the output's SHA-256; per ARCH the
+model's tensor names in file order, the names differing from the state_dict, and the infer exit code and output.
+The test asserts on all of it.
 """
 import collections
+import hashlib
 import io
 import json
 import os
 import pickle
 import struct
+import subprocess
 import sys
+import time
 import zipfile
 
 import numpy as np
@@ -24,6 +39,7 @@ import torch
 import torchvision
 
 import oracle_io
+import ref_models2
 
 _ST = {torch.float32: 'F32', torch.float64: 'F64', torch.float16: 'F16', torch.bfloat16: 'BF16',
        torch.int64: 'I64', torch.int32: 'I32', torch.uint8: 'U8'}
@@ -143,9 +159,107 @@ def write_malformed(out):
     write_zip(os.path.join(out, 'bad_builtins_exec.pth'), Evil(exec, 'import os'), {})
 
 
+def sha256_of(path):
+    h = hashlib.sha256()
+    with open(path, 'rb') as f:
+        for block in iter(lambda: f.read(1 << 24), b''):
+            h.update(block)
+    return h.hexdigest()
+
+
+PAPER_FORMATS = ('zip.pth', 'legacy.pth', 'whole.pth', 'safetensors')
+
+
+def differing_tensors(model_path, sd):
+    """The names in a safetensors file in file order, those whose dtype, shape or bytes differ from the
+    state_dict's (read through a memory map: the file may be 790 MB), and its __metadata__."""
+    with open(model_path, 'rb') as f:
+        n = struct.unpack('<Q', f.read(8))[0]
+        header = json.loads(f.read(n))
+    metadata = header.pop('__metadata__', {})
+    data = np.memmap(model_path, dtype=np.uint8, mode='r', offset=8 + n)
+    names, differ = list(header), []
+    for name, info in header.items():
+        t = sd.get(name)
+        s, e = info['data_offsets']
+        if (t is None or info['dtype'] != _ST.get(t.dtype) or info['shape'] != list(t.shape) or
+                data[s:e].tobytes() != t.contiguous().numpy().tobytes()):
+            differ.append(name)
+    differ += [k for k in sd if k not in header]
+    del data
+    return names, differ, metadata
+
+
+def write_paper(out, archs, omniloc):
+    """Per ARCH: weights, float64 reference, then each format written, converted and deleted in turn; the
+    zip-converted model is checked against the state_dict, run by `omniloc infer`, and deleted. At most three
+    files of one model exist at a time (the kept model, a checkpoint, its conversion)."""
+    manifest = {}
+    for i, arch in enumerate(archs):
+        started = time.time()
+        gen = torch.Generator().manual_seed(100 + i)
+        m = build(arch, 9, 100 + i)
+        ref_models2.randomise(m, gen, (128, 512))
+        # Training-sized counters, above float32's 2^24 integer range: they must come through exactly.
+        for mod in m.modules():
+            if isinstance(mod, torch.nn.BatchNorm2d):
+                mod.num_batches_tracked.fill_(int(torch.randint(1 << 24, 1 << 40, (1,), generator=gen)))
+        x = torch.rand(1, 3, 128, 512, generator=gen)
+        m64 = ref_models2.float64_copy(m)
+        logits, descriptor = ref_models2.reference_outputs(m, m64, x, arch + ' 128x512')
+        del m64
+        print('%s: reference %.0f s' % (arch, time.time() - started))
+        tag = os.path.join(out, 'paper_' + arch)
+        oracle_io.save(tag + '.ref.safetensors', {'input': x, 'logits': logits, 'descriptor': descriptor})
+        np.save(tag + '.input.npy', x.numpy())
+        sd = m.state_dict()
+        entry = {}
+        model = tag + '.omniloc.safetensors'
+        for fmt in PAPER_FORMATS:
+            ck = tag + '.' + fmt
+            if fmt == 'zip.pth':
+                torch.save(sd, ck)
+            elif fmt == 'legacy.pth':
+                torch.save(sd, ck, _use_new_zipfile_serialization=False)
+            elif fmt == 'whole.pth':
+                torch.save(m, ck)
+            else:
+                save_safetensors(ck, sd)
+            converted = model if fmt == 'zip.pth' else ck + '.omniloc.safetensors'
+            run = subprocess.run([omniloc, 'convert', '--arch', arch, '--in', ck, '--out', converted],
+                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            entry[fmt] = {'exit_code': run.returncode, 'log': run.stdout, 'checkpoint_bytes': os.path.getsize(ck),
+                          'sha256': sha256_of(converted) if os.path.exists(converted) else ''}
+            os.remove(ck)
+            if fmt != 'zip.pth' and os.path.exists(converted):
+                os.remove(converted)
+            print('%s %s: written and converted, %.0f s' % (arch, fmt, time.time() - started))
+        if os.path.exists(model):
+            entry['model_bytes'] = os.path.getsize(model)
+            names, differ, metadata = differing_tensors(model, sd)
+            entry.update(model_tensors=names, differing_tensors=differ, model_metadata=metadata)
+            run = subprocess.run([omniloc, 'infer', '--model', model, '--input', tag + '.input.npy', '--logits',
+                                  tag + '.logits.npy', '--descriptor', tag + '.descriptor.npy', '--json'],
+                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            entry['infer'] = {'exit_code': run.returncode, 'log': run.stdout}
+            os.remove(model)
+        manifest[arch] = entry
+        del m, sd
+        print('%s: %.0f s (%d MB per checkpoint)' % (arch, time.time() - started,
+                                                    entry['zip.pth']['checkpoint_bytes'] >> 20))
+    with open(os.path.join(out, 'paper_manifest.json'), 'w') as f:
+        json.dump(manifest, f, indent=1)
+
+
 def main():
-    out, archs = sys.argv[1], [a for a in sys.argv[2].split(',') if a]
+    out = sys.argv[1]
     torch.set_num_threads(2)
+    if sys.argv[2] == '--paper':
+        if len(sys.argv) != 6 or sys.argv[4] != '--omniloc':
+            raise SystemExit('usage: ref_checkpoints.py OUTDIR --paper ARCH[,ARCH...] --omniloc BIN')
+        write_paper(out, [a for a in sys.argv[3].split(',') if a], sys.argv[5])
+        return
+    archs = [a for a in sys.argv[2].split(',') if a]
     for a in archs:
         write_formats(out, a)
     args = sys.argv[3:]
