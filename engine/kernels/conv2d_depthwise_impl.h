@@ -227,6 +227,10 @@ void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
   }
 }
 
+// Below this many multiply-adds a depthwise forward stays on one thread: waking the second costs about what
+// ~2^18 of these memory-bound MACs take (MobileNetV3-L's late 4x16 and 8x32 layers).
+constexpr int64_t kParallelMinMacs = int64_t(1) << 18;
+
 template <class V>
 void forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y, bool relu) {
   const PaddedLayout l = padded_layout<V>(g);
@@ -235,7 +239,7 @@ void forward(const ConvGeometry& g, const float* x, const float* w, const float*
   Buffer<V> tap_buf(2 * taps);  // int64 offsets, two floats each
   int64_t* tap_off = reinterpret_cast<int64_t*>(tap_buf.data);
   tap_offsets<V>(g, l, tap_off);
-#pragma omp parallel if (!omp_in_parallel() && planes > 1)
+#pragma omp parallel if (!omp_in_parallel() && planes > 1 && planes * out_plane * taps >= kParallelMinMacs)
   {
     Buffer<V> scratch(l.size());
 #pragma omp for schedule(static)

@@ -257,7 +257,7 @@ void scale_only(const Problem& pr) {
 
 // Below this many multiply-adds a problem runs on one thread: waking a second costs a few microseconds,
 // about what 2^21 FMAs take on one core (measured with bench_gemm, docs/gemm.md).
-constexpr int64_t kSerialBelowMacs = int64_t(1) << 21;
+constexpr int64_t kSerialBelowMacs = int64_t(1) << 23;
 
 // Splits C over threads along one dimension, in chunks handed out dynamically (a thread the OS delays does
 // not hold the others up at the end). Along N when M <= N: A, which every chunk needs, is first packed once
