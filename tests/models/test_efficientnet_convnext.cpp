@@ -1,12 +1,14 @@
 // EfficientNetV2 and ConvNeXt against torchvision (tests/python/ref_models2.py "reference"): eval-mode logits
 // and descriptors of efficientnet_v2_s, efficientnet_v2_l, convnext_tiny and convnext_large, each at 3x128x512
 // and 3x64x96, with random weights on which every branch matters: every bias and affine random, ConvNeXt
-// layer_scale U(0.1, 0.3), BN running statistics calibrated at 128x512 layer by layer in one eval-mode pass and
-// then mildly perturbed (ref_models2.randomise says why: the former draw sent EfficientNetV2-L to 1e8..1e16).
+// layer_scale U(0.1, 0.3), unit-gain Linear weights, BN running statistics calibrated at 128x512 layer by layer
+// in one eval-mode pass and then mildly perturbed, small gammas on the BN closing each residual branch
+// (ref_models2.randomise says why: the former draw sent EfficientNetV2-L to 1e8..1e16).
 //
 // Reference: PyTorch in float64 on the float32 weights and input. The oracle refuses a draw on which float32
 // PyTorch is more than 2e-5 x max(1, max|ref|) off float64, or whose outputs reach 1e3 (measured on this draw:
-// 1e-7..2e-6 relative, max|ref| 0.8..4.5); so the draw is well conditioned and 1e-4 is a test of omniloc.
+// 1.4e-7..2e-6 relative; max|logits| 2.2..12, max|descriptor| 0.7..4.4); so the draw is well conditioned and
+// 1e-4 is a test of omniloc.
 //
 // Tolerance: max|diff| <= 1e-4 x max(1, max|ref|) (the rule, relative to the output's scale):
 // float32 sums over up to ~80 blocks in another order than PyTorch's, with BN folded here and not there, drift

@@ -98,28 +98,30 @@ def residual_closing_norms(model):
 def randomise(model, gen, calib_hw):
     """Random, well-scaled weights on which every branch matters.
 
-    Weights: torchvision's init, except as commented below. Affines and biases: norm gammas U(0.8, 1.2) except the BN closing a residual branch, U(0.1, 0.3), betas and
-    every conv / linear bias 0.1 N(0, 1), ConvNeXt layer_scale U(0.1, 0.3) (its 1e-6 init would hide a wrong
-    branch). Then BN running statistics are calibrated in ONE eval-mode pass over a 2-image batch at the test
-    size: a pre-hook on each BN sets its statistics from the input it actually receives (so each BN sees the
-    output of the already-calibrated layers before it) and perturbs them mildly (mean + 0.02 std N(0, 1), var
-    x U(0.9, 1.1)). Measured (EfficientNetV2-L at 128x512): the former draw (BN stats from a 64x96 train-mode
-    pass, then gammas U(0.5, 1.5), var x U(0.5, 1.5)) gave outputs of 1e8..1e16; this one with every gamma in
-    [0.8, 1.2] still grows the residual streams stage by stage (stage 7 std 77, logits 2e3, float32 PyTorch
-    1e-4 off float64, a draw the bound refuses); with the branch-closing gammas small every block is identity
-    plus a 10-30 % branch, stage outputs stay std 0.5..1.6, logits ~5, float32 6e-7 off float64."""
+    Weights: torchvision's init, except as commented below. Affines and biases: norm gammas U(0.8, 1.2) except the
+    BN closing a residual branch, U(0.1, 0.3), betas and every conv / linear bias 0.1 N(0, 1), ConvNeXt layer_scale
+    U(0.1, 0.3) (its 1e-6 init would hide a wrong branch). Then BN running statistics are calibrated in ONE eval-
+    mode pass over a 2-image batch at the test size: a pre-hook on each BN sets its statistics from the input it
+    actually receives (so each BN sees the output of the already-calibrated layers before it) and perturbs them
+    mildly (mean + 0.02 std N(0, 1), var x U(0.9, 1.1)). Measured (EfficientNetV2-L at 128x512): the former draw (BN
+    stats from a 64x96 train-mode pass, then gammas U(0.5, 1.5), var x U(0.5, 1.5)) gave outputs of 1e8..1e16; this
+    one with every gamma in [0.8, 1.2] still grows the residual streams stage by stage (stage 7 std 77, logits 2e3,
+    float32 PyTorch 1e-4 off float64, a draw the bound refuses); with the branch-closing gammas small every block is
+    identity plus a 10-30 % branch, stage outputs stay std 0.5..1.6 and float32 is ~1e-6 off float64."""
     closing = residual_closing_norms(model)
     norms = (torch.nn.BatchNorm2d, torch.nn.LayerNorm)
     unnormalised = not any(isinstance(m, norms) for m in model.modules())
+    logits_layer = [m for m in model.modules() if isinstance(m, torch.nn.Linear)][-1]
     with torch.no_grad():
         for m in model.modules():
             # Unit-gain weights where no norm layer rescales what follows: every Linear, and every conv of a
-            # network without norms (AlexNet). torchvision's AlexNet init (variance 1/(3 fan_in) per layer) and
-            # MobileNetV3's N(0, 0.01) classifier leave outputs of 0.15..0.3, where max(1, max|ref|) makes the
-            # tolerance five times looser than it reads.
+            # network without norms (AlexNet); gain 4 for the Linear giving the logits, so they are O(1..10).
+            # torchvision's AlexNet init (variance 1/(3 fan_in) per layer) and MobileNetV3's N(0, 0.01)
+            # classifier leave logits of 0.15..0.3, where max(1, max|ref|) makes the bound 5x looser than it reads.
             if isinstance(m, torch.nn.Linear) or (unnormalised and isinstance(m, torch.nn.Conv2d)):
+                gain = 4.0 if m is logits_layer else 1.0
                 fan_in = m.weight[0].numel()
-                m.weight.copy_(torch.randn(m.weight.shape, generator=gen) * (2.0 / fan_in) ** 0.5)
+                m.weight.copy_(torch.randn(m.weight.shape, generator=gen) * gain * (2.0 / fan_in) ** 0.5)
             if isinstance(m, norms):
                 lo, hi = (0.1, 0.3) if id(m) in closing else (0.8, 1.2)
                 m.weight.copy_(torch.rand(m.weight.shape, generator=gen) * (hi - lo) + lo)
