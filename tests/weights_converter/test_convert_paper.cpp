@@ -14,10 +14,11 @@
 //
 // Weights: ref_models2.randomise, the well-conditioned draw of the EfficientNetV2 / ConvNeXt parity test (every
 // bias and affine random, BN statistics calibrated at 128x512 and mildly perturbed, small branch-closing
-// gammas, unit-gain Linear weights). Reference: PyTorch in float64; the oracle refuses a draw on which float32
-// PyTorch is > 2e-5 x max(1, max|ref|) off it or whose outputs reach 1e3. Tolerance: the max|diff| <=
-// 1e-4 x max(1, max|ref|) and the same top-1 (float32 summation order and BN folding drift a few 1e-6 relative
-// per layer over up to ~150 layers; a wrong tensor or mapping is O(1e-2..1) of the scale).
+// gammas, unit-gain Linear weights, gain 4 on the logits layer: logits 2..13, descriptors O(1)). Reference:
+// PyTorch in float64; the oracle refuses a draw on which float32 PyTorch is > 2e-5 x max(1, max|ref|) off it
+// (measured 4e-7..5e-6) or whose outputs reach 1e3. Tolerance: the max|diff| <= 1e-4 x max(1, max|ref|)
+// and the same top-1 (float32 summation order and BN folding drift a few 1e-6 relative per layer over up to
+// ~150 layers; a wrong tensor or mapping is O(1e-2..1) of the scale). Measured: 1.5e-7..7.8e-6.
 #include <gtest/gtest.h>
 
 #include <cmath>
