@@ -50,18 +50,24 @@ void CNBlock::on_mode_change() {
   pw1_packed_.invalidate();
   pw2_packed_.invalidate();
   pw1_weight_ = pw2_weight_ = pw2_bias_ = Tensor();
+  inference_ready_ = false;
 }
 
 Tensor CNBlock::forward_inference(const Tensor& x) {
   Linear& fc1 = pwconv1();
   Linear& fc2 = pwconv2();
-  if (!pw1_weight_.defined()) {
+  if (!inference_ready_) {
     NoGradGuard no_grad;
     pw1_weight_ = ops::reshape(fc1.weight, {fc1.out_features(), fc1.in_features(), 1, 1}).contiguous();
     const Tensor scale = ops::reshape(layer_scale, {config_.dim, 1});  // one factor per output row
     pw2_weight_ = ops::reshape(ops::mul(fc2.weight, scale), {fc2.out_features(), fc2.in_features(), 1, 1});
     pw2_bias_ = fc2.bias.defined() ? ops::mul(fc2.bias, ops::reshape(layer_scale, {config_.dim}))
                                    : Tensor::zeros({config_.dim});
+    pw1_packed_.get(pw1_weight_, {});
+    pw2_packed_.get(pw2_weight_, {});
+    // The scaled copy is only the packing's input: the panels replace it (pw1_weight_ is a view, free).
+    if (pw2_packed_.holds_weights()) pw2_weight_ = Tensor();
+    inference_ready_ = true;
   }
   Tensor h = dwconv().forward(x);
   h = norm().forward_channels(h);

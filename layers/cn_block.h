@@ -72,6 +72,7 @@ class CNBlock : public Layer {
   CNBlockConfig config_;
   PackedConvCache pw1_packed_, pw2_packed_;
   Tensor pw1_weight_, pw2_weight_, pw2_bias_;  // [out, in, 1, 1] views / layer_scale-folded copies
+  bool inference_ready_ = false;
 };
 
 }  // namespace omniloc
