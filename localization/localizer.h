@@ -7,8 +7,9 @@
 //
 // Coarse step: the room with the highest softmax score. Fine step: the nearest map descriptor (exact L2) among
 // that room's map images, or among all of them with `global_search`. After the first call, a call reuses the
-// input buffer and the engine's cached activation storage: the per-image work allocates no new tensor memory
-// from the system.
+// input buffer, the engine's cached activation storage and the kernels' per-thread scratch: no tensor buffer is
+// allocated from the system per image. Small bookkeeping allocations remain (tensor headers and shapes, about
+// 800 per MobileNetV3-L image).
 #pragma once
 
 #include <string>

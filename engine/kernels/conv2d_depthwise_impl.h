@@ -23,25 +23,52 @@
 #include <cstdlib>
 #include <cstring>
 #include <new>
+#include <stdexcept>
 #include <type_traits>
 
 #include "engine/kernels/conv2d.h"
 
 namespace omniloc::kernels::depthwise_detail {
 
-// A zeroed, 64-byte aligned float buffer owned by one thread.
+// A zeroed, 64-byte aligned float buffer owned by one thread. The memory comes from a few per-thread blocks
+// that only grow, so a warm inference pass allocates nothing here (the zeroing is per use, as before).
 template <class V>
 struct Buffer {
   float* data = nullptr;
   explicit Buffer(int64_t n) {
     const size_t bytes = (static_cast<size_t>(n) * sizeof(float) + 63) / 64 * 64 + 64;
-    data = static_cast<float*>(std::aligned_alloc(64, bytes));
-    if (!data) throw std::bad_alloc();
+    slot_ = acquire(bytes);
+    data = slot_->data;
     std::memset(data, 0, bytes);
   }
-  ~Buffer() { std::free(data); }
+  ~Buffer() { slot_->in_use = false; }
   Buffer(const Buffer&) = delete;
   Buffer& operator=(const Buffer&) = delete;
+
+ private:
+  struct Slot {
+    float* data = nullptr;
+    size_t capacity = 0;
+    bool in_use = false;
+    ~Slot() { std::free(data); }
+  };
+  // At most four Buffers are alive at once on one thread (backward weight: taps, scratch, grad rows, sums).
+  static Slot* acquire(size_t bytes) {
+    static thread_local Slot slots[6];
+    for (Slot& s : slots) {
+      if (s.in_use) continue;
+      if (s.capacity < bytes) {
+        std::free(s.data);
+        s.data = static_cast<float*>(std::aligned_alloc(64, bytes));
+        s.capacity = s.data ? bytes : 0;
+        if (!s.data) throw std::bad_alloc();
+      }
+      s.in_use = true;
+      return &s;
+    }
+    throw std::logic_error("depthwise kernels: more than 6 scratch buffers alive on one thread");
+  }
+  Slot* slot_ = nullptr;
 };
 
 struct PaddedLayout {
