@@ -47,19 +47,22 @@ const Tensor& ConvBnFold::folded_bias(const Conv2d& conv, const BatchNorm2d& bn)
   return bias_;
 }
 
-Tensor ConvBnFold::forward(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn) {
-  if (!can_fold(x, conv, bn)) return bn.forward(const_cast<Conv2d&>(conv).forward(x));
+Tensor ConvBnFold::run_folded(const Tensor& x, const Conv2d& conv, const BatchNorm2d& bn, bool relu,
+                              const Tensor& identity) {
   if (!valid_) compute(conv, bn);
-  Tensor y = conv.forward_with(x, weight_, bias_, &packed_);
+  Tensor y = conv.forward_with(x, weight_, bias_, &packed_, relu, identity);
   release_if_packed();
   return y;
 }
 
+Tensor ConvBnFold::forward(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn) {
+  if (!can_fold(x, conv, bn)) return bn.forward(const_cast<Conv2d&>(conv).forward(x));
+  return run_folded(x, conv, bn, /*relu=*/false, Tensor());
+}
+
 Tensor ConvBnFold::forward_relu(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn, const Module& owner) {
   if (!can_fold(x, conv, bn)) return apply_activation(Activation::ReLU, bn.forward(const_cast<Conv2d&>(conv).forward(x)), owner);
-  if (!valid_) compute(conv, bn);
-  Tensor y = conv.forward_with(x, weight_, bias_, &packed_, /*relu=*/true);
-  release_if_packed();
+  Tensor y = run_folded(x, conv, bn, /*relu=*/true, Tensor());
   layer_trace::record_layer(owner, "ReLU", y, y);
   return y;
 }
@@ -68,9 +71,7 @@ Tensor ConvBnFold::forward_add_relu(const Tensor& x, const Conv2d& conv, BatchNo
                                     const Module& owner) {
   if (!can_fold(x, conv, bn) || any_requires_grad({&identity}))
     return apply_activation(Activation::ReLU, ops::add(forward(x, conv, bn), identity), owner);
-  if (!valid_) compute(conv, bn);
-  Tensor y = conv.forward_with(x, weight_, bias_, &packed_, /*relu=*/true, identity);
-  release_if_packed();
+  Tensor y = run_folded(x, conv, bn, /*relu=*/true, identity);
   layer_trace::record_layer(owner, "ReLU", y, y);
   return y;
 }

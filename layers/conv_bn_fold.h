@@ -36,6 +36,8 @@ class ConvBnFold {
 
  private:
   void compute(const Conv2d& conv, const BatchNorm2d& bn);
+  // The folded path shared by the three forwards: conv on the folded, packed weights, then the release.
+  Tensor run_folded(const Tensor& x, const Conv2d& conv, const BatchNorm2d& bn, bool relu, const Tensor& identity);
   // Once the folded weights are packed for a GEMM-based kernel, the plain folded copy is dead weight (a
   // third copy of the model's weights beside the parameters and the panels): drop it.
   void release_if_packed() {

@@ -20,11 +20,6 @@ class EventLog : public layer_trace::Recorder {
   std::vector<layer_trace::LayerEvent> events;
 };
 
-std::string parent_of(const std::string& name) {
-  const auto dot = name.rfind('.');
-  return dot == std::string::npos ? std::string() : name.substr(0, dot);
-}
-
 // features.N for torchvision's Sequential trunks, else the top-level member (layer3, fc, classifier, ...).
 std::string stage_of(const std::string& name) {
   if (name.empty()) return "(root)";
@@ -38,13 +33,6 @@ std::string stage_of(const std::string& name) {
 }
 
 const char* const kKinds[] = {"standard", "pointwise", "depthwise", "grouped", "se", "linear"};
-
-std::string conv_kind(const layer_trace::LayerEvent& e, Module* parent) {
-  if (parent != nullptr && dynamic_cast<SqueezeExcitation*>(parent) != nullptr) return "se";
-  const Shape& w = e.weight_shape;  // [Cout, Cin/G, Kh, Kw]
-  if (e.groups == 1) return (w[2] == 1 && w[3] == 1) ? "pointwise" : "standard";
-  return w[1] == 1 ? "depthwise" : "grouped";
-}
 
 void add_to(std::vector<std::pair<std::string, int64_t>>& list, const std::string& key, int64_t v) {
   for (auto& [k, total] : list)
@@ -74,6 +62,18 @@ std::string mib(int64_t bytes) {
 }
 
 }  // namespace
+
+std::string parent_of(const std::string& name) {
+  const auto dot = name.rfind('.');
+  return dot == std::string::npos ? std::string() : name.substr(0, dot);
+}
+
+std::string conv_kind(const layer_trace::LayerEvent& e, const Module* parent) {
+  if (parent != nullptr && dynamic_cast<const SqueezeExcitation*>(parent) != nullptr) return "se";
+  const Shape& w = e.weight_shape;  // [Cout, Cin/G, Kh, Kw]
+  if (e.groups == 1) return (w[2] == 1 && w[3] == 1) ? "pointwise" : "standard";
+  return w[1] == 1 ? "depthwise" : "grouped";
+}
 
 int64_t count_parameters(Module& net) {
   int64_t n = 0;

@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "engine/tensor.h"
+#include "layers/layer_trace.h"
 #include "models/backbone.h"
 
 namespace omniloc {
@@ -70,6 +71,12 @@ struct FlopReport {
 };
 
 FlopReport analyze_flops(Backbone& net, const FlopOptions& options);
+
+// The state_dict prefix of a module's parent ("layer3.4" for "layer3.4.conv2"; "" at the top).
+std::string parent_of(const std::string& name);
+// A Conv2d event's kind: "se" inside a SqueezeExcitation (`parent`, may be null), else "pointwise" (1x1,
+// groups 1), "standard", "depthwise" (one input channel per group) or "grouped".
+std::string conv_kind(const layer_trace::LayerEvent& event, const Module* parent);
 
 // Exactly torchvision's sum(p.numel() for p in model.parameters()).
 int64_t count_parameters(Module& net);

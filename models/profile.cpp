@@ -1,5 +1,7 @@
 #include "models/profile.h"
 
+#include "models/flops.h"
+
 #include <algorithm>
 #include <chrono>
 #include <ctime>
@@ -12,7 +14,6 @@
 #include "engine/autograd.h"
 #include "engine/threading.h"
 #include "layers/layer_trace.h"
-#include "layers/squeeze_excitation.h"
 
 namespace omniloc {
 
@@ -56,18 +57,6 @@ double median_of(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   const size_t n = v.size();
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
-std::string parent_of(const std::string& name) {
-  const auto dot = name.rfind('.');
-  return dot == std::string::npos ? std::string() : name.substr(0, dot);
-}
-
-std::string conv_kind(const layer_trace::LayerEvent& e, Module* parent) {
-  if (parent != nullptr && dynamic_cast<SqueezeExcitation*>(parent) != nullptr) return "se";
-  const Shape& w = e.weight_shape;
-  if (e.groups == 1) return (w[2] == 1 && w[3] == 1) ? "pointwise" : "standard";
-  return w[1] == 1 ? "depthwise" : "grouped";
 }
 
 double gflops_of(int64_t macs, double ms) { return ms > 0 ? 2.0 * static_cast<double>(macs) / (ms * 1e6) : 0.0; }

@@ -33,6 +33,8 @@ bool ignored(const std::string& name, const std::vector<std::string>& prefixes) 
   return false;
 }
 
+}  // namespace
+
 RawTensor int64_scalar(int64_t value) {
   RawTensor r;
   r.dtype = DType::I64;
@@ -41,8 +43,6 @@ RawTensor int64_scalar(int64_t value) {
   for (int i = 0; i < 8; ++i) r.bytes[i] = static_cast<uint8_t>(static_cast<uint64_t>(value) >> (8 * i));
   return r;
 }
-
-}  // namespace
 
 std::vector<StateEntry> expected_state_dict(Module& net) {
   const auto ints = integer_tensor_names(net);

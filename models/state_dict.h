@@ -30,6 +30,9 @@ std::vector<StateEntry> expected_state_dict(Module& net);
 // "name [d0, d1] float32" / "name [] int64" lines: the format of /work/shared/arch-keys/<arch>.keys.txt.
 std::string format_state_entries(const std::vector<StateEntry>& entries);
 
+// A 0-d int64 tensor (BatchNorm's num_batches_tracked), little-endian, as safetensors stores it.
+RawTensor int64_scalar(int64_t value);
+
 SafetensorsFile state_dict_to_safetensors(Module& net, const std::map<std::string, std::string>& metadata = {});
 
 struct StateDictLoadOptions {

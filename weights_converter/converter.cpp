@@ -36,15 +36,6 @@ bool is_integer_dtype(DType d) {
   return d == DType::I64 || d == DType::I32 || d == DType::I16 || d == DType::I8 || d == DType::U8;
 }
 
-RawTensor int64_scalar(int64_t value) {
-  RawTensor r;
-  r.dtype = DType::I64;
-  r.shape = {};
-  r.bytes.resize(8);
-  for (int i = 0; i < 8; ++i) r.bytes[i] = static_cast<uint8_t>(static_cast<uint64_t>(value) >> (8 * i));
-  return r;
-}
-
 // True when every expected key is given (num_batches_tracked may be absent) with its shape and an acceptable
 // dtype, and nothing else is: the rules of load_state_dict_from_safetensors, which is called to report the
 // differences when this is false.
