@@ -14,25 +14,19 @@
 #include "engine/kernels/gemm.h"
 #include "engine/random.h"
 #include "engine/threading.h"
+#include "tests/engine/gemm_cases.h"
 
 namespace omniloc::kernels {
 namespace {
 
-constexpr float kSentinel = 777.25f;  // fills the padding past each row of C: must survive untouched
-
-struct Case {
-  int64_t m, n, k;
-  bool trans_a = false, trans_b = false;
-  int64_t pad = 0;  // added to every leading dimension
-  float alpha = 1.0f, beta = 0.0f;
-  bool nan_c = false;  // C starts as NaN (only meaningful with beta == 0)
-};
-
-std::string describe(const Case& c) {
-  return std::to_string(c.m) + "x" + std::to_string(c.n) + "x" + std::to_string(c.k) + (c.trans_a ? " At" : "") +
-         (c.trans_b ? " Bt" : "") + " pad " + std::to_string(c.pad) + " alpha " + std::to_string(c.alpha) +
-         " beta " + std::to_string(c.beta) + (c.nan_c ? " nanC" : "");
-}
+using gemm_test::Case;
+using gemm_test::describe;
+using gemm_test::exactly_equal;
+using gemm_test::kSentinel;
+using gemm_test::make_operands;
+using gemm_test::Operands;
+using gemm_test::with_variants;
+using gemm_test::within_summation_bound;
 
 // The awkward shapes: 1x1x1; one less, equal and one more than each kernel's tile (scalar 4x8, AVX2 6x16,
 // AVX-512 14x32); K = 1; K beyond the K block (256 / 384); M beyond the M block; N beyond the N block; sizes
@@ -44,63 +38,7 @@ std::vector<Case> integer_cases() {
       {17, 33, 65},   {100, 1, 300},  {1, 100, 300}, {400, 70, 100}, {3, 4100, 5},  {257, 129, 513},
       {130, 2000, 9}, {2000, 13, 90},
   };
-  std::vector<Case> out;
-  for (const Case& s : shapes) {
-    out.push_back(s);
-    Case t = s;
-    t.trans_a = true;
-    t.alpha = 2.0f;
-    t.beta = 0.5f;
-    out.push_back(t);
-    t = s;
-    t.trans_b = true;
-    t.pad = 3;
-    t.nan_c = true;
-    out.push_back(t);
-    t = s;
-    t.trans_a = t.trans_b = true;
-    t.pad = 17;
-    t.alpha = -1.0f;
-    t.beta = 1.0f;
-    out.push_back(t);
-  }
-  return out;
-}
-
-struct Operands {
-  GemmShape shape;
-  std::vector<float> a, b, c;
-};
-
-Operands make_operands(const Case& cs, Rng& rng, bool integers) {
-  Operands o;
-  GemmShape& s = o.shape;
-  s = GemmShape{cs.m, cs.n, cs.k, cs.trans_a, cs.trans_b, 0, 0, 0};
-  s.lda = (cs.trans_a ? cs.m : cs.k) + cs.pad;
-  s.ldb = (cs.trans_b ? cs.k : cs.n) + cs.pad;
-  s.ldc = cs.n + cs.pad;
-  auto value = [&] { return integers ? float(rng.uniform_int(9) - 4) : rng.uniform(-1.0f, 1.0f); };
-  o.a.resize(static_cast<size_t>((cs.trans_a ? cs.k : cs.m) * s.lda));
-  o.b.resize(static_cast<size_t>((cs.trans_b ? cs.n : cs.k) * s.ldb));
-  o.c.resize(static_cast<size_t>(cs.m * s.ldc));
-  for (float& v : o.a) v = value();
-  for (float& v : o.b) v = value();
-  for (int64_t i = 0; i < cs.m; ++i)
-    for (int64_t j = 0; j < s.ldc; ++j)
-      o.c[i * s.ldc + j] = j >= cs.n ? kSentinel : cs.nan_c ? std::numeric_limits<float>::quiet_NaN() : value();
-  return o;
-}
-
-// Exact comparison of the whole C buffer, padding included; reports the first mismatch.
-::testing::AssertionResult exactly_equal(const std::vector<float>& got, const std::vector<float>& want,
-                                         int64_t ldc) {
-  for (size_t i = 0; i < got.size(); ++i) {
-    const bool same = got[i] == want[i] || (std::isnan(got[i]) && std::isnan(want[i]));
-    if (!same)
-      return ::testing::AssertionFailure() << "C[" << i / ldc << "," << i % ldc << "] = " << got[i] << ", expected "
-                                           << want[i];
-  }
-  return ::testing::AssertionSuccess();
+  return with_variants(shapes);
 }
 
 class GemmPerIsa : public ::testing::TestWithParam<Isa> {};
@@ -120,32 +58,18 @@ TEST_P(GemmPerIsa, IntegerInputsMatchReferenceExactly) {
   }
 }
 
-// Random floats in [-1, 1): |C - C_exact| <= 2 * K * eps_float * sum_p |a_ip b_pj| (+ the same for the beta
-// term), the textbook bound gamma_K for any summation order, doubled for the alpha/beta roundings.
+// Random floats in [-1, 1), within the summation bound of gemm_cases.h (gamma_K for any summation order).
 TEST_P(GemmPerIsa, RandomFloatsWithinSummationBound) {
   ScopedIsa isa(GetParam());
   Rng rng(12);
-  const double eps = std::numeric_limits<float>::epsilon() / 2;
   for (int threads : {1, 2}) {
     ScopedNumThreads nt(threads);
     for (Case cs : {Case{37, 45, 29}, Case{129, 257, 777, true, false, 2, 1.5f, 0.25f},
                     Case{300, 200, 400, false, true, 0, 1.0f, 1.0f}, Case{64, 1000, 96}}) {
       Operands o = make_operands(cs, rng, false);
-      const GemmShape& s = o.shape;
       std::vector<float> got = o.c;
-      sgemm(s, cs.alpha, o.a.data(), o.b.data(), cs.beta, got.data());
-      std::vector<double> ad(o.a.begin(), o.a.end()), bd(o.b.begin(), o.b.end()), cd(o.c.begin(), o.c.end());
-      std::vector<double> abs_a(ad.size()), abs_b(bd.size()), bound(cd.size(), 0.0);
-      for (size_t i = 0; i < ad.size(); ++i) abs_a[i] = std::fabs(ad[i]);
-      for (size_t i = 0; i < bd.size(); ++i) abs_b[i] = std::fabs(bd[i]);
-      gemm_reference<double>(s, cs.alpha, ad.data(), bd.data(), cs.beta, cd.data());
-      gemm_reference<double>(s, std::fabs(cs.alpha), abs_a.data(), abs_b.data(), 0.0, bound.data());
-      for (int64_t i = 0; i < cs.m; ++i)
-        for (int64_t j = 0; j < cs.n; ++j) {
-          const size_t at = static_cast<size_t>(i * s.ldc + j);
-          const double tol = 2.0 * (cs.k + 2) * eps * (bound[at] + std::fabs(cs.beta * o.c[at])) + 1e-30;
-          ASSERT_LE(std::fabs(got[at] - cd[at]), tol) << describe(cs) << " at " << i << "," << j;
-        }
+      sgemm(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, got.data());
+      ASSERT_TRUE(within_summation_bound(cs, o, got)) << threads << " threads";
     }
   }
 }
