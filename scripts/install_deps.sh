@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Installs what omniloc needs from Debian 12's packages (as root, or with sudo). --test adds the test oracle
-# (PyTorch, torchvision) and the tools the tests use.
+# (PyTorch, torchvision) and the tools the tests use (headless Chromium renders the HTML report).
 set -euo pipefail
 build_pkgs=(build-essential cmake libeigen3-dev nlohmann-json3-dev libstb-dev libgtest-dev libbenchmark-dev)
-test_pkgs=(python3-torch python3-torchvision python3-numpy)
+test_pkgs=(python3-torch python3-torchvision python3-numpy chromium)
 pkgs=("${build_pkgs[@]}")
 [[ "${1:-}" == "--test" ]] && pkgs+=("${test_pkgs[@]}")
 missing=()
