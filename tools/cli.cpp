@@ -2,7 +2,10 @@
 
 #include <algorithm>
 #include <charconv>
+#include <cstdio>
+#include <optional>
 
+#include "engine/kernels/gemm_bf16.h"
 #include "engine/threading.h"
 
 namespace omniloc::cli {
@@ -105,6 +108,17 @@ double ArgParser::get_double(const std::string& name, double fallback) const {
 
 bool ArgParser::flag(const std::string& name) const {
   return std::find(flags_set_.begin(), flags_set_.end(), name) != flags_set_.end();
+}
+
+void apply_precision(const ArgParser& args) {
+  if (!args.has("precision")) return;
+  const std::string name = args.get("precision", "fp32");
+  const std::optional<kernels::Precision> p = kernels::parse_precision(name);
+  if (!p) throw UsageError("--precision: '" + name + "' is not fp32 or bf16");
+  if (*p == kernels::Precision::Bf16 && !kernels::bf16_hardware())
+    std::fprintf(stderr, "warning: this CPU has no AVX512_BF16; --precision bf16 runs a plain loop with the same "
+                         "rounding, much slower than fp32\n");
+  kernels::set_packing_precision(*p);
 }
 
 void apply_threads(const ArgParser& args) {

@@ -57,5 +57,8 @@ class ArgParser {
 
 // Applies --threads (if given) to the engine's thread count.
 void apply_threads(const ArgParser& args);
+// Applies --precision fp32|bf16 (if given): the precision the model's convolutions pack their weights in
+// (engine/kernels/gemm_bf16.h). Call it before the model runs its first inference.
+void apply_precision(const ArgParser& args);
 
 }  // namespace omniloc::cli

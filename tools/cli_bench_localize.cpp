@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "engine/kernels/cpu_features.h"
+#include "engine/kernels/gemm_bf16.h"
 #include "engine/random.h"
 #include "engine/threading.h"
 #include "localization/localizer.h"
@@ -19,7 +20,7 @@ namespace omniloc::cli {
 
 const char* const kBenchLocalizeUsage =
     "usage: omniloc bench localize --arch A [--map-size 1000 --rooms 9 --height 128 --width 512 --threads T]\n"
-    "                              [--warmup 2 --runs 10 --seed 1] [--json]\n"
+    "                              [--warmup 2 --runs 10 --seed 1] [--precision fp32|bf16] [--json]\n"
     "  Times Localizer::localize_tensor (network + search among the predicted room's map images, batch 1) with\n"
     "  random weights and a map of --map-size random descriptors spread evenly over --rooms rooms. Prints the\n"
     "  median network, search and total milliseconds per query.";
@@ -32,7 +33,7 @@ double median(std::vector<double> v) {
 }  // namespace
 
 int run_bench_localize(const std::vector<std::string>& args) {
-  ArgParser p(args, {"arch", "map-size", "rooms", "height", "width", "threads", "warmup", "runs", "seed"}, {"json"});
+  ArgParser p(args, {"arch", "map-size", "rooms", "height", "width", "threads", "warmup", "runs", "seed", "precision"}, {"json"});
   if (!p.positionals().empty()) throw UsageError("unexpected argument '" + p.positionals()[0] + "'");
   const std::string arch = p.required("arch");
   const int64_t map_size = p.get_int64("map-size", 1000);
@@ -43,6 +44,7 @@ int run_bench_localize(const std::vector<std::string>& args) {
   if (map_size <= 0 || rooms <= 0 || height <= 0 || width <= 0 || warmup < 0 || runs <= 0)
     throw UsageError("--map-size, --rooms, --height, --width and --runs must be positive, --warmup >= 0");
   apply_threads(p);
+  apply_precision(p);
 
   LoadedModel model;
   model.net = create_backbone(arch, rooms);
@@ -80,6 +82,7 @@ int run_bench_localize(const std::vector<std::string>& args) {
     j["arch"] = arch;
     j["threads"] = num_threads();
     j["isa"] = kernels::isa_name(kernels::active_isa());
+    j["precision"] = kernels::precision_name(kernels::packing_precision());
     j["map_size"] = map_size;
     j["rooms"] = rooms;
     j["descriptor_size"] = dim;
@@ -90,8 +93,9 @@ int run_bench_localize(const std::vector<std::string>& args) {
     j["min_ms"] = *std::min_element(total_ms.begin(), total_ms.end());
     std::printf("%s\n", j.dump().c_str());
   } else {
-    std::printf("%s  input 3x%dx%d  threads %d  map %lld images in %d rooms (about %lld per room), descriptor %lld\n",
-                arch.c_str(), height, width, num_threads(), static_cast<long long>(map_size), rooms,
+    std::printf("%s  input 3x%dx%d  threads %d  %s  map %lld images in %d rooms (about %lld per room), descriptor %lld\n",
+                arch.c_str(), height, width, num_threads(), kernels::precision_name(kernels::packing_precision()),
+                static_cast<long long>(map_size), rooms,
                 static_cast<long long>(per_room), static_cast<long long>(dim));
     std::printf("  per query, median of %d: network %.3f ms + search %.3f ms = %.3f ms\n", runs, median(net_ms),
                 median(search_ms), median(total_ms));

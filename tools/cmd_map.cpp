@@ -11,7 +11,7 @@ namespace {
 using namespace omniloc;
 
 const char* kUsage = R"(usage: omniloc map --model MODEL.safetensors --images ROOT/TrainingBaseline --out MAP.safetensors
-                   [--batch 16] [--threads T]
+                   [--batch 16] [--threads T] [--precision fp32|bf16]
 
 Computes the global descriptor (the flattened global-average-pool output) of every image of the map set (a
 prepared split folder, or a CSV manifest) and writes them with their positions, rooms and file names into a
@@ -19,9 +19,10 @@ versioned, checksummed map file. The map remembers the model that built it: loca
 refused.)";
 
 int run_map(const std::vector<std::string>& args) {
-  cli::ArgParser a(args, {"model", "images", "out", "batch", "threads"});
+  cli::ArgParser a(args, {"model", "images", "out", "batch", "threads", "precision"});
   if (!a.positionals().empty()) throw cli::UsageError("unexpected argument '" + a.positionals()[0] + "'");
   cli::apply_threads(a);
+  cli::apply_precision(a);
   const std::string model_path = a.required("model"), images = a.required("images"), out = a.required("out");
   const int batch = a.get_int("batch", 16);
   if (batch < 1) throw cli::UsageError("--batch must be positive");

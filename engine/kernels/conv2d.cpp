@@ -13,6 +13,7 @@
 #include "engine/kernels/conv2d_reference.h"
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/gemm.h"
+#include "engine/kernels/gemm_bf16.h"
 #include "engine/tensor.h"
 
 namespace omniloc::kernels {
@@ -203,7 +204,8 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
   if (p.algorithm != ConvAlgorithm::Pointwise && p.algorithm != ConvAlgorithm::Im2colGemm) return p;
   const int64_t cout_g = g.out_per_group(), k = g.in_per_group() * g.kernel_area();
   for (int64_t grp = 0; grp < g.groups; ++grp)
-    p.groups.push_back(pack_a({.m = cout_g, .k = k, .trans_a = false, .lda = k}, w + grp * cout_g * k));
+    p.groups.push_back(
+        pack_a({.m = cout_g, .k = k, .trans_a = false, .lda = k}, w + grp * cout_g * k, packing_precision()));
   return p;
 }
 

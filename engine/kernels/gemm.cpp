@@ -15,6 +15,7 @@
 
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/gemm.h"
+#include "engine/kernels/gemm_bf16.h"
 #include "engine/kernels/gemm_microkernel.h"
 #include "engine/kernels/gemv.h"
 #include "engine/threading.h"
@@ -387,6 +388,17 @@ PackedA pack_a(const PackAShape& shape, const float* a) {
   return out;
 }
 
+PackedA pack_a(const PackAShape& shape, const float* a, Precision precision) {
+  if (precision == Precision::Fp32) return pack_a(shape, a);
+  if (shape.m < 0 || shape.k < 0)
+    throw std::invalid_argument("pack_a: negative dimension (m=" + std::to_string(shape.m) + ", k=" +
+                                std::to_string(shape.k) + ")");
+  check_operand("A", a, shape.trans_a ? shape.k : shape.m, shape.trans_a ? shape.m : shape.k, shape.lda);
+  return gemm_bf16_detail::pack_a_bf16(shape, a);
+}
+
+const char* precision_name(Precision p) { return p == Precision::Bf16 ? "bf16" : "fp32"; }
+
 void sgemm_packed_a(const PackedA& a, const PackedGemmShape& s, float alpha, const float* b, float beta, float* c,
                     const GemmEpilogue& epilogue) {
   if (a.empty()) throw std::invalid_argument("sgemm_packed_a: the PackedA is empty (default-constructed)");
@@ -394,6 +406,7 @@ void sgemm_packed_a(const PackedA& a, const PackedGemmShape& s, float alpha, con
   if (a.m() == 0 || s.n == 0) return;
   if (a.k() > 0) check_operand("B", b, s.trans_b ? s.n : a.k(), s.trans_b ? a.k() : s.n, s.ldb);
   check_operand("C", c, a.m(), s.n, s.ldc);
+  if (a.precision() == Precision::Bf16) return gemm_bf16_detail::sgemm_packed_a_bf16(a, s, alpha, b, beta, c, epilogue);
   const MicroKernel& mk = micro_kernel_for(a.isa());
   Problem pr{&mk,    a.m(), s.n,       a.k(), PackedAAccess::kc(a), alpha, beta, nullptr, false, 0,
              PackedAAccess::panels(a), b,     s.trans_b, s.ldb, nullptr, nullptr, c, s.ldc, epilogue};
@@ -406,6 +419,8 @@ void sgemm_packed_a(const PackedA& a, int64_t n, const BPanelSource& b, float al
   if (n < 0) throw std::invalid_argument("sgemm_packed_a: negative n=" + std::to_string(n));
   if (a.m() == 0 || n == 0) return;
   check_operand("C", c, a.m(), n, ldc);
+  if (a.precision() == Precision::Bf16)
+    return gemm_bf16_detail::sgemm_packed_a_bf16(a, n, b, alpha, beta, c, ldc, epilogue);
   const MicroKernel& mk = micro_kernel_for(a.isa());
   Problem pr{&mk,    a.m(), n,     a.k(), PackedAAccess::kc(a), alpha, beta, nullptr, false, 0,
              PackedAAccess::panels(a), nullptr, false, 0, nullptr, &b, c, ldc, epilogue};

@@ -47,7 +47,11 @@ void sgemm(const GemmShape& s, float alpha, const float* a, const float* b, floa
 
 // The A operand, op(A)[M, K], packed once into the micro-kernel's panel order for the ISA active when
 // pack_a() ran (sgemm_packed_a() then uses that ISA's kernel, whatever is active later). Immutable and cheap
-// to copy (the panels are shared).
+// to copy (the panels are shared). Packed in Precision::Bf16, A is rounded to bfloat16 and sgemm_packed_a()
+// rounds B too, accumulating in FP32 (engine/kernels/gemm_bf16.h).
+enum class Precision { Fp32, Bf16 };
+const char* precision_name(Precision p);
+
 struct PackAShape {
   int64_t m = 0, k = 0;
   bool trans_a = false;  // A stored [K, M]
@@ -60,18 +64,22 @@ class PackedA {
   int64_t m() const { return m_; }
   int64_t k() const { return k_; }
   Isa isa() const { return isa_; }
-  bool empty() const { return !panels_; }
+  bool empty() const { return !panels_ && !bf16_panels_; }
+  Precision precision() const { return bf16_panels_ ? Precision::Bf16 : Precision::Fp32; }
 
  private:
   friend PackedA pack_a(const PackAShape& shape, const float* a);
   friend struct PackedAAccess;
+  friend struct PackedABf16Access;
   std::shared_ptr<const float> panels_;
+  std::shared_ptr<const uint32_t> bf16_panels_;  // Precision::Bf16: pairs along K (gemm_bf16.h)
   int64_t m_ = 0, k_ = 0;
   int64_t kc_ = 0;  // K block the panels were cut with
   Isa isa_ = Isa::Scalar;
 };
 
 PackedA pack_a(const PackAShape& shape, const float* a);
+PackedA pack_a(const PackAShape& shape, const float* a, Precision precision);
 
 // The rest of the problem for a packed A: op(B)[K, N] and C[M, N] (M, K come from the PackedA).
 struct PackedGemmShape {

@@ -1,0 +1,100 @@
+// AVX512_BF16 micro-kernel: a 14 x 32 tile of C in 28 zmm accumulators, as the FP32 kernel, but each step
+// consumes two K values: VDPBF16PS multiplies a broadcast A pair by 16 B pairs and adds both products to each
+// FP32 lane. Per step: two B loads, 14 broadcasts, 28 VDPBF16PS = 896 multiply-adds (the FP32 kernel's 448).
+#include <immintrin.h>
+
+#include "engine/kernels/gemm_bf16_microkernel.h"
+
+namespace omniloc::kernels::gemm_bf16_detail {
+namespace avx512 {
+namespace {
+
+using gemm_detail::TileStore;
+constexpr int kNv = kNr / 16;
+
+inline __m512 finish(const TileStore& s, __m512 acc, const float* c, __mmask16 mask, float row_bias,
+                     const float* col_bias, const float* residual) {
+  __m512 v = _mm512_mul_ps(_mm512_set1_ps(s.alpha), acc);
+  if (s.beta != 0.0f) v = _mm512_fmadd_ps(_mm512_set1_ps(s.beta), _mm512_maskz_loadu_ps(mask, c), v);
+  if (s.row_bias) v = _mm512_add_ps(v, _mm512_set1_ps(row_bias));
+  if (col_bias) v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, col_bias));
+  if (residual) v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, residual));
+  // ReLU as a blend on v < 0 (false for NaN, so NaN stays NaN, as torch.relu)
+  if (s.relu) v = _mm512_mask_blend_ps(_mm512_cmp_ps_mask(v, _mm512_setzero_ps(), _CMP_LT_OQ), v, _mm512_setzero_ps());
+  return v;
+}
+
+void tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ldc, int mr, int nr,
+          const TileStore& s) {
+  __m512 acc[kMr][kNv];
+#pragma GCC unroll 16
+  for (int i = 0; i < kMr; ++i) {
+#pragma GCC unroll 4
+    for (int v = 0; v < kNv; ++v) acc[i][v] = _mm512_setzero_ps();
+    _mm_prefetch(reinterpret_cast<const char*>(c + i * ldc), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(c + i * ldc + kNr - 1), _MM_HINT_T0);
+  }
+#pragma GCC unroll 2
+  for (int64_t p = 0; p < kp; ++p) {
+    _mm_prefetch(reinterpret_cast<const char*>(b + 16 * kNr), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(a + 16 * kMr), _MM_HINT_T0);
+    __m512bh bv[kNv];
+#pragma GCC unroll 4
+    for (int v = 0; v < kNv; ++v) bv[v] = (__m512bh)_mm512_load_si512(b + 16 * v);
+#pragma GCC unroll 16
+    for (int i = 0; i < kMr; ++i) {
+      const __m512bh av = (__m512bh)_mm512_set1_epi32(static_cast<int>(a[i]));
+#pragma GCC unroll 4
+      for (int v = 0; v < kNv; ++v) acc[i][v] = _mm512_dpbf16_ps(acc[i][v], av, bv[v]);
+    }
+    a += kMr;
+    b += kNr;
+  }
+  __mmask16 mask[kNv];
+#pragma GCC unroll 4
+  for (int v = 0; v < kNv; ++v) {
+    const int live = nr - 16 * v;
+    mask[v] = live >= 16 ? __mmask16(0xFFFF) : live <= 0 ? __mmask16(0) : __mmask16((1u << live) - 1u);
+  }
+#pragma GCC unroll 16
+  for (int i = 0; i < kMr; ++i) {
+    if (i >= mr) break;
+    float* row = c + i * ldc;
+    const float rb = s.row_bias ? s.row_bias[i] : 0.0f;
+    const float* res = s.residual ? s.residual + i * s.ldr : nullptr;
+#pragma GCC unroll 4
+    for (int v = 0; v < kNv; ++v)
+      if (mask[v])
+        _mm512_mask_storeu_ps(row + 16 * v, mask[v],
+                              finish(s, acc[i][v], row + 16 * v, mask[v], rb, s.col_bias ? s.col_bias + 16 * v : nullptr,
+                                     res ? res + 16 * v : nullptr));
+  }
+}
+
+// Rows 2q and 2q+1 of the FP32 panel, 16 columns at a time: VCVTNE2PS2BF16 rounds both (row 2q into the low
+// 16 bfloat16, row 2q+1 into the high 16), then VPERMW interleaves them column by column into pairs.
+void convert_b(const float* src, int64_t kc, uint32_t* dst) {
+  alignas(64) static constexpr uint16_t kInterleave[32] = {0, 16, 1, 17, 2,  18, 3,  19, 4,  20, 5,  21, 6,  22, 7,  23,
+                                                           8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31};
+  const __m512i idx = _mm512_load_si512(kInterleave);
+  for (int64_t p = 0; p < kc; p += 2, src += 2 * kNr, dst += kNr) {
+    const bool pair = p + 1 < kc;
+#pragma GCC unroll 4
+    for (int v = 0; v < kNv; ++v) {
+      const __m512 lo = _mm512_loadu_ps(src + 16 * v);
+      const __m512 hi = pair ? _mm512_loadu_ps(src + kNr + 16 * v) : _mm512_setzero_ps();
+      const __m512i both = (__m512i)_mm512_cvtne2ps_pbh(hi, lo);
+      _mm512_store_si512(dst + 16 * v, _mm512_permutexvar_epi16(idx, both));
+    }
+  }
+}
+
+}  // namespace
+}  // namespace avx512
+
+const Bf16MicroKernel& bf16_avx512_micro_kernel() {
+  static const Bf16MicroKernel k{avx512::tile, avx512::convert_b};
+  return k;
+}
+
+}  // namespace omniloc::kernels::gemm_bf16_detail

@@ -1,0 +1,64 @@
+// BF16 inference (--precision bf16, engine/kernels/gemm_bf16.h): the same weights packed in FP32 and in BF16,
+// the same input, and the outputs compared as issue 7 asks: cosine similarity of the logits and of the
+// descriptors to FP32 at least 0.999, and the same top-1 class. One network of each family, with every layer
+// type of the paper's six (AlexNet itself, MobileNetV3-L itself, and ResNet-50 / ResNeXt-50 / EfficientNetV2-S /
+// ConvNeXt-T for their big siblings, whose initialisation alone takes tens of seconds); random weights
+// (torchvision's initialisation) at 3x64x128. docs/performance.md has the six themselves and the trained
+// synthetic-building model. The direct kernels (depthwise, ResNeXt's grouped) and the linear layers stay FP32:
+// only the GEMM-based convolutions are rounded.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "engine/autograd.h"
+#include "engine/kernels/gemm_bf16.h"
+#include "engine/random.h"
+#include "models/backbone.h"
+#include "test_util.h"
+
+namespace omniloc {
+namespace {
+
+double cosine(const Tensor& a, const Tensor& b) {
+  const Tensor ac = a.contiguous(), bc = b.contiguous();
+  const float* pa = ac.data();
+  const float* pb = bc.data();
+  double ab = 0, aa = 0, bb = 0;
+  for (int64_t i = 0; i < ac.numel(); ++i) {
+    ab += double(pa[i]) * pb[i];
+    aa += double(pa[i]) * pa[i];
+    bb += double(pb[i]) * pb[i];
+  }
+  return ab / std::sqrt(aa * bb);
+}
+
+// The first eval-mode call packs every layer in the precision set then; weights_changed() drops the packed
+// panels, so the same network (initialised once: the big four take seconds) packs again in the other precision.
+BackboneOutput run(Backbone& net, kernels::Precision precision, const Tensor& x) {
+  kernels::ScopedPackingPrecision scoped(precision);
+  net.weights_changed();
+  NoGradGuard no_grad;
+  return net.forward(x);
+}
+
+TEST(Bf16Inference, OneOfEachFamilyStaysWithinCosine0999OfFp32) {
+  Rng rng(8);
+  const Tensor x = Tensor::uniform({1, 3, 64, 128}, rng, 0.0f, 1.0f);
+  for (const std::string arch :
+       {"alexnet", "resnet50", "resnext50_32x4d", "mobilenet_v3_large", "efficientnet_v2_s", "convnext_tiny"}) {
+    SCOPED_TRACE(arch);
+    auto net = create_backbone(arch, 9);
+    net->reset_parameters(21);
+    net->eval();
+    const BackboneOutput f = run(*net, kernels::Precision::Fp32, x);
+    const BackboneOutput h = run(*net, kernels::Precision::Bf16, x);
+    const double cos_logits = cosine(f.logits, h.logits), cos_desc = cosine(f.descriptor, h.descriptor);
+    std::printf("%-20s cosine to fp32: logits %.6f, descriptor %.6f\n", arch.c_str(), cos_logits, cos_desc);
+    EXPECT_GE(cos_logits, 0.999);
+    EXPECT_GE(cos_desc, 0.999);
+    EXPECT_EQ(test::argmax_row(h.logits, 0), test::argmax_row(f.logits, 0));
+  }
+}
+
+}  // namespace
+}  // namespace omniloc
