@@ -109,6 +109,15 @@ void plain_convert_b(const float* src, int64_t kc, uint32_t* dst) {
     }
 }
 
+void plain_convert_rows(const float* src, int64_t ld, int64_t kc, int live, uint32_t* dst) {
+  for (int64_t p = 0; p < kc; p += 2, src += 2 * ld, dst += kNr)
+    for (int j = 0; j < kNr; ++j) {
+      const uint32_t lo = j < live ? float_to_bf16(src[j]) : 0u;
+      const uint32_t hi = j < live && p + 1 < kc ? float_to_bf16(src[ld + j]) : 0u;
+      dst[j] = lo | hi << 16;
+    }
+}
+
 const gemm_bf16_detail::Bf16MicroKernel& micro_kernel_for(Isa isa) {
   if (isa == Isa::Avx512) return gemm_bf16_detail::bf16_avx512_micro_kernel();
   return gemm_bf16_detail::bf16_plain_micro_kernel();
@@ -145,6 +154,8 @@ struct Problem {
   float alpha, beta;
   const uint32_t* a;  // packed: K blocks of kc, each every MR-row panel of the whole M
   const BPanelSource* b;
+  const float* b_rows;  // when set, op(B) is this row-major matrix (leading dimension ldb), read in place
+  int64_t ldb;
   float* c;
   int64_t ldc;
   GemmEpilogue epilogue;
@@ -172,7 +183,12 @@ void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64
       const int64_t kc = std::min(pr.kc, pr.k - pc), kp = (kc + 1) / 2;
       const bool last_k = pc + kc >= pr.k;
       for (int64_t q = 0; q < nc; q += kNr) {
-        if (kc > 0) pr.b->pack(pc, kc, jc + q, std::min<int64_t>(kNr, nc - q), kNr, fbuf);
+        const int live = static_cast<int>(std::min<int64_t>(kNr, nc - q));
+        if (pr.b_rows) {
+          pr.kernel->convert_rows(pr.b_rows + pc * pr.ldb + jc + q, pr.ldb, kc, live, bbuf + q * kp);
+          continue;
+        }
+        if (kc > 0) pr.b->pack(pc, kc, jc + q, live, kNr, fbuf);
         pr.kernel->convert_b(fbuf, kc, bbuf + q * kp);
       }
       const uint32_t* a_block = pr.a + pc / 2 * m_padded;
@@ -247,7 +263,7 @@ void set_packing_precision(Precision p) { packing_precision_state().store(p, std
 namespace gemm_bf16_detail {
 
 const Bf16MicroKernel& bf16_plain_micro_kernel() {
-  static const Bf16MicroKernel k{plain_tile, plain_convert_b};
+  static const Bf16MicroKernel k{plain_tile, plain_convert_b, plain_convert_rows};
   return k;
 }
 
@@ -284,14 +300,16 @@ PackedA pack_a_bf16(const PackAShape& shape, const float* a) {
 void sgemm_packed_a_bf16(const PackedA& a, int64_t n, const BPanelSource& b, float alpha, float beta, float* c,
                          int64_t ldc, const GemmEpilogue& epilogue) {
   Problem pr{&micro_kernel_for(a.isa()), a.m(), n, a.k(), PackedABf16Access::kc(a), alpha, beta,
-             PackedABf16Access::panels(a), &b, c, ldc, epilogue};
+             PackedABf16Access::panels(a), &b, nullptr, 0, c, ldc, epilogue};
   run_parallel(pr);
 }
 
 void sgemm_packed_a_bf16(const PackedA& a, const PackedGemmShape& s, float alpha, const float* b, float beta,
                          float* c, const GemmEpilogue& epilogue) {
   const MatrixPanels panels(b, s.trans_b, s.ldb);
-  sgemm_packed_a_bf16(a, s.n, panels, alpha, beta, c, s.ldc, epilogue);
+  Problem pr{&micro_kernel_for(a.isa()), a.m(), s.n, a.k(), PackedABf16Access::kc(a), alpha, beta,
+             PackedABf16Access::panels(a), &panels, s.trans_b ? nullptr : b, s.ldb, c, s.ldc, epilogue};
+  run_parallel(pr);
 }
 
 }  // namespace gemm_bf16_detail

@@ -89,11 +89,33 @@ void convert_b(const float* src, int64_t kc, uint32_t* dst) {
   }
 }
 
+// As convert_b, reading the matrix rows in place (masked past `live` columns: no over-read, zeros there).
+void convert_rows(const float* src, int64_t ld, int64_t kc, int live, uint32_t* dst) {
+  alignas(64) static constexpr uint16_t kInterleave[32] = {0, 16, 1, 17, 2,  18, 3,  19, 4,  20, 5,  21, 6,  22, 7,  23,
+                                                           8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31};
+  const __m512i idx = _mm512_load_si512(kInterleave);
+  __mmask16 mask[kNv];
+  for (int v = 0; v < kNv; ++v) {
+    const int n = live - 16 * v;
+    mask[v] = n >= 16 ? __mmask16(0xFFFF) : n <= 0 ? __mmask16(0) : __mmask16((1u << n) - 1u);
+  }
+  for (int64_t p = 0; p < kc; p += 2, src += 2 * ld, dst += kNr) {
+    const bool pair = p + 1 < kc;
+#pragma GCC unroll 4
+    for (int v = 0; v < kNv; ++v) {
+      const __m512 lo = _mm512_maskz_loadu_ps(mask[v], src + 16 * v);
+      const __m512 hi = pair ? _mm512_maskz_loadu_ps(mask[v], src + ld + 16 * v) : _mm512_setzero_ps();
+      const __m512i both = (__m512i)_mm512_cvtne2ps_pbh(hi, lo);
+      _mm512_store_si512(dst + 16 * v, _mm512_permutexvar_epi16(idx, both));
+    }
+  }
+}
+
 }  // namespace
 }  // namespace avx512
 
 const Bf16MicroKernel& bf16_avx512_micro_kernel() {
-  static const Bf16MicroKernel k{avx512::tile, avx512::convert_b};
+  static const Bf16MicroKernel k{avx512::tile, avx512::convert_b, avx512::convert_rows};
   return k;
 }
 

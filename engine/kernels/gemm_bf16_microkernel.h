@@ -17,10 +17,13 @@ using Bf16MicroKernelFn = void (*)(int64_t kp, const uint32_t* a_panel, const ui
                                    int64_t ldc, int mr, int nr, const gemm_detail::TileStore& store);
 // One FP32 B micro-panel (kc x NR, row p at p * NR) into the pair layout (ceil(kc / 2) x NR uint32).
 using Bf16ConvertFn = void (*)(const float* src, int64_t kc, uint32_t* dst);
+// The same straight from a row-major matrix: kc rows `ld` apart, `live` (<= NR) columns, the rest zero.
+using Bf16ConvertRowsFn = void (*)(const float* src, int64_t ld, int64_t kc, int live, uint32_t* dst);
 
 struct Bf16MicroKernel {
   Bf16MicroKernelFn run;
   Bf16ConvertFn convert_b;
+  Bf16ConvertRowsFn convert_rows;
 };
 
 const Bf16MicroKernel& bf16_plain_micro_kernel();
