@@ -174,7 +174,10 @@ void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64
     nc_max = std::clamp<int64_t>(fit, 4 * kNr, kNcMax);
   }
   const int64_t nc_cap = round_up(std::min(nc_max, n1 - n0), kNr);
-  float* fbuf = f_scratch.get(pr.kc * kNr);
+  // A source is asked for several panels at once: its per-call setup (Im2colPanels' tap table) is then shared
+  // by them, while the FP32 staging stays within 512 KiB.
+  const int64_t group = std::clamp<int64_t>((int64_t(128) << 10) / (pr.kc * kNr), 1, 8);
+  float* fbuf = pr.b_rows ? nullptr : f_scratch.get(pr.kc * kNr * group);
   uint32_t* bbuf = b_scratch.get(kp_max * nc_cap);
   const int64_t m_padded = round_up(pr.m, kMr);
   for (int64_t jc = n0; jc < n1; jc += nc_max) {
@@ -182,14 +185,16 @@ void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64
     for (int64_t pc = 0; pc < std::max<int64_t>(pr.k, 1); pc += pr.kc) {
       const int64_t kc = std::min(pr.kc, pr.k - pc), kp = (kc + 1) / 2;
       const bool last_k = pc + kc >= pr.k;
-      for (int64_t q = 0; q < nc; q += kNr) {
-        const int live = static_cast<int>(std::min<int64_t>(kNr, nc - q));
-        if (pr.b_rows) {
-          pr.kernel->convert_rows(pr.b_rows + pc * pr.ldb + jc + q, pr.ldb, kc, live, bbuf + q * kp);
-          continue;
+      if (pr.b_rows) {
+        for (int64_t q = 0; q < nc; q += kNr)
+          pr.kernel->convert_rows(pr.b_rows + pc * pr.ldb + jc + q, pr.ldb, kc,
+                                  static_cast<int>(std::min<int64_t>(kNr, nc - q)), bbuf + q * kp);
+      } else {
+        for (int64_t q = 0; q < nc; q += group * kNr) {
+          const int64_t cols = std::min(group * kNr, nc - q);
+          if (kc > 0) pr.b->pack(pc, kc, jc + q, cols, kNr, fbuf);
+          for (int64_t t = 0; t < cols; t += kNr) pr.kernel->convert_b(fbuf + t * kc, kc, bbuf + (q + t) * kp);
         }
-        if (kc > 0) pr.b->pack(pc, kc, jc + q, live, kNr, fbuf);
-        pr.kernel->convert_b(fbuf, kc, bbuf + q * kp);
       }
       const uint32_t* a_block = pr.a + pc / 2 * m_padded;
       for (int64_t ic = m0; ic < m1; ic += mc_max) {
