@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "engine/kernels/gemm_bf16.h"
+#include "engine/kernels/linear_bf16.h"
 #include "engine/random.h"
 #include "engine/threading.h"
 
@@ -41,6 +42,38 @@ void packed_gemm(benchmark::State& state) {
       benchmark::Counter(2e-9 * double(m) * double(n) * double(k), benchmark::Counter::kIsIterationInvariantRate);
 }
 
+// A linear layer at a small batch, FP32 (sgemm's GEMV path for batch 1) against BF16 weights; "GB/s" is the
+// weight bytes read per second. args: out, in, batch, threads, precision
+void linear(benchmark::State& state) {
+  const int64_t out = state.range(0), in = state.range(1), batch = state.range(2);
+  const bool bf16 = state.range(4) != 0;
+  omniloc::ScopedNumThreads threads(static_cast<int>(state.range(3)));
+  std::vector<float> w(static_cast<size_t>(out * in)), x(static_cast<size_t>(batch * in)), y(static_cast<size_t>(batch * out));
+  omniloc::Rng rng(7);
+  for (float& v : w) v = rng.uniform(-1.0f, 1.0f);
+  for (float& v : x) v = rng.uniform(-1.0f, 1.0f);
+  const omniloc::kernels::LinearWeightsBf16 packed = bf16 ? omniloc::kernels::LinearWeightsBf16(w.data(), out, in)
+                                                          : omniloc::kernels::LinearWeightsBf16();
+  for (auto _ : state) {
+    if (bf16) omniloc::kernels::linear_forward_bf16(packed, x.data(), batch, nullptr, y.data());
+    else omniloc::kernels::sgemm({batch, out, in, false, true, in, in, out}, 1.0f, x.data(), w.data(), 0.0f, y.data());
+    benchmark::DoNotOptimize(y.data());
+    benchmark::ClobberMemory();
+  }
+  state.counters["GB/s"] = benchmark::Counter(1e-9 * double(out * in) * (bf16 ? 2 : 4),
+                                              benchmark::Counter::kIsIterationInvariantRate);
+}
+
+void add_linear(const char* name, int64_t out, int64_t in, int64_t batch) {
+  for (int threads : {1, 2})
+    for (int precision : {0, 1})
+      benchmark::RegisterBenchmark((std::string("Linear/") + name + (precision ? "/bf16" : "/fp32")).c_str(), linear)
+          ->Args({out, in, batch, threads, precision})
+          ->ArgNames({"out", "in", "batch", "threads", "bf16"})
+          ->UseRealTime()
+          ->Unit(benchmark::kMillisecond);
+}
+
 void add_shape(const char* name, int64_t m, int64_t n, int64_t k) {
   for (int threads : {1, 2})
     for (int precision : {0, 1}) {
@@ -66,6 +99,9 @@ int main(int argc, char** argv) {
   add_shape("resnet_l4_3x3", 512, 64, 4608);
   add_shape("convnext_s3_pw1", 3072, 256, 768);
   add_shape("effv2_fused_3x3", 256, 4096, 576);
+  // AlexNet's classifier.1 (9216 -> 4096) per query and when a map is built (batch 16).
+  add_linear("alexnet_fc1", 4096, 9216, 1);
+  add_linear("alexnet_fc1", 4096, 9216, 16);
   benchmark::Initialize(&argc, argv);
   benchmark::RunSpecifiedBenchmarks();
   benchmark::Shutdown();
