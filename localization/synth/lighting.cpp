@@ -20,25 +20,31 @@ LightingModel lighting_for(Condition c) {
       m.noise_sigma = 1.5f;
       break;
     case Condition::Night:
-      // Little light but the lamps: the camera's gain is up (exposure), so noise is too.
-      m.ambient = 0.35f;
+      // Office lamps (warm white, ~3000 K) with the light they bounce off walls and ceiling (ambient), so the
+      // rooms are well lit but dimmer than daylight; the windows are dark grey, darker than the walls: the
+      // outside at night (street lamps, the neighbouring buildings) and the lit room mirrored in the glass.
+      // The camera's gain is up (more noise) but does not make up for the dimmer light (exposure < 1).
+      m.ambient = 0.65f;
       m.window_glow = 0.0f;
-      m.window_emission = {0.03f, 0.035f, 0.06f};
-      m.lamp_power = 0.8f;
-      m.exposure = 1.05f;
-      m.noise_sigma = 4.0f;
+      m.window_emission = {0.52f, 0.52f, 0.51f};
+      m.lamp_power = 0.6f;
+      m.lamp_color = {1.0f, 0.92f, 0.82f};
+      m.exposure = 0.92f;
+      m.noise_sigma = 2.5f;
       break;
     case Condition::Sunny:
-      // From the south-south-east, fairly low (a morning sun): it reaches deep into the south rooms.
+      // From the south-south-east, fairly low (a morning sun): it reaches deep into the south rooms and clips
+      // there. The sky is bright everywhere: strong glow near every window, windows far above white with a
+      // wide glare, the camera over-exposes (exposure > 1) and its saturation washes colours out.
       m.ambient = 1.0f;
-      m.window_glow = 1.8f;
+      m.window_glow = 2.4f;
       m.window_emission = {4.0f, 4.0f, 3.9f};
-      m.sun_power = 3.5f;
+      m.sun_power = 4.5f;
       m.sun_azimuth = -65.0 * std::numbers::pi / 180.0;
       m.sun_elevation = 25.0 * std::numbers::pi / 180.0;
-      m.exposure = 1.05f;
-      m.saturation = 0.55f;
-      m.bloom = 0.6f;
+      m.exposure = 1.1f;
+      m.saturation = 0.45f;
+      m.bloom = 0.8f;
       m.noise_sigma = 1.5f;
       break;
   }

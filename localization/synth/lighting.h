@@ -2,14 +2,15 @@
 //
 //  cloudy: diffuse daylight. An even ambient term, a little brighter near windows (soft sky light falling off
 //          with the distance to the window), windows bright grey-white. Lamps off.
-//  night:  dark windows; each room's ceiling lamps on: warm light with an inverse-square-like falloff and a
-//          Lambert cosine, the lamp fixtures themselves glowing; a weak ambient from the lamps' inter-reflection,
-//          and more sensor noise (the camera's gain is up).
+//  night:  each room's ceiling lamps on: warm white light with an inverse-square-like falloff and a Lambert
+//          cosine, the lamp fixtures themselves glowing, and the light they bounce off walls and ceiling (a
+//          strong ambient), so rooms are well lit but dimmer than by day; windows dark grey (the night outside
+//          and the room mirrored in the glass); more sensor noise (the camera's gain is up).
 //  sunny:  strong direct sun through the windows: a sun direction (azimuth, elevation) and a precomputed
 //          visibility grid (SunMap: a ray from each voxel towards the sun, blocked by walls and furniture and
 //          passed only through window openings and doorways), giving bright patches on floors, walls and
-//          furniture with hard shadows. Windows glare (values above white, spread by a bloom), the auto-exposure
-//          is set by the bright windows, and the sensor's saturation loses colour in the highlights.
+//          furniture with hard shadows. Bright sky light near every window, windows glare (values above white,
+//          spread by a wide bloom), the camera over-exposes and the sensor's saturation loses colour.
 #pragma once
 
 #include <cstdint>

@@ -26,9 +26,17 @@ Renderer::Renderer(const Building& building, const LightingModel& lighting, cons
                    uint64_t seed)
     : building_(building), lighting_(lighting), camera_(camera), seed_(seed) {
   if (lighting_.sun_power > 0) sun_ = SunMap(building_, lighting_.sun_azimuth, lighting_.sun_elevation);
+  const double ce = std::cos(lighting_.sun_elevation);
+  to_sun_ = {std::cos(lighting_.sun_azimuth) * ce, std::sin(lighting_.sun_azimuth) * ce, std::sin(lighting_.sun_elevation)};
+  windows_by_room_.resize(building_.rooms.size());
+  lamps_by_room_.resize(building_.rooms.size());
+  for (const auto& l : building_.lamps)
+    if (l.room >= 0 && l.room < static_cast<int>(lamps_by_room_.size()))
+      lamps_by_room_[static_cast<size_t>(l.room)].push_back(l.position);
   for (const auto& w : building_.walls) {
-    if (!w.outer) continue;
     const double ex = w.b.x - w.a.x, ey = w.b.y - w.a.y, len = std::hypot(ex, ey);
+    wall_frames_.push_back({ex, ey, len});
+    if (!w.outer) continue;
     for (const auto& win : w.windows) {
       const double um = (win.u0 + win.u1) / 2;
       Vec3 c{w.a.x + ex * um / len, w.a.y + ey * um / len, (win.z0 + win.z1) / 2};
@@ -36,7 +44,7 @@ Renderer::Renderer(const Building& building, const LightingModel& lighting, cons
       Vec3 n{-ey / len, ex / len, 0};
       if (building_.room_at(c.x + n.x * 0.1, c.y + n.y * 0.1) < 0) n = {-n.x, -n.y, 0};
       const int room = building_.room_at(c.x + n.x * 0.1, c.y + n.y * 0.1);
-      windows_.push_back({c, n, (win.u1 - win.u0) * (win.z1 - win.z0), room});
+      if (room >= 0) windows_by_room_[static_cast<size_t>(room)].push_back({c, n, (win.u1 - win.u0) * (win.z1 - win.z0), room});
     }
   }
 }
@@ -59,13 +67,15 @@ Rgb Renderer::shade(const SurfacePoint& s) const {
   // Daylight through the windows of the point's room, falling off with distance.
   if (L.window_glow > 0) {
     double glow = 0;
-    for (const auto& w : windows_) {
-      if (w.room != s.room) continue;
+    for (const auto& w : windows_by_room_[static_cast<size_t>(s.room)]) {
       const double vx = s.p.x - w.center.x, vy = s.p.y - w.center.y, vz = s.p.z - w.center.z;
+      // area x cos_out x (0.3 + 0.7 cos_in) / (1 + d^2) with cos = dot / d, written with one division (the
+      // divisions were most of the shading time); nothing from behind the window's plane.
+      const double out_dot = vx * w.inward.x + vy * w.inward.y;
+      if (out_dot <= 0) continue;
       const double d2 = vx * vx + vy * vy + vz * vz, d = std::sqrt(d2) + 1e-6;
-      const double out_cos = std::max(0.0, (vx * w.inward.x + vy * w.inward.y) / d);
-      const double in_cos = std::max(0.0, -(vx * s.normal.x + vy * s.normal.y + vz * s.normal.z) / d);
-      glow += w.area * out_cos * (0.3 + 0.7 * in_cos) / (1.0 + d2);
+      const double in_dot = std::max(0.0, -(vx * s.normal.x + vy * s.normal.y + vz * s.normal.z));
+      glow += w.area * out_dot * (0.3 * d + 0.7 * in_dot) / (d * d * (1.0 + d2));
     }
     light += L.window_glow * glow;
   }
@@ -73,22 +83,21 @@ Rgb Renderer::shade(const SurfacePoint& s) const {
   if (L.lamp_power > 0) {
     if (m.lamp_fixture) return {1.6f * L.lamp_color.r, 1.6f * L.lamp_color.g, 1.6f * L.lamp_color.b};
     double sum = 0;
-    for (const auto& l : building_.lamps) {
-      if (l.room != s.room) continue;
-      const double vx = l.position.x - s.p.x, vy = l.position.y - s.p.y, vz = building_.ceiling_height - s.p.z;
+    for (const Vec2& l : lamps_by_room_[static_cast<size_t>(s.room)]) {
+      const double vx = l.x - s.p.x, vy = l.y - s.p.y, vz = building_.ceiling_height - s.p.z;
+      // cos_surface x (0.25 + 0.75 cos_down) / (0.6 + 0.15 d^2), one division (as the window glow above).
+      const double surface_dot = vx * s.normal.x + vy * s.normal.y + vz * s.normal.z;
+      if (surface_dot <= 0) continue;
       const double d2 = vx * vx + vy * vy + vz * vz, d = std::sqrt(d2) + 1e-6;
-      const double cos_s = std::max(0.0, (vx * s.normal.x + vy * s.normal.y + vz * s.normal.z) / d);
-      const double cos_l = std::max(0.0, vz / d);  // the fixture shines downwards
-      sum += cos_s * (0.25 + 0.75 * cos_l) / (0.6 + 0.15 * d2);
+      const double down_dot = std::max(0.0, vz);  // the fixture shines downwards
+      sum += surface_dot * (0.25 * d + 0.75 * down_dot) / (d * d * (0.6 + 0.15 * d2));
     }
     const float k = static_cast<float>(L.lamp_power * sum);
     lamp = {k * L.lamp_color.r, k * L.lamp_color.g, k * L.lamp_color.b};
   }
   double sun = 0;
   if (L.sun_power > 0 && !sun_.empty()) {
-    const double ce = std::cos(L.sun_elevation);
-    const double lx = std::cos(L.sun_azimuth) * ce, ly = std::sin(L.sun_azimuth) * ce, lz = std::sin(L.sun_elevation);
-    const double cos_s = lx * s.normal.x + ly * s.normal.y + lz * s.normal.z;
+    const double cos_s = to_sun_.x * s.normal.x + to_sun_.y * s.normal.y + to_sun_.z * s.normal.z;
     if (cos_s > 0) {
       const Vec3 q{s.p.x + s.normal.x * 0.03, s.p.y + s.normal.y * 0.03, s.p.z + s.normal.z * 0.03};
       sun = L.sun_power * cos_s * sun_.visibility(q);
@@ -161,8 +170,8 @@ Image Renderer::render(double x, double y, double heading) const {
         if (!cr.box) {
           const Wall& w = building_.walls[static_cast<size_t>(cr.index)];
           if (z < w.z0 || z > w.z1) continue;  // under a lintel: through the doorway
-          const double ex = w.b.x - w.a.x, ey = w.b.y - w.a.y, len = std::hypot(ex, ey);
-          Vec3 n{-ey / len, ex / len, 0};
+          const WallFrame& f = wall_frames_[static_cast<size_t>(cr.index)];
+          Vec3 n{-f.ey / f.len, f.ex / f.len, 0};
           int face = 0;
           if (n.x * dx + n.y * dy > 0) {
             n = {-n.x, -n.y, 0};
@@ -219,10 +228,14 @@ Image Renderer::render(double x, double y, double heading) const {
     // Sliding-window sums: horizontal (wrapping round, the panorama is a full circle), then vertical.
     const int R = 5;
     const float norm = 1.0f / (2 * R + 1);
+    std::vector<int> wrapped(static_cast<size_t>(W + 2 * R + 2));  // column c (from -R to W + R) round the circle
+    for (int c = -R; c <= W + R + 1; ++c) wrapped[static_cast<size_t>(c + R)] = (c % W + W) % W;
     for (int pass = 0; pass < 2; ++pass) {
       for (int r = 0; r < H; ++r)
         for (int ch = 0; ch < 3; ++ch) {
-          auto src = [&](int c) { return over[(static_cast<size_t>(r) * W + (c % W + W) % W) * 3 + ch]; };
+          auto src = [&](int c) {
+            return over[(static_cast<size_t>(r) * W + wrapped[static_cast<size_t>(c + R)]) * 3 + ch];
+          };
           float acc = 0;
           for (int k = -R; k <= R; ++k) acc += src(k);
           for (int c = 0; c < W; ++c) {
@@ -230,16 +243,23 @@ Image Renderer::render(double x, double y, double heading) const {
             acc += src(c + R + 1) - src(c - R);
           }
         }
-      for (int c = 0; c < W; ++c)
-        for (int ch = 0; ch < 3; ++ch) {
-          auto src = [&](int r) { return tmp[(static_cast<size_t>(std::clamp(r, 0, H - 1)) * W + c) * 3 + ch]; };
-          float acc = 0;
-          for (int k = -R; k <= R; ++k) acc += src(k);
-          for (int r = 0; r < H; ++r) {
-            over[(static_cast<size_t>(r) * W + c) * 3 + ch] = acc * norm;
-            acc += src(r + R + 1) - src(r - R);
-          }
+      // Vertical: one running sum per (column, channel), the rows walked in memory order (a column-wise walk
+      // missed the cache on every row); the same additions per column in the same order as a column loop.
+      const size_t row_len = static_cast<size_t>(W) * 3;
+      auto row_of = [&](int r) { return &tmp[static_cast<size_t>(std::clamp(r, 0, H - 1)) * row_len]; };
+      std::vector<float> acc(row_len, 0.0f);
+      for (int k = -R; k <= R; ++k) {
+        const float* src = row_of(k);
+        for (size_t j = 0; j < row_len; ++j) acc[j] += src[j];
+      }
+      for (int r = 0; r < H; ++r) {
+        float* dst = &over[static_cast<size_t>(r) * row_len];
+        const float *in = row_of(r + R + 1), *out = row_of(r - R);
+        for (size_t j = 0; j < row_len; ++j) {
+          dst[j] = acc[j] * norm;
+          acc[j] += in[j] - out[j];
         }
+      }
     }
     for (size_t i = 0; i < radiance.size(); ++i) radiance[i] += lighting_.bloom * over[i] * 3.0f;
   }
@@ -324,7 +344,21 @@ Image OmniProjector::project(const Image& pano, uint64_t noise_seed, float noise
   Image omni = Image::blank(camera_.width, camera_.height, 3);
   const uint8_t* src = pano.pixels.data();
   const size_t n = static_cast<size_t>(camera_.width) * camera_.height;
+  // Sensor noise: a sum of two uniforms (triangular, standard deviation noise_sigma), from a xorshift stream
+  // seeded per frame, so frames are reproducible. Drawn first in its own loop (the stream is serial; the
+  // pixel loop below then has no dependency from one pixel to the next).
+  std::vector<float> noise(n);
   uint64_t state = hash64(noise_seed, 0x0e11);
+  for (size_t i = 0; i < n; ++i) {
+    state ^= state << 13;
+    state ^= state >> 7;
+    state ^= state << 17;
+    noise[i] = ((static_cast<float>(state & 0xffff) + static_cast<float>((state >> 16) & 0xffff)) / 65536.0f - 1.0f) *
+               noise_sigma * 2.449f;
+  }
+  auto store = [](uint8_t* out, const float* rgb, float nz) {
+    for (int ch = 0; ch < 3; ++ch) out[ch] = static_cast<uint8_t>(std::clamp(rgb[ch] + nz, 0.0f, 255.0f) + 0.5f);
+  };
   for (size_t i = 0; i < n; ++i) {
     float rgb[3];
     const int32_t t = tap_index_[i];
@@ -338,16 +372,7 @@ Image OmniProjector::project(const Image& pano, uint64_t noise_seed, float noise
       if (rim_[i] < 1.0f)
         for (float& v : rgb) v = 10.0f + (v - 10.0f) * rim_[i];
     }
-    // Sensor noise: a sum of two uniforms (triangular, standard deviation noise_sigma), from a xorshift stream
-    // seeded per frame, so frames are reproducible.
-    state ^= state << 13;
-    state ^= state >> 7;
-    state ^= state << 17;
-    const float noise = ((static_cast<float>(state & 0xffff) + static_cast<float>((state >> 16) & 0xffff)) / 65536.0f - 1.0f) *
-                        noise_sigma * 2.449f;
-    uint8_t* out = &omni.pixels[i * 3];
-    for (int ch = 0; ch < 3; ++ch)
-      out[ch] = static_cast<uint8_t>(std::clamp(rgb[ch] + noise, 0.0f, 255.0f) + 0.5f);
+    store(&omni.pixels[i * 3], rgb, noise[i]);
   }
   return omni;
 }

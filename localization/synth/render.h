@@ -39,6 +39,9 @@ class Renderer {
     double area;
     int room;
   };
+  struct WallFrame {
+    double ex, ey, len;  // the segment's direction and length
+  };
   Rgb shade(const struct SurfacePoint& s) const;
 
   const Building& building_;
@@ -46,7 +49,12 @@ class Renderer {
   PanoramaCamera camera_;
   uint64_t seed_;
   SunMap sun_;
-  std::vector<WindowLight> windows_;
+  Vec3 to_sun_;  // unit vector towards the sun
+  // Per room, in the building's order: only a point's own room's windows and lamps light it, so shading
+  // walks these short lists instead of every window and lamp (the same sums in the same order).
+  std::vector<std::vector<WindowLight>> windows_by_room_;
+  std::vector<std::vector<Vec2>> lamps_by_room_;
+  std::vector<WallFrame> wall_frames_;  // per wall, for the hit's normal without a hypot per pixel
 };
 
 // The catadioptric image: the panorama mapped into the annulus between the inner and outer radius (row 0 at

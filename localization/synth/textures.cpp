@@ -6,24 +6,53 @@
 
 namespace omniloc::synth {
 
-uint64_t hash64(uint64_t a, uint64_t b, uint64_t c, uint64_t d) {
-  auto mix = [](uint64_t x) {  // splitmix64's finaliser
-    x += 0x9e3779b97f4a7c15ull;
-    x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ull;
-    x = (x ^ (x >> 27)) * 0x94d049bb133111ebull;
-    return x ^ (x >> 31);
-  };
-  return mix(mix(mix(mix(a) ^ b) ^ c) ^ d);
+namespace {
+uint64_t mix64(uint64_t x) {  // splitmix64's finaliser
+  x += 0x9e3779b97f4a7c15ull;
+  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ull;
+  x = (x ^ (x >> 27)) * 0x94d049bb133111ebull;
+  return x ^ (x >> 31);
 }
+}  // namespace
+
+uint64_t hash64(uint64_t a, uint64_t b, uint64_t c, uint64_t d) { return mix64(mix64(mix64(mix64(a) ^ b) ^ c) ^ d); }
+
+namespace {
+// The four lattice values around a cell, hash01(seed, i, j) = top 24 bits of mix(mix(mix(mix(seed) ^ i) ^ j) ^ 0).
+struct NoiseCell {
+  uint64_t seed = 0;
+  int64_t ix = 0, iy = 0;
+  float v00 = 0, v10 = 0, v01 = 0, v11 = 0;
+  bool valid = false;
+};
+NoiseCell noise_cell(uint64_t seed, int64_t ix, int64_t iy) {
+  // The corners share mix(seed) and, per column, mix(mix(seed) ^ i): 11 rounds instead of 16, same numbers.
+  const uint64_t ms = mix64(seed);
+  const uint64_t m0 = mix64(ms ^ static_cast<uint64_t>(ix)), m1 = mix64(ms ^ static_cast<uint64_t>(ix + 1));
+  auto h = [](uint64_t mi, int64_t j) {
+    return static_cast<float>(mix64(mix64(mi ^ static_cast<uint64_t>(j))) >> 40) * (1.0f / 16777216.0f);
+  };
+  return {seed, ix, iy, h(m0, iy), h(m1, iy), h(m0, iy + 1), h(m1, iy + 1), true};
+}
+}  // namespace
 
 float value_noise(double x, double y, uint64_t seed) {
   const double fx = std::floor(x), fy = std::floor(y);
   const int64_t ix = static_cast<int64_t>(fx), iy = static_cast<int64_t>(fy);
-  auto h = [&](int64_t i, int64_t j) { return hash01(seed, static_cast<uint64_t>(i), static_cast<uint64_t>(j)); };
+  // Neighbouring pixels mostly fall in the same lattice cell, so each thread keeps the cells it computed last
+  // (direct-mapped on the cell and seed): hashing was a fifth of the render's time.
+  constexpr size_t kCacheSize = 256;
+  thread_local NoiseCell cache[kCacheSize];
+  const size_t slot = static_cast<size_t>((static_cast<uint64_t>(ix) * 0x9e3779b1ull) ^
+                                          (static_cast<uint64_t>(iy) * 0x85ebca77ull) ^ (seed * 0xc2b2ae3dull)) >>
+                          7 &
+                      (kCacheSize - 1);
+  NoiseCell& c = cache[slot];
+  if (!c.valid || c.ix != ix || c.iy != iy || c.seed != seed) c = noise_cell(seed, ix, iy);
   auto smooth = [](double t) { return t * t * (3 - 2 * t); };
   const double ax = smooth(x - fx), ay = smooth(y - fy);
-  const double a = h(ix, iy) * (1 - ax) + h(ix + 1, iy) * ax;
-  const double b = h(ix, iy + 1) * (1 - ax) + h(ix + 1, iy + 1) * ax;
+  const double a = c.v00 * (1 - ax) + c.v10 * ax;
+  const double b = c.v01 * (1 - ax) + c.v11 * ax;
   return static_cast<float>(a * (1 - ay) + b * ay);
 }
 

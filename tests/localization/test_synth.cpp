@@ -133,13 +133,13 @@ double grey_correlation(const Image& p, const Image& q) {
   return sab / std::sqrt(saa * sbb + 1e-12);
 }
 
-// Per-image statistics of the three lightings at the same poses. What they measure: night is darker (even
-// with the camera's gain up); sunny clips (glare: many pixels at 255) and washes colours out (lower HSV
-// saturation). The grey correlation with the cloudy view is printed, not asserted: with these models night
-// changes the picture's structure more than sunny does (dark ceiling and windows, lamp pools), so the
-// renderer alone does not show "sunny is hardest"; only a trained model's evaluation can.
+// Per-image statistics of the three lightings at the same poses, the properties the lighting models are meant
+// to have (docs/synthetic_building.md): night is dimmer and warmer than cloudy but still lit (the lamps), sunny
+// clips (glare: pixels at 255), has harder edges (sun patches and shadows: larger local contrast) and washes
+// colours out (lower HSV saturation). Whether they make sunny the hardest condition for a model trained on
+// cloudy is measured by the evaluation (the README's demo figures); this checks the images' side cheaply.
 struct LightStats {
-  double mean = 0, clipped = 0, saturation = 0;
+  double mean = 0, clipped = 0, saturation = 0, contrast = 0, red = 0, blue = 0;
 };
 LightStats stats_of(const Image& im) {
   LightStats s;
@@ -148,16 +148,29 @@ LightStats stats_of(const Image& im) {
     const uint8_t* p = &im.pixels[i * 3];
     const int mx = std::max({p[0], p[1], p[2]}), mn = std::min({p[0], p[1], p[2]});
     s.mean += (p[0] + p[1] + p[2]) / 3.0;
+    s.red += p[0];
+    s.blue += p[2];
     s.clipped += mx == 255;
     s.saturation += mx > 0 ? double(mx - mn) / mx : 0.0;
   }
+  // Local contrast: mean absolute grey difference to the right and lower neighbours, in 8-bit levels.
+  auto grey = [&](int x, int y) {
+    const uint8_t* p = im.at(x, y);
+    return 0.299 * p[0] + 0.587 * p[1] + 0.114 * p[2];
+  };
+  for (int y = 0; y + 1 < im.height; ++y)
+    for (int x = 0; x + 1 < im.width; ++x)
+      s.contrast += std::fabs(grey(x, y) - grey(x + 1, y)) + std::fabs(grey(x, y) - grey(x, y + 1));
+  s.contrast /= double(im.width - 1) * (im.height - 1);
   s.mean /= n;
   s.clipped /= n;
   s.saturation /= n;
+  s.red /= n;
+  s.blue /= n;
   return s;
 }
 
-TEST(SynthLighting, NightIsDarkSunnyGlaresAndWashesOut) {
+TEST(SynthLighting, NightDimWarmAndLitSunnyClipsWithHardEdgesAndWashesOut) {
   const Building b = make_freiburg_like_building(1);
   const PanoramaCamera cam;
   const Renderer cloudy(b, lighting_for(Condition::Cloudy), cam, 1), night(b, lighting_for(Condition::Night), cam, 1),
@@ -168,7 +181,8 @@ TEST(SynthLighting, NightIsDarkSunnyGlaresAndWashesOut) {
   LightStats c_sum, n_sum, s_sum;
   double night_change = 0, sunny_change = 0;
   int n = 0;
-  for (size_t i = 0; i < poses.size(); i += poses.size() / 24) {
+  const size_t stride = poses.size() / 24;
+  for (size_t i = 0; i < poses.size(); i += stride) {
     const auto& p = poses[i];
     const Image c = cloudy.render(p.x, p.y, p.heading), ni = night.render(p.x, p.y, p.heading),
                 s = sunny.render(p.x, p.y, p.heading);
@@ -176,19 +190,42 @@ TEST(SynthLighting, NightIsDarkSunnyGlaresAndWashesOut) {
     sunny_change += 1 - grey_correlation(c, s);
     for (auto [sum, im] : {std::pair<LightStats*, const Image*>{&c_sum, &c}, {&n_sum, &ni}, {&s_sum, &s}}) {
       const LightStats st = stats_of(*im);
-      sum->mean += st.mean / 25;
-      sum->clipped += st.clipped / 25;
-      sum->saturation += st.saturation / 25;
+      sum->mean += st.mean;
+      sum->clipped += st.clipped;
+      sum->saturation += st.saturation;
+      sum->contrast += st.contrast;
+      sum->red += st.red;
+      sum->blue += st.blue;
     }
     ++n;
   }
-  std::printf("over %d poses: mean level cloudy %.1f night %.1f sunny %.1f; clipped cloudy %.4f night %.4f sunny "
-              "%.4f; saturation cloudy %.3f night %.3f sunny %.3f; 1 - grey correlation night %.3f sunny %.3f\n",
+  for (LightStats* sum : {&c_sum, &n_sum, &s_sum}) {
+    sum->mean /= n;
+    sum->clipped /= n;
+    sum->saturation /= n;
+    sum->contrast /= n;
+    sum->red /= n;
+    sum->blue /= n;
+  }
+  std::printf("over %d poses (cloudy / night / sunny): mean level %.1f / %.1f / %.1f; clipped %.4f / %.4f / %.4f; "
+              "saturation %.3f / %.3f / %.3f; local contrast %.2f / %.2f / %.2f; red/blue %.3f / %.3f / %.3f; "
+              "1 - grey correlation with cloudy: night %.3f, sunny %.3f\n",
               n, c_sum.mean, n_sum.mean, s_sum.mean, c_sum.clipped, n_sum.clipped, s_sum.clipped, c_sum.saturation,
-              n_sum.saturation, s_sum.saturation, night_change / n, sunny_change / n);
-  // Margins: each property is a model parameter's direct effect, so the ratios are large, not marginal.
-  EXPECT_LT(n_sum.mean, 0.85 * c_sum.mean);
+              n_sum.saturation, s_sum.saturation, c_sum.contrast, n_sum.contrast, s_sum.contrast,
+              c_sum.red / c_sum.blue, n_sum.red / n_sum.blue, s_sum.red / s_sum.blue, night_change / n,
+              sunny_change / n);
+  // Tolerances: each property is a model parameter's direct effect, so the bounds sit well inside the measured
+  // values (the docs list them) and a retuning that loses a property fails, one that shifts it a little does not.
+  // Night: dimmer (the camera's gain cannot make up for the lamps being weaker than daylight), but lit: more
+  // than half cloudy's mean level (not a black image), and warmer (more red against blue than daylight).
+  // (Measured: 0.90 of cloudy's level, red/blue 1.07 times cloudy's.)
+  EXPECT_LT(n_sum.mean, 0.95 * c_sum.mean);
+  EXPECT_GT(n_sum.mean, 0.5 * c_sum.mean);
+  EXPECT_GT(n_sum.red / n_sum.blue, 1.03 * (c_sum.red / c_sum.blue));
+  // Sunny: glare clips many pixels, sun patches and shadows raise the local contrast, colours wash out.
+  // (Measured: 18.6 % clipped against 0.2 %, contrast 1.21 times cloudy's, saturation 0.47 times.)
   EXPECT_GT(s_sum.clipped, 3 * c_sum.clipped + 0.01);
+  EXPECT_GT(s_sum.contrast, 1.1 * c_sum.contrast);
   EXPECT_LT(s_sum.saturation, 0.8 * c_sum.saturation);
 }
 
