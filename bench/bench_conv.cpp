@@ -6,6 +6,8 @@
 // general im2col + GEMM path as the in-run reference ("im2col_gemm"). Counters: GFLOP/s = 2 * MACs / time; for
 // depthwise also GB/s (input + output + weights, once each) and roofline_x = time / max(time at the FMA peak of
 // 232 GFLOP/s per core, time at 39 GB/s): 1.0 is the roofline, the target is <= 2.
+// The grouped (ResNeXt) layers also run backward at batch 16 ("N16/grad_input", "N16/grad_weight"), Auto's
+// direct kernels beside im2col + GEMM.
 // OMNILOC_BENCH_CLOCK=cpu computes the counters from the process CPU time divided by the thread count instead of
 // the wall clock: on a machine shared with other jobs the wall clock mostly measures the wait for a core
 // (docs/convolution.md's figures use it with OMNILOC_NUM_THREADS=1).
@@ -65,7 +67,9 @@ const std::vector<Layer>& layers() {
       {"resnext101/layer1.0.conv2 3x3 256 g64", conv(256, 32, 128, 256, 3, 1, 64)},
       {"resnext101/layer2.0.conv2 3x3s2 512 g64", conv(512, 32, 128, 512, 3, 2, 64)},
       {"resnext101/layer2.1.conv2 3x3 512 g64", conv(512, 16, 64, 512, 3, 1, 64)},
+      {"resnext101/layer3.0.conv2 3x3s2 1024 g64", conv(1024, 16, 64, 1024, 3, 2, 64)},
       {"resnext101/layer3.1.conv2 3x3 1024 g64", conv(1024, 8, 32, 1024, 3, 1, 64)},
+      {"resnext101/layer4.0.conv2 3x3s2 2048 g64", conv(2048, 8, 32, 2048, 3, 2, 64)},
       {"resnext101/layer4.1.conv2 3x3 2048 g64", conv(2048, 4, 16, 2048, 3, 1, 64)},
       {"mobilenet_v3_large/features.1 depthwise 3x3 16", dw(16, 64, 256, 3, 1)},
       {"mobilenet_v3_large/features.2 depthwise 3x3s2 64", dw(64, 64, 256, 3, 2)},
@@ -91,6 +95,18 @@ const std::vector<Layer>& layers() {
 constexpr double kPeakFlopsPerCore = 232e9;
 constexpr double kBandwidth = 39e9;
 
+bool use_cpu_clock() {
+  const char* clock_env = std::getenv("OMNILOC_BENCH_CLOCK");
+  return clock_env && std::strcmp(clock_env, "cpu") == 0;
+}
+// Seconds on the wall clock, or the process CPU time divided by the thread count.
+double clock_seconds(bool cpu_clock) {
+  if (!cpu_clock) return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+  timespec ts;
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return (ts.tv_sec + 1e-9 * ts.tv_nsec) / omniloc::num_threads();
+}
+
 // packed: the inference path (weights packed once before timing, conv2d_forward_packed).
 void run_layer(benchmark::State& state, const Layer& layer, ConvAlgorithm algo, bool packed = false) {
   const ConvGeometry& g = layer.g;
@@ -106,20 +122,13 @@ void run_layer(benchmark::State& state, const Layer& layer, ConvAlgorithm algo, 
     else omniloc::kernels::conv2d_forward(g, x.data(), w.data(), b.data(), y.data(), algo);
   };
   forward();  // warm-up
-  const char* clock_env = std::getenv("OMNILOC_BENCH_CLOCK");
-  const bool cpu_clock = clock_env && std::strcmp(clock_env, "cpu") == 0;
-  auto now = [cpu_clock] {
-    if (!cpu_clock) return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-    timespec ts;
-    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-    return (ts.tv_sec + 1e-9 * ts.tv_nsec) / omniloc::num_threads();
-  };
+  const bool cpu_clock = use_cpu_clock();
   double seconds = 0;
   for (auto _ : state) {
-    const double t0 = now();
+    const double t0 = clock_seconds(cpu_clock);
     forward();
     benchmark::DoNotOptimize(y.data());
-    seconds += now() - t0;
+    seconds += clock_seconds(cpu_clock) - t0;
   }
   const double flops = 2.0 * static_cast<double>(g.macs());
   const double per_iter = seconds / static_cast<double>(state.iterations());
@@ -131,6 +140,42 @@ void run_layer(benchmark::State& state, const Layer& layer, ConvAlgorithm algo, 
     state.counters["roofline_x"] = per_iter / roofline;
   }
   state.SetLabel(std::string(cpu_clock ? "cpu-clock " : "wall-clock ") + (packed ? "packed " : "") +
+                 omniloc::kernels::conv_algorithm_name(algo == ConvAlgorithm::Auto
+                                                           ? omniloc::kernels::choose_conv_algorithm(g)
+                                                           : algo) +
+                 " " + omniloc::kernels::isa_name(omniloc::kernels::active_isa()) + " threads " +
+                 std::to_string(omniloc::num_threads()));
+}
+
+
+// Training: grad input or grad weight of a layer at batch kBackwardBatch (GFLOP/s = 2 * forward MACs / time: both
+// have the forward's multiply-adds).
+constexpr int64_t kBackwardBatch = 16;
+enum class Grad { Input, Weight };
+
+void run_backward(benchmark::State& state, const Layer& layer, Grad grad, ConvAlgorithm algo) {
+  ConvGeometry g = layer.g;
+  g.batch = kBackwardBatch;
+  omniloc::Rng rng(1);
+  omniloc::Tensor x = omniloc::Tensor::randn({g.batch, g.in_channels, g.in_h, g.in_w}, rng);
+  omniloc::Tensor w = omniloc::Tensor::randn({g.out_channels, g.in_per_group(), g.kernel_h, g.kernel_w}, rng);
+  omniloc::Tensor gy = omniloc::Tensor::randn({g.batch, g.out_channels, g.out_h(), g.out_w()}, rng);
+  omniloc::Tensor out = grad == Grad::Input ? omniloc::Tensor::empty(x.shape()) : omniloc::Tensor::empty(w.shape());
+  auto step = [&] {
+    if (grad == Grad::Input) omniloc::kernels::conv2d_backward_input(g, gy.data(), w.data(), out.data(), algo);
+    else omniloc::kernels::conv2d_backward_weight(g, x.data(), gy.data(), out.data(), algo);
+  };
+  step();  // warm-up
+  const bool cpu_clock = use_cpu_clock();
+  double seconds = 0;
+  for (auto _ : state) {
+    const double t0 = clock_seconds(cpu_clock);
+    step();
+    benchmark::DoNotOptimize(out.data());
+    seconds += clock_seconds(cpu_clock) - t0;
+  }
+  state.counters["GFLOP/s"] = 2.0 * static_cast<double>(g.macs()) / (seconds / static_cast<double>(state.iterations())) / 1e9;
+  state.SetLabel(std::string(cpu_clock ? "cpu-clock " : "wall-clock ") +
                  omniloc::kernels::conv_algorithm_name(algo == ConvAlgorithm::Auto
                                                            ? omniloc::kernels::choose_conv_algorithm(g)
                                                            : algo) +
@@ -155,6 +200,19 @@ const int kRegistered = [] {
                                    [&layer](benchmark::State& s) { run_layer(s, layer, ConvAlgorithm::Im2colGemm); })
           ->Unit(benchmark::kMicrosecond)
           ->UseRealTime();
+  }
+  // Backward of the grouped layers (ResNeXt training), with the general im2col + GEMM path as the in-run reference.
+  for (const Layer& layer : layers()) {
+    if (omniloc::kernels::choose_conv_algorithm(layer.g) != ConvAlgorithm::Grouped) continue;
+    for (Grad grad : {Grad::Input, Grad::Weight})
+      for (ConvAlgorithm algo : {ConvAlgorithm::Auto, ConvAlgorithm::Im2colGemm}) {
+        const std::string name = layer.name + "/N" + std::to_string(kBackwardBatch) +
+                                 (grad == Grad::Input ? "/grad_input/" : "/grad_weight/") +
+                                 (algo == ConvAlgorithm::Auto ? "auto" : "im2col_gemm");
+        benchmark::RegisterBenchmark(name.c_str(), [&layer, grad, algo](benchmark::State& s) {
+          run_backward(s, layer, grad, algo);
+        })->Unit(benchmark::kMillisecond)->UseRealTime();
+      }
   }
   return 0;
 }();

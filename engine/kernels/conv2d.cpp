@@ -264,9 +264,9 @@ void conv2d_backward_input(const ConvGeometry& g, const float* grad_y, const flo
   switch (resolve(g, algo)) {
     case ConvAlgorithm::Reference: conv2d_backward_input_reference<float>(g, grad_y, w, grad_x); return;
     case ConvAlgorithm::Depthwise: depthwise_for_active_isa().backward_input(g, grad_y, w, grad_x); return;
+    case ConvAlgorithm::Grouped: depthwise_for_active_isa().grouped_backward_input(g, grad_y, w, grad_x); return;
     case ConvAlgorithm::Pointwise:
     case ConvAlgorithm::Im2colGemm:
-    case ConvAlgorithm::Grouped:
     case ConvAlgorithm::Auto: gemm_backward_input(g, grad_y, w, grad_x); return;
   }
 }
@@ -276,9 +276,11 @@ void conv2d_backward_weight(const ConvGeometry& g, const float* x, const float* 
   switch (resolve(g, algo)) {
     case ConvAlgorithm::Reference: conv2d_backward_weight_reference<float>(g, x, grad_y, grad_w); return;
     case ConvAlgorithm::Depthwise: depthwise_for_active_isa().backward_weight(g, x, grad_y, grad_w); return;
+    case ConvAlgorithm::Grouped:
+      depthwise_for_active_isa().grouped_backward_weight(g, x, grad_y, grad_w);
+      return;
     case ConvAlgorithm::Pointwise:
     case ConvAlgorithm::Im2colGemm:
-    case ConvAlgorithm::Grouped:
     case ConvAlgorithm::Auto: gemm_backward_weight(g, x, grad_y, grad_w); return;
   }
 }

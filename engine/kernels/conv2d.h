@@ -54,7 +54,7 @@ enum class ConvAlgorithm {
   Pointwise,   // 1x1 stride 1: Y[Cout, HW] = W[Cout, Cin] x X[Cin, HW] per image, straight into sgemm
   Im2colGemm,  // per image and group: im2col panel, then one sgemm (any shape)
   Depthwise,   // direct kernel vectorised along W (groups == Cin == Cout)
-  Grouped,     // direct kernel for few channels per group (ResNeXt), any shape; forward only (backward: im2col)
+  Grouped,     // direct kernels for few channels per group (ResNeXt), any shape, forward and backward
 };
 const char* conv_algorithm_name(ConvAlgorithm a);
 // The algorithm Auto runs for this shape.

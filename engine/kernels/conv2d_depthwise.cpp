@@ -19,15 +19,21 @@ struct VecScalar {
     *even = src[0];
     *odd = src[1];
   }
+  static void interleave2(const float* even, const float* odd, float* dst) {
+    dst[0] = *even;
+    dst[1] = *odd;
+  }
 };
 }  // namespace
 }  // namespace omniloc::kernels
 
 #include "engine/kernels/conv2d_depthwise_impl.h"
+#include "engine/kernels/conv2d_grouped_impl.h"
 
 namespace omniloc::kernels {
 DepthwiseKernels depthwise_kernels_scalar() {
   return {depthwise_detail::forward<VecScalar>, depthwise_detail::backward_input<VecScalar>,
-          depthwise_detail::backward_weight<VecScalar>, depthwise_detail::grouped_forward<VecScalar>};
+          depthwise_detail::backward_weight<VecScalar>, depthwise_detail::grouped_forward<VecScalar>,
+          depthwise_detail::grouped_backward_input<VecScalar>, depthwise_detail::grouped_backward_weight<VecScalar>};
 }
 }  // namespace omniloc::kernels

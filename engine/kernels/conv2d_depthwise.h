@@ -1,6 +1,7 @@
 // Direct convolution kernels that vectorise along W over a zero-padded, stride-phase-split copy of each input
 // plane (conv2d_depthwise_impl.h): depthwise (groups == Cin == Cout: every channel is an independent plane)
-// forward and backward, and the forward of grouped convolutions with few channels per group (ResNeXt).
+// forward and backward, and grouped convolutions with few channels per group (ResNeXt, conv2d_grouped_impl.h)
+// forward and backward.
 // One entry per ISA; conv2d.cpp dispatches on kernels::active_isa().
 #pragma once
 
@@ -15,6 +16,8 @@ struct DepthwiseKernels {
   // Any groups; meant for small Cin/G and Cout/G.
   void (*grouped_forward)(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
                           bool relu);
+  void (*grouped_backward_input)(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x);
+  void (*grouped_backward_weight)(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w);
 };
 
 DepthwiseKernels depthwise_kernels_scalar();

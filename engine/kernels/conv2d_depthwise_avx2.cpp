@@ -24,6 +24,13 @@ struct VecAvx2 {
     _mm256_storeu_ps(even, _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(e), _MM_SHUFFLE(3, 1, 2, 0))));
     _mm256_storeu_ps(odd, _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(o), _MM_SHUFFLE(3, 1, 2, 0))));
   }
+  static void interleave2(const float* even, const float* odd, float* dst) {
+    const __m256 e = _mm256_loadu_ps(even), o = _mm256_loadu_ps(odd);
+    // Within each 128-bit lane: [e0 o0 e1 o1] / [e2 o2 e3 o3] (lane 1: e4.. / e6..); then put the lanes in order.
+    const __m256 lo = _mm256_unpacklo_ps(e, o), hi = _mm256_unpackhi_ps(e, o);
+    _mm256_storeu_ps(dst, _mm256_permute2f128_ps(lo, hi, 0x20));
+    _mm256_storeu_ps(dst + 8, _mm256_permute2f128_ps(lo, hi, 0x31));
+  }
   static float hsum(reg a) {
     __m128 s = _mm_add_ps(_mm256_castps256_ps128(a), _mm256_extractf128_ps(a, 1));
     s = _mm_add_ps(s, _mm_movehl_ps(s, s));
@@ -35,10 +42,12 @@ struct VecAvx2 {
 }  // namespace omniloc::kernels
 
 #include "engine/kernels/conv2d_depthwise_impl.h"
+#include "engine/kernels/conv2d_grouped_impl.h"
 
 namespace omniloc::kernels {
 DepthwiseKernels depthwise_kernels_avx2() {
   return {depthwise_detail::forward<VecAvx2>, depthwise_detail::backward_input<VecAvx2>,
-          depthwise_detail::backward_weight<VecAvx2>, depthwise_detail::grouped_forward<VecAvx2>};
+          depthwise_detail::backward_weight<VecAvx2>, depthwise_detail::grouped_forward<VecAvx2>,
+          depthwise_detail::grouped_backward_input<VecAvx2>, depthwise_detail::grouped_backward_weight<VecAvx2>};
 }
 }  // namespace omniloc::kernels

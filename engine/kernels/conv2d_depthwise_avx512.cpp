@@ -24,15 +24,24 @@ struct VecAvx512 {
     _mm512_storeu_ps(even, _mm512_permutex2var_ps(a, ie, b));
     _mm512_storeu_ps(odd, _mm512_permutex2var_ps(a, io, b));
   }
+  static void interleave2(const float* even, const float* odd, float* dst) {
+    const __m512 e = _mm512_loadu_ps(even), o = _mm512_loadu_ps(odd);
+    const __m512i lo = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
+    const __m512i hi = _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
+    _mm512_storeu_ps(dst, _mm512_permutex2var_ps(e, lo, o));
+    _mm512_storeu_ps(dst + 16, _mm512_permutex2var_ps(e, hi, o));
+  }
 };
 }  // namespace
 }  // namespace omniloc::kernels
 
 #include "engine/kernels/conv2d_depthwise_impl.h"
+#include "engine/kernels/conv2d_grouped_impl.h"
 
 namespace omniloc::kernels {
 DepthwiseKernels depthwise_kernels_avx512() {
   return {depthwise_detail::forward<VecAvx512>, depthwise_detail::backward_input<VecAvx512>,
-          depthwise_detail::backward_weight<VecAvx512>, depthwise_detail::grouped_forward<VecAvx512>};
+          depthwise_detail::backward_weight<VecAvx512>, depthwise_detail::grouped_forward<VecAvx512>,
+          depthwise_detail::grouped_backward_input<VecAvx512>, depthwise_detail::grouped_backward_weight<VecAvx512>};
 }
 }  // namespace omniloc::kernels

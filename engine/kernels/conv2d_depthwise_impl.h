@@ -7,8 +7,9 @@
 //
 // V provides: width, reg, zero(), set1(f), loadu(p), storeu(p, r), fmadd(a, b, c) = a * b + c, add, max,
 // hsum(r), deinterleave2(src, even, odd) (2 * width floats -> width even-indexed and width odd-indexed ones),
-// and grouped_vectors (how many vectors of columns the grouped kernel keeps per output channel: its
-// 4 x grouped_vectors accumulators must fit the register file).
+// interleave2(even, odd, dst) (its inverse),
+// and grouped_vectors (how many vectors of columns the grouped kernels of conv2d_grouped_impl.h keep per
+// channel: their 4 x grouped_vectors accumulators must fit the register file).
 //
 // The layout trick: each input plane is copied into a scratch "padded plane" of H + 2 * pad_h rows. A row holds
 // stride_w phases; phase ph, index j holds padded column q = j * stride_w + ph (input column q - pad_w, zero when
@@ -101,7 +102,12 @@ void fill_padded(const ConvGeometry& g, const PaddedLayout& l, const float* x, f
     float* row = s + (ih + g.pad_h) * l.row_len();
     const float* src = x + ih * g.in_w;
     if (l.phases == 1) {
-      std::memcpy(row + g.pad_w, src, sizeof(float) * g.in_w);
+      // Whole vectors, then the tail element by element (the padding right of the row must stay zero); on the
+      // small late maps a call to memcpy per 16-float row costs more than the copy.
+      float* dst = row + g.pad_w;
+      int64_t iw = 0;
+      for (; iw + V::width <= g.in_w; iw += V::width) V::storeu(dst + iw, V::loadu(src + iw));
+      for (; iw < g.in_w; ++iw) dst[iw] = src[iw];
     } else if (l.phases == 2) {
       // Stride 2 (the common strided case): even input columns go to one phase, odd ones to the other, a
       // vector-width of each per de-interleave.
@@ -127,6 +133,30 @@ void fill_padded(const ConvGeometry& g, const PaddedLayout& l, const float* x, f
   }
 }
 
+// The inverse of fill_padded: the interior of padded plane s back to plane x [H, W] (grad input).
+template <class V>
+void copy_out_padded(const ConvGeometry& g, const PaddedLayout& l, const float* s, float* x) {
+  for (int64_t ih = 0; ih < g.in_h; ++ih) {
+    const float* row = s + (ih + g.pad_h) * l.row_len();
+    float* dst = x + ih * g.in_w;
+    if (l.phases == 1) {
+      std::memcpy(dst, row + g.pad_w, sizeof(float) * g.in_w);
+    } else if (l.phases == 2) {
+      const float* evens = row + (g.pad_w & 1) * l.phase_len + g.pad_w / 2;
+      const float* odds = row + (1 - (g.pad_w & 1)) * l.phase_len + (g.pad_w + 1) / 2;
+      int64_t m = 0;
+      for (; 2 * (m + V::width) <= g.in_w; m += V::width) V::interleave2(evens + m, odds + m, dst + 2 * m);
+      for (int64_t iw = 2 * m; iw < g.in_w; ++iw) dst[iw] = iw % 2 ? odds[iw / 2] : evens[iw / 2];
+    } else {
+      int64_t ph = g.pad_w % l.phases, j = g.pad_w / l.phases;
+      for (int64_t iw = 0; iw < g.in_w; ++iw) {
+        dst[iw] = row[ph * l.phase_len + j];
+        if (++ph == l.phases) ph = 0, ++j;
+      }
+    }
+  }
+}
+
 // Where tap (kh, kw) starts in the scratch, relative to the output row's first padded row.
 // (Kept as floats' worth of int64 in a Buffer: offsets are exact in int64 and the buffer is freed by RAII.)
 template <class V>
@@ -140,55 +170,79 @@ void tap_offsets(const ConvGeometry& g, const PaddedLayout& l, int64_t* off) {
 
 // ROWS consecutive output rows (stride_h 1), NV vectors from column ow. The rows read the same input rows one
 // tap apart, so each loaded input vector feeds up to ROWS FMAs (the 7x7 kernels are bound by loads otherwise),
-// and ROWS * NV independent accumulators hide the FMA latency on narrow maps too. `left` = outputs left in the
-// row (the last vector may be partial: it goes through a small buffer). out = the first row's output at ow.
-template <class V, int ROWS, int NV>
+// and ROWS * NV independent accumulators hide the FMA latency on narrow maps too; with one vector per row the
+// kernel rows alternate between two sets of accumulators (8 chains, not 4, on the 4x16 maps). `left` = outputs
+// left in the row (the last vector may be partial: it goes through a small buffer). out = the first row's output
+// at ow. KH, KW > 0: the kernel's size at compile time (dilation_h 1), so the loops unroll and which row uses
+// which kernel row is decided by the compiler; 0: read from g.
+template <class V, int ROWS, int NV, int KH = 0, int KW = 0>
 void row_block(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* base,
                const float* w, typename V::reg vb, bool relu, float* out, int64_t wo, int64_t ow, int64_t left) {
   using R = typename V::reg;
   constexpr int64_t W = V::width;
-  const int64_t span = (g.kernel_h - 1) * g.dilation_h + 1;  // input rows one output row reads
-  R acc[ROWS][NV];
+  constexpr bool fixed = KH > 0 && KW > 0;
+  constexpr int SETS = fixed && NV == 1 ? 2 : 1;
+  const int64_t kernel_w = fixed ? KW : g.kernel_w, dil_h = fixed ? 1 : g.dilation_h;
+  const int64_t span = fixed ? KH : (g.kernel_h - 1) * g.dilation_h + 1;  // input rows one output row reads
+  const int64_t row_len = l.row_len();
+  R acc[SETS][ROWS][NV];
   for (int r = 0; r < ROWS; ++r)
-    for (int v = 0; v < NV; ++v) acc[r][v] = vb;
+    for (int v = 0; v < NV; ++v) {
+      acc[0][r][v] = vb;
+      if constexpr (SETS == 2) acc[SETS - 1][r][v] = V::zero();
+    }
+#pragma GCC unroll 16
   for (int64_t rel = 0; rel < span + ROWS - 1; ++rel) {
     // Output row r reads this input row with kernel row (rel - r) / dilation, when that is whole and in range.
     bool use[ROWS];
     const float* wr[ROWS];
+    int set[ROWS];
     for (int r = 0; r < ROWS; ++r) {
       const int64_t d = rel - r;
-      use[r] = d >= 0 && d < span && d % g.dilation_h == 0;
-      wr[r] = w + (use[r] ? d / g.dilation_h : 0) * g.kernel_w;
+      if constexpr (fixed) {
+        use[r] = d >= 0 && d < KH;
+        wr[r] = w + (use[r] ? d : 0) * KW;
+        set[r] = static_cast<int>(d & 1) & (SETS - 1);
+      } else {
+        use[r] = d >= 0 && d < span && d % dil_h == 0;
+        wr[r] = w + (use[r] ? d / dil_h : 0) * kernel_w;
+        set[r] = 0;
+      }
     }
-    const float* row = base + rel * l.row_len() + ow;
-    for (int64_t kw = 0; kw < g.kernel_w; ++kw) {
+    const float* row = base + rel * row_len + ow;
+#pragma GCC unroll 8
+    for (int64_t kw = 0; kw < kernel_w; ++kw) {
       const float* p = row + tap_off[kw];  // tap_off[kw]: column offset of tap (0, kw)
       R x[NV];
       for (int v = 0; v < NV; ++v) x[v] = V::loadu(p + v * W);
       for (int r = 0; r < ROWS; ++r) {
         if (!use[r]) continue;
         const R wv = V::set1(wr[r][kw]);
-        for (int v = 0; v < NV; ++v) acc[r][v] = V::fmadd(wv, x[v], acc[r][v]);
+        for (int v = 0; v < NV; ++v) acc[set[r]][r][v] = V::fmadd(wv, x[v], acc[set[r]][r][v]);
       }
     }
   }
   const R vz = V::zero();
   for (int r = 0; r < ROWS; ++r) {
-    if (relu)
-      for (int v = 0; v < NV; ++v) acc[r][v] = V::max(acc[r][v], vz);
+    R res[NV];
+    for (int v = 0; v < NV; ++v) {
+      res[v] = acc[0][r][v];
+      if constexpr (SETS == 2) res[v] = V::add(res[v], acc[SETS - 1][r][v]);
+      if (relu) res[v] = V::max(res[v], vz);
+    }
     float* o = out + r * wo;
     if (NV * W <= left) {
-      for (int v = 0; v < NV; ++v) V::storeu(o + v * W, acc[r][v]);
+      for (int v = 0; v < NV; ++v) V::storeu(o + v * W, res[v]);
     } else {
       alignas(64) float tail[NV * W];  // only reached with NV == 1
-      for (int v = 0; v < NV; ++v) V::storeu(tail + v * W, acc[r][v]);
+      for (int v = 0; v < NV; ++v) V::storeu(tail + v * W, res[v]);
       for (int64_t i = 0; i < left; ++i) o[i] = tail[i];
     }
   }
 }
 
 // Forward of one plane from its padded scratch s.
-template <class V>
+template <class V, int KH = 0, int KW = 0>
 void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* s,
                    const float* w, float bias, bool relu, float* y) {
   using R = typename V::reg;
@@ -208,11 +262,12 @@ void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
       int64_t ow = 0;
       for (; ow + 4 * W <= wo; ow += 4 * W)
         for (int r = 0; r < ROWS; r += WIDE_ROWS)
-          row_block<V, WIDE_ROWS, 4>(g, l, tap_off, base + r * l.row_len(), w, vb, relu, out + r * wo + ow, wo,
+          row_block<V, WIDE_ROWS, 4, KH, KW>(g, l, tap_off, base + r * l.row_len(), w, vb, relu, out + r * wo + ow, wo,
                                      ow, wo - ow);
       for (; ow + 2 * W <= wo; ow += 2 * W)
-        row_block<V, ROWS, 2>(g, l, tap_off, base, w, vb, relu, out + ow, wo, ow, wo - ow);
-      for (; ow < wo; ow += W) row_block<V, ROWS, 1>(g, l, tap_off, base, w, vb, relu, out + ow, wo, ow, wo - ow);
+        row_block<V, ROWS, 2, KH, KW>(g, l, tap_off, base, w, vb, relu, out + ow, wo, ow, wo - ow);
+      for (; ow < wo; ow += W)
+        row_block<V, ROWS, 1, KH, KW>(g, l, tap_off, base, w, vb, relu, out + ow, wo, ow, wo - ow);
       oh += ROWS;
     };
     while (oh + 4 <= ho) row_pass(std::integral_constant<int, 4>{});
@@ -266,16 +321,31 @@ void forward(const ConvGeometry& g, const float* x, const float* w, const float*
   Buffer<V> tap_buf(2 * taps);  // int64 offsets, two floats each
   int64_t* tap_off = reinterpret_cast<int64_t*>(tap_buf.data);
   tap_offsets<V>(g, l, tap_off);
-#pragma omp parallel if (!omp_in_parallel() && planes > 1 && planes * out_plane * taps >= kParallelMinMacs)
+  // The common square kernels at stride_h 1 with the kernel size known to the compiler (row_block).
+  void (*plane_fn)(const ConvGeometry&, const PaddedLayout&, const int64_t*, const float*, const float*, float, bool,
+                   float*) = forward_plane<V>;
+  if (g.stride_h == 1 && g.dilation_h == 1 && g.kernel_h == g.kernel_w) {
+    if (g.kernel_h == 3) plane_fn = forward_plane<V, 3, 3>;
+    if (g.kernel_h == 5) plane_fn = forward_plane<V, 5, 5>;
+    if (g.kernel_h == 7) plane_fn = forward_plane<V, 7, 7>;
+  }
+  auto run = [&](int64_t p, float* scratch) {
+    const int64_t c = p % c_n;
+    fill_padded<V>(g, l, x + p * in_plane, scratch);
+    plane_fn(g, l, tap_off, scratch, w + c * taps, bias ? bias[c] : 0.0f, relu, y + p * out_plane);
+  };
+  // Small layers run here without entering an OpenMP region at all (even a one-thread region costs about a
+  // microsecond, a tenth of MobileNetV3-L's 4x16 depthwise layers).
+  if (omp_in_parallel() || planes < 2 || planes * out_plane * taps < kParallelMinMacs) {
+    Buffer<V> scratch(l.size());
+    for (int64_t p = 0; p < planes; ++p) run(p, scratch.data);
+    return;
+  }
+#pragma omp parallel
   {
     Buffer<V> scratch(l.size());
 #pragma omp for schedule(static)
-    for (int64_t p = 0; p < planes; ++p) {
-      const int64_t c = p % c_n;
-      fill_padded<V>(g, l, x + p * in_plane, scratch.data);
-      forward_plane<V>(g, l, tap_off, scratch.data, w + c * taps, bias ? bias[c] : 0.0f, relu,
-                       y + p * out_plane);
-    }
+    for (int64_t p = 0; p < planes; ++p) run(p, scratch.data);
   }
 }
 
@@ -312,20 +382,7 @@ void backward_input(const ConvGeometry& g, const float* grad_y, const float* w, 
           }
         }
       }
-      float* gx = grad_x + p * g.in_h * g.in_w;
-      for (int64_t ih = 0; ih < g.in_h; ++ih) {
-        const float* row = s + (ih + g.pad_h) * l.row_len();
-        float* out = gx + ih * g.in_w;
-        if (l.phases == 1) {
-          std::memcpy(out, row + g.pad_w, sizeof(float) * g.in_w);
-          continue;
-        }
-        int64_t ph = g.pad_w % l.phases, j = g.pad_w / l.phases;
-        for (int64_t iw = 0; iw < g.in_w; ++iw) {
-          out[iw] = row[ph * l.phase_len + j];
-          if (++ph == l.phases) ph = 0, ++j;
-        }
-      }
+      copy_out_padded<V>(g, l, s, grad_x + p * g.in_h * g.in_w);
     }
   }
 }
@@ -367,97 +424,6 @@ void backward_weight(const ConvGeometry& g, const float* x, const float* grad_y,
           }
       }
       for (int64_t t = 0; t < taps; ++t) grad_w[c * taps + t] = V::hsum(V::loadu(acc.data + t * W));
-    }
-  }
-}
-
-// ---- grouped convolution (ResNeXt: 64 groups of 4..32 channels), forward --------------------------------------
-// Per (image, group): the group's input planes go to padded scratches as above; then for blocks of OCB output
-// channels x NV vectors of output columns, every (input channel, tap) loads NV input vectors once and feeds
-// OCB * NV accumulators (OCB broadcast weights). Per-group GEMMs would have M = Cout_g = 4..32 rows, far below
-// the GEMM micro-tile; this keeps all FMAs useful.
-template <class V, int OCB, int NV>
-void grouped_block(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* scratch,
-                   const float* const* wrow, const float* bias, bool relu, float* const* out, int64_t oh,
-                   int64_t ow, int64_t left) {
-  using R = typename V::reg;
-  constexpr int64_t W = V::width;
-  const int64_t cin_g = g.in_per_group(), taps = g.kernel_area();
-  R acc[OCB][NV];
-  for (int o = 0; o < OCB; ++o)
-    for (int v = 0; v < NV; ++v) acc[o][v] = V::set1(bias ? bias[o] : 0.0f);
-  for (int64_t ic = 0; ic < cin_g; ++ic) {
-    const float* base = scratch + ic * l.size() + oh * g.stride_h * l.row_len() + ow;
-    for (int64_t t = 0; t < taps; ++t) {
-      const float* p = base + tap_off[t];
-      R xv[NV];
-      for (int v = 0; v < NV; ++v) xv[v] = V::loadu(p + v * W);
-      for (int o = 0; o < OCB; ++o) {
-        const R wv = V::set1(wrow[o][ic * taps + t]);
-        for (int v = 0; v < NV; ++v) acc[o][v] = V::fmadd(wv, xv[v], acc[o][v]);
-      }
-    }
-  }
-  const R vz = V::zero();
-  for (int o = 0; o < OCB; ++o) {
-    if (relu)
-      for (int v = 0; v < NV; ++v) acc[o][v] = V::max(acc[o][v], vz);
-    if (NV * W <= left) {
-      for (int v = 0; v < NV; ++v) V::storeu(out[o] + ow + v * W, acc[o][v]);
-    } else {
-      alignas(64) float tail[NV * W];
-      for (int v = 0; v < NV; ++v) V::storeu(tail + v * W, acc[o][v]);
-      for (int64_t i = 0; i < left; ++i) out[o][ow + i] = tail[i];
-    }
-  }
-}
-
-template <class V, int OCB>
-void grouped_rows(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* scratch,
-                  const float* w_oc, const float* bias, bool relu, float* y_oc) {
-  constexpr int64_t W = V::width;
-  constexpr int NV = V::grouped_vectors;
-  const int64_t ho = g.out_h(), wo = g.out_w(), wsize = g.in_per_group() * g.kernel_area();
-  const float* wrow[OCB];
-  float* out[OCB];
-  for (int64_t oh = 0; oh < ho; ++oh) {
-    for (int o = 0; o < OCB; ++o) wrow[o] = w_oc + o * wsize, out[o] = y_oc + (o * ho + oh) * wo;
-    int64_t ow = 0;
-    for (; ow + NV * W <= wo; ow += NV * W)
-      grouped_block<V, OCB, NV>(g, l, tap_off, scratch, wrow, bias, relu, out, oh, ow, wo - ow);
-    for (; ow < wo; ow += W) grouped_block<V, OCB, 1>(g, l, tap_off, scratch, wrow, bias, relu, out, oh, ow, wo - ow);
-  }
-}
-
-template <class V>
-void grouped_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
-                     bool relu) {
-  const PaddedLayout l = padded_layout<V>(g);
-  const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), taps = g.kernel_area();
-  const int64_t in_plane = g.in_h * g.in_w, out_plane = g.out_h() * g.out_w();
-  const int64_t tasks = g.batch * g.groups;
-  Buffer<V> tap_buf(2 * taps);  // int64 offsets, two floats each
-  int64_t* tap_off = reinterpret_cast<int64_t*>(tap_buf.data);
-  tap_offsets<V>(g, l, tap_off);
-#pragma omp parallel if (!omp_in_parallel() && tasks > 1)
-  {
-    Buffer<V> scratch(cin_g * l.size());
-#pragma omp for schedule(static)
-    for (int64_t task = 0; task < tasks; ++task) {
-      const int64_t n = task / g.groups, grp = task % g.groups;
-      for (int64_t ic = 0; ic < cin_g; ++ic)
-        fill_padded<V>(g, l, x + (n * g.in_channels + grp * cin_g + ic) * in_plane, scratch.data + ic * l.size());
-      int64_t oc = 0;
-      auto run = [&](auto ocb) {
-        constexpr int OCB = decltype(ocb)::value;
-        const int64_t c = grp * cout_g + oc;
-        grouped_rows<V, OCB>(g, l, tap_off, scratch.data, w + c * cin_g * taps, bias ? bias + c : nullptr, relu,
-                             y + (n * g.out_channels + c) * out_plane);
-        oc += OCB;
-      };
-      while (oc + 4 <= cout_g) run(std::integral_constant<int, 4>{});
-      if (oc + 2 <= cout_g) run(std::integral_constant<int, 2>{});
-      if (oc < cout_g) run(std::integral_constant<int, 1>{});
     }
   }
 }

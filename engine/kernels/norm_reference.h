@@ -10,6 +10,7 @@
 // units and are the plain oracle.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <vector>
@@ -94,29 +95,34 @@ void batch_norm_channel_backward(const NormShape& s, const T* x, const T* gy, in
 template <class T, class Acc>
 void layer_norm_tile_forward(const NormShape& s, const T* x, const T* w, const T* b, Acc eps, int64_t o, int64_t i0,
                              int64_t i1, T* y, T* mean_out, T* invstd_out) {
-  const int64_t len = i1 - i0;
-  std::vector<Acc> mean(static_cast<size_t>(len), Acc(0)), var(static_cast<size_t>(len), Acc(0));
-  const T* xo = x + o * s.channels * s.inner;
-  for (int64_t c = 0; c < s.channels; ++c)
-    for (int64_t i = 0; i < len; ++i) mean[i] += Acc(xo[c * s.inner + i0 + i]);
-  for (int64_t i = 0; i < len; ++i) mean[i] /= Acc(s.channels);
-  for (int64_t c = 0; c < s.channels; ++c)
-    for (int64_t i = 0; i < len; ++i) {
-      const Acc d = Acc(xo[c * s.inner + i0 + i]) - mean[i];
-      var[i] += d * d;
+  // Positions are independent: take them in chunks whose accumulators live on the stack (no allocation per
+  // call: inference calls this per image, e.g. ConvNeXt's classifier LayerNorm on 1x1 maps).
+  constexpr int64_t kChunk = 64;
+  for (int64_t p0 = i0; p0 < i1; p0 += kChunk) {
+    const int64_t len = std::min(kChunk, i1 - p0);
+    Acc mean[kChunk] = {}, var[kChunk] = {};
+    const T* xo = x + o * s.channels * s.inner;
+    for (int64_t c = 0; c < s.channels; ++c)
+      for (int64_t i = 0; i < len; ++i) mean[i] += Acc(xo[c * s.inner + p0 + i]);
+    for (int64_t i = 0; i < len; ++i) mean[i] /= Acc(s.channels);
+    for (int64_t c = 0; c < s.channels; ++c)
+      for (int64_t i = 0; i < len; ++i) {
+        const Acc d = Acc(xo[c * s.inner + p0 + i]) - mean[i];
+        var[i] += d * d;
+      }
+    for (int64_t i = 0; i < len; ++i) var[i] = Acc(1) / std::sqrt(var[i] / Acc(s.channels) + eps);  // now invstd
+    T* yo = y + o * s.channels * s.inner;
+    for (int64_t c = 0; c < s.channels; ++c) {
+      const Acc wc = w ? Acc(w[c]) : Acc(1), bc = b ? Acc(b[c]) : Acc(0);
+      for (int64_t i = 0; i < len; ++i) {
+        const int64_t k = c * s.inner + p0 + i;
+        yo[k] = T((Acc(xo[k]) - mean[i]) * var[i] * wc + bc);
+      }
     }
-  for (int64_t i = 0; i < len; ++i) var[i] = Acc(1) / std::sqrt(var[i] / Acc(s.channels) + eps);  // now invstd
-  T* yo = y + o * s.channels * s.inner;
-  for (int64_t c = 0; c < s.channels; ++c) {
-    const Acc wc = w ? Acc(w[c]) : Acc(1), bc = b ? Acc(b[c]) : Acc(0);
     for (int64_t i = 0; i < len; ++i) {
-      const int64_t k = c * s.inner + i0 + i;
-      yo[k] = T((Acc(xo[k]) - mean[i]) * var[i] * wc + bc);
+      mean_out[o * s.inner + p0 + i] = T(mean[i]);
+      invstd_out[o * s.inner + p0 + i] = T(var[i]);
     }
-  }
-  for (int64_t i = 0; i < len; ++i) {
-    mean_out[o * s.inner + i0 + i] = T(mean[i]);
-    invstd_out[o * s.inner + i0 + i] = T(var[i]);
   }
 }
 

@@ -94,7 +94,8 @@ void max_pool2d_forward_fast(const PoolGeometry& g, const float* x, float* y) {
   const bool parallel = !omp_in_parallel() && num_threads() > 1 && g.planes * out_plane > (1 << 14);
 #pragma omp parallel num_threads(num_threads()) if (parallel)
   {
-    MaxPoolScratch scratch;
+    // Per thread and kept across calls (the rows only grow), so a warm inference allocates nothing here.
+    static thread_local MaxPoolScratch scratch;
 #pragma omp for schedule(static)
     for (int64_t p = 0; p < g.planes; ++p) max_pool_plane(g, kern, x + p * in_plane, y + p * out_plane, scratch);
   }

@@ -170,6 +170,90 @@ TEST(ConvKernels, AutoPicksTheDirectKernelsForTheirShapes) {
                std::invalid_argument);
 }
 
+// The grouped direct kernels (forward and both backward parts) on ResNeXt's group widths 4, 8, 16 and 32 (fewer
+// than its 64 groups: the kernels treat every group alike, and the reference is slow), stride 1 and 2, exactly
+// against the reference on small integers, every ISA, 1 and 2 threads. The maps reach both tilings of the weight
+// gradient: whole images per pass, with a last chunk of fewer images (16-wide groups on 8x30, batch 6: chunks of
+// 5 with AVX-512), and bands of rows of one image (4-wide groups on a 40x70 map).
+TEST(ConvKernels, GroupedKernelsOnResNeXtGroupWidthsEqualTheReferenceExactly) {
+  Rng rng(13);
+  const std::vector<ConvGeometry> cases = {
+      geom(2, 16, 40, 70, 16, 3, 1, 1, 1, 4),   geom(5, 64, 9, 21, 64, 3, 2, 1, 1, 8),
+      geom(6, 64, 8, 30, 64, 3, 1, 1, 1, 4),    geom(3, 128, 4, 16, 128, 3, 1, 1, 1, 4),
+      geom(2, 128, 7, 9, 128, 3, 2, 1, 1, 4),   geom(1, 256, 5, 9, 256, 3, 1, 1, 1, 64),
+  };
+  for (const ConvGeometry& g : cases) {
+    ASSERT_EQ(kernels::choose_conv_algorithm(g), ConvAlgorithm::Grouped) << g.to_string();
+    const int64_t nx = g.batch * g.in_channels * g.in_h * g.in_w;
+    const int64_t nw = g.out_channels * g.in_per_group() * g.kernel_area();
+    const int64_t ny = g.batch * g.out_channels * g.out_h() * g.out_w();
+    const auto x = small_ints(nx, rng), w = small_ints(nw, rng), gy = small_ints(ny, rng);
+    std::vector<float> y_ref(ny), gx_ref(nx), gw_ref(nw);
+    kernels::conv2d_forward_reference<float>(g, x.data(), w.data(), nullptr, y_ref.data());
+    kernels::conv2d_backward_input_reference<float>(g, gy.data(), w.data(), gx_ref.data());
+    kernels::conv2d_backward_weight_reference<float>(g, x.data(), gy.data(), gw_ref.data());
+    for (kernels::Isa isa : kernels::supported_isas()) {
+      kernels::ScopedIsa scoped(isa);
+      for (int threads : {1, 2}) {
+        ScopedNumThreads scoped_threads(threads);
+        SCOPED_TRACE(g.to_string() + " isa " + kernels::isa_name(isa) + " threads " + std::to_string(threads));
+        std::vector<float> y(ny, NAN), gx(nx, NAN), gw(nw, NAN);
+        kernels::conv2d_forward(g, x.data(), w.data(), nullptr, y.data());
+        EXPECT_EQ(y, y_ref);
+        kernels::conv2d_backward_input(g, gy.data(), w.data(), gx.data());
+        EXPECT_EQ(gx, gx_ref);
+        kernels::conv2d_backward_weight(g, x.data(), gy.data(), gw.data());
+        EXPECT_EQ(gw, gw_ref);
+      }
+    }
+  }
+}
+
+// The grouped kernels' gradients on random floats against central differences of L = sum(conv(x, w) * r)
+// computed in double with the reference. L is linear in x and in w, so the differences are exact up to double
+// rounding (~1e-11 here) and the gap is the float kernels' rounding: a sum of at most N * Ho * Wo = 2 * 63 terms
+// of size ~1 (grad w) or Cout/G * Kh * Kw = 72 (grad x) has error below ~1e-5 relative; 1e-4 * (1 + |numeric|)
+// leaves a margin while any wrong or missing term (size ~0.1 or more) fails. Every 29th entry is checked.
+TEST(ConvKernels, GroupedGradientsMatchCentralDifferencesInDouble) {
+  Rng rng(14);
+  for (const ConvGeometry& g : {geom(2, 32, 7, 9, 32, 3, 1, 1, 1, 4), geom(1, 64, 7, 9, 64, 3, 2, 1, 1, 8)}) {
+    SCOPED_TRACE(g.to_string());
+    const int64_t nx = g.batch * g.in_channels * g.in_h * g.in_w;
+    const int64_t nw = g.out_channels * g.in_per_group() * g.kernel_area();
+    const int64_t ny = g.batch * g.out_channels * g.out_h() * g.out_w();
+    std::vector<float> xf(nx), wf(nw), rf(ny);
+    for (auto& v : xf) v = static_cast<float>(rng.normal());
+    for (auto& v : wf) v = static_cast<float>(rng.normal());
+    for (auto& v : rf) v = static_cast<float>(rng.normal());
+    std::vector<double> x(xf.begin(), xf.end()), w(wf.begin(), wf.end()), r(rf.begin(), rf.end());
+    auto loss = [&]() {
+      std::vector<double> y(ny);
+      kernels::conv2d_forward_reference<double>(g, x.data(), w.data(), nullptr, y.data());
+      double s = 0;
+      for (int64_t i = 0; i < ny; ++i) s += y[i] * r[i];
+      return s;
+    };
+    std::vector<float> gx(nx), gw(nw);
+    kernels::conv2d_backward_input(g, rf.data(), wf.data(), gx.data(), ConvAlgorithm::Grouped);
+    kernels::conv2d_backward_weight(g, xf.data(), rf.data(), gw.data(), ConvAlgorithm::Grouped);
+    const double eps = 1e-3;
+    auto check = [&](std::vector<double>& param, const std::vector<float>& analytic, const char* what) {
+      for (size_t i = 0; i < param.size(); i += 29) {
+        const double keep = param[i];
+        param[i] = keep + eps;
+        const double up = loss();
+        param[i] = keep - eps;
+        const double down = loss();
+        param[i] = keep;
+        const double numeric = (up - down) / (2 * eps);
+        EXPECT_NEAR(analytic[i], numeric, 1e-4 * (1 + std::fabs(numeric))) << what << "[" << i << "]";
+      }
+    };
+    check(x, gx, "grad_x");
+    check(w, gw, "grad_w");
+  }
+}
+
 // The reference is linear in x and in w, so central differences in double are exact up to rounding: the
 // analytic gradients of L = sum(y * r) must match them to 1e-7 relative.
 TEST(ConvKernels, ReferenceGradientsMatchCentralDifferencesInDouble) {

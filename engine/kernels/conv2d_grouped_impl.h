@@ -1,0 +1,329 @@
+// The grouped-convolution kernels (ResNeXt: 64 groups of 4..32 channels), forward and backward, written once
+// against the thin vector type V of conv2d_depthwise_impl.h (same rules: instantiated per ISA in
+// conv2d_depthwise.cpp, conv2d_depthwise_avx2.cpp, conv2d_depthwise_avx512.cpp, after that header; no std::
+// templates). They use its padded, stride-phase-split planes: tap (kh, kw) of output (oh, ow) is the float at
+// oh * stride_h * row_len + tap_offset[kh * Kw + kw] + ow of the input channel's padded plane, for every stride
+// and dilation, so each tap is one unaligned vector load per V::width outputs.
+//
+// Why direct kernels: per-group GEMMs have M = Cout/G = 4..32 rows (forward, grad weight) or an inner dimension of
+// Cout/G (grad input, whose [Cin/G * Kh * Kw, Ho * Wo] panel then needs col2im): far below the GEMM micro-tile,
+// so most of each tile's FMAs are wasted and the panels cost more memory traffic than the arithmetic.
+#pragma once
+
+#include "engine/kernels/conv2d_depthwise_impl.h"
+
+namespace omniloc::kernels::depthwise_detail {
+
+// ---- forward --------------------------------------------------------------------------------------------------
+// Per (image, group): the group's input planes go to padded scratches as above; then for blocks of OCB output
+// channels x NV vectors of output columns, every (input channel, tap) loads NV input vectors once and feeds
+// OCB * NV accumulators (OCB broadcast weights). Per-group GEMMs would have M = Cout_g = 4..32 rows, far below
+// the GEMM micro-tile; this keeps all FMAs useful.
+template <class V, int OCB, int NV>
+void grouped_block(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* scratch,
+                   const float* const* wrow, const float* bias, bool relu, float* const* out, int64_t oh,
+                   int64_t ow, int64_t left) {
+  using R = typename V::reg;
+  constexpr int64_t W = V::width;
+  const int64_t cin_g = g.in_per_group(), taps = g.kernel_area();
+  R acc[OCB][NV];
+  for (int o = 0; o < OCB; ++o)
+    for (int v = 0; v < NV; ++v) acc[o][v] = V::set1(bias ? bias[o] : 0.0f);
+  for (int64_t ic = 0; ic < cin_g; ++ic) {
+    const float* base = scratch + ic * l.size() + oh * g.stride_h * l.row_len() + ow;
+    for (int64_t t = 0; t < taps; ++t) {
+      const float* p = base + tap_off[t];
+      R xv[NV];
+      for (int v = 0; v < NV; ++v) xv[v] = V::loadu(p + v * W);
+      for (int o = 0; o < OCB; ++o) {
+        const R wv = V::set1(wrow[o][ic * taps + t]);
+        for (int v = 0; v < NV; ++v) acc[o][v] = V::fmadd(wv, xv[v], acc[o][v]);
+      }
+    }
+  }
+  const R vz = V::zero();
+  for (int o = 0; o < OCB; ++o) {
+    if (relu)
+      for (int v = 0; v < NV; ++v) acc[o][v] = V::max(acc[o][v], vz);
+    if (NV * W <= left) {
+      for (int v = 0; v < NV; ++v) V::storeu(out[o] + ow + v * W, acc[o][v]);
+    } else {
+      alignas(64) float tail[NV * W];
+      for (int v = 0; v < NV; ++v) V::storeu(tail + v * W, acc[o][v]);
+      for (int64_t i = 0; i < left; ++i) out[o][ow + i] = tail[i];
+    }
+  }
+}
+
+template <class V, int OCB>
+void grouped_rows(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* scratch,
+                  const float* w_oc, const float* bias, bool relu, float* y_oc) {
+  constexpr int64_t W = V::width;
+  constexpr int NV = V::grouped_vectors;
+  const int64_t ho = g.out_h(), wo = g.out_w(), wsize = g.in_per_group() * g.kernel_area();
+  const float* wrow[OCB];
+  float* out[OCB];
+  for (int64_t oh = 0; oh < ho; ++oh) {
+    for (int o = 0; o < OCB; ++o) wrow[o] = w_oc + o * wsize, out[o] = y_oc + (o * ho + oh) * wo;
+    int64_t ow = 0;
+    for (; ow + NV * W <= wo; ow += NV * W)
+      grouped_block<V, OCB, NV>(g, l, tap_off, scratch, wrow, bias, relu, out, oh, ow, wo - ow);
+    for (; ow < wo; ow += W) grouped_block<V, OCB, 1>(g, l, tap_off, scratch, wrow, bias, relu, out, oh, ow, wo - ow);
+  }
+}
+
+template <class V>
+void grouped_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
+                     bool relu) {
+  const PaddedLayout l = padded_layout<V>(g);
+  const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), taps = g.kernel_area();
+  const int64_t in_plane = g.in_h * g.in_w, out_plane = g.out_h() * g.out_w();
+  const int64_t tasks = g.batch * g.groups;
+  Buffer<V> tap_buf(2 * taps);  // int64 offsets, two floats each
+  int64_t* tap_off = reinterpret_cast<int64_t*>(tap_buf.data);
+  tap_offsets<V>(g, l, tap_off);
+#pragma omp parallel if (!omp_in_parallel() && tasks > 1)
+  {
+    Buffer<V> scratch(cin_g * l.size());
+#pragma omp for schedule(static)
+    for (int64_t task = 0; task < tasks; ++task) {
+      const int64_t n = task / g.groups, grp = task % g.groups;
+      for (int64_t ic = 0; ic < cin_g; ++ic)
+        fill_padded<V>(g, l, x + (n * g.in_channels + grp * cin_g + ic) * in_plane, scratch.data + ic * l.size());
+      int64_t oc = 0;
+      auto run = [&](auto ocb) {
+        constexpr int OCB = decltype(ocb)::value;
+        const int64_t c = grp * cout_g + oc;
+        grouped_rows<V, OCB>(g, l, tap_off, scratch.data, w + c * cin_g * taps, bias ? bias + c : nullptr, relu,
+                             y + (n * g.out_channels + c) * out_plane);
+        oc += OCB;
+      };
+      while (oc + 4 <= cout_g) run(std::integral_constant<int, 4>{});
+      if (oc + 2 <= cout_g) run(std::integral_constant<int, 2>{});
+      if (oc < cout_g) run(std::integral_constant<int, 1>{});
+    }
+  }
+}
+
+// Copies the group's grad_y planes [cout_g][ho][wo] into rows padded with zeros to whole vectors ([cout_g][ho]
+// [wo_vec]): the last vector of a row then reads zeros, which add nothing to any sum.
+template <class V>
+void copy_padded_rows(const float* gy, int64_t planes, int64_t ho, int64_t wo, int64_t wo_vec, float* dst) {
+  for (int64_t p = 0; p < planes; ++p)
+    for (int64_t oh = 0; oh < ho; ++oh) {
+      float* row = dst + (p * ho + oh) * wo_vec;
+      std::memcpy(row, gy + (p * ho + oh) * wo, sizeof(float) * wo);
+      for (int64_t i = wo; i < wo_vec; ++i) row[i] = 0.0f;
+    }
+}
+
+// ---- grad input ---------------------------------------------------------------------------------------------
+// grad_x[ic] = sum over the group's output channels oc and taps t of w[oc][ic][t] * grad_y[oc] scattered to the
+// tap's input positions. Per (image, group) the group's input-channel planes are padded scratches (zeroed); for
+// ICB input channels and NV vector positions (whole rows' worth of output pixels, so narrow maps fill the block
+// too) and one tap, the sum over oc stays in ICB * NV registers: per oc, NV grad_y loads and ICB weight
+// broadcasts feed ICB * NV FMAs; then one read-modify-write per vector adds it into the scratch. The interior of
+// each scratch is then the channel's grad_x.
+template <class V, int ICB, int NV>
+void grouped_input_block(int64_t cout_g, int64_t gy_plane, const float* gy, const int64_t* gy_off,
+                         const float* wt, int64_t cin_g, float* const* dst, const int64_t* dst_off) {
+  using R = typename V::reg;
+  R acc[ICB][NV];
+  for (int i = 0; i < ICB; ++i)
+    for (int v = 0; v < NV; ++v) acc[i][v] = V::zero();
+  for (int64_t oc = 0; oc < cout_g; ++oc) {
+    R gv[NV];
+    for (int v = 0; v < NV; ++v) gv[v] = V::loadu(gy + oc * gy_plane + gy_off[v]);
+    const float* wr = wt + oc * cin_g;  // w[oc][ic0 + i][t] = wr[i]
+    for (int i = 0; i < ICB; ++i) {
+      const R wv = V::set1(wr[i]);
+      for (int v = 0; v < NV; ++v) acc[i][v] = V::fmadd(wv, gv[v], acc[i][v]);
+    }
+  }
+  for (int i = 0; i < ICB; ++i)
+    for (int v = 0; v < NV; ++v) {
+      float* d = dst[i] + dst_off[v];
+      V::storeu(d, V::add(V::loadu(d), acc[i][v]));
+    }
+}
+
+template <class V>
+void grouped_backward_input(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x) {
+  constexpr int64_t W = V::width;
+  constexpr int NV = V::grouped_vectors;
+  const PaddedLayout l = padded_layout<V>(g);
+  const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), taps = g.kernel_area();
+  const int64_t ho = g.out_h(), wo = g.out_w(), wo_vec = (wo + W - 1) / W * W, row_vectors = wo_vec / W;
+  const int64_t positions = ho * row_vectors, gy_plane = ho * wo_vec;
+  const int64_t tasks = g.batch * g.groups;
+  Buffer<V> tap_buf(2 * taps);  // int64 offsets, two floats each
+  int64_t* tap_off = reinterpret_cast<int64_t*>(tap_buf.data);
+  tap_offsets<V>(g, l, tap_off);
+#pragma omp parallel if (!omp_in_parallel() && tasks > 1)
+  {
+    Buffer<V> scratch(cin_g * l.size());
+    Buffer<V> gy(cout_g * gy_plane);
+    Buffer<V> wt(taps * cout_g * cin_g);  // the group's weights as [t][oc][ic]: a block's ICB weights adjacent
+#pragma omp for schedule(static)
+    for (int64_t task = 0; task < tasks; ++task) {
+      const int64_t n = task / g.groups, grp = task % g.groups;
+      std::memset(scratch.data, 0, sizeof(float) * cin_g * l.size());
+      copy_padded_rows<V>(grad_y + (n * g.out_channels + grp * cout_g) * ho * wo, cout_g, ho, wo, wo_vec, gy.data);
+      const float* wg = w + grp * cout_g * cin_g * taps;
+      for (int64_t oc = 0; oc < cout_g; ++oc)
+        for (int64_t ic = 0; ic < cin_g; ++ic)
+          for (int64_t t = 0; t < taps; ++t) wt.data[(t * cout_g + oc) * cin_g + ic] = wg[(oc * cin_g + ic) * taps + t];
+      int64_t ic0 = 0;
+      auto run = [&](auto icb) {
+        constexpr int ICB = decltype(icb)::value;
+        auto block = [&](auto nv, int64_t p0) {
+          constexpr int BV = decltype(nv)::value;
+          int64_t gy_off[BV], dst_off[BV];
+          for (int v = 0; v < BV; ++v) {
+            const int64_t oh = (p0 + v) / row_vectors, ow = (p0 + v) % row_vectors * W;
+            gy_off[v] = oh * wo_vec + ow;
+            dst_off[v] = oh * g.stride_h * l.row_len() + ow;
+          }
+          for (int64_t t = 0; t < taps; ++t) {
+            float* dst[ICB];
+            for (int i = 0; i < ICB; ++i) dst[i] = scratch.data + (ic0 + i) * l.size() + tap_off[t];
+            grouped_input_block<V, ICB, BV>(cout_g, gy_plane, gy.data, gy_off, wt.data + t * cout_g * cin_g + ic0,
+                                            cin_g, dst, dst_off);
+          }
+        };
+        int64_t p = 0;
+        for (; p + NV <= positions; p += NV) block(std::integral_constant<int, NV>{}, p);
+        for (; p < positions; ++p) block(std::integral_constant<int, 1>{}, p);
+        ic0 += ICB;
+      };
+      while (ic0 + 4 <= cin_g) run(std::integral_constant<int, 4>{});
+      if (ic0 + 2 <= cin_g) run(std::integral_constant<int, 2>{});
+      if (ic0 < cin_g) run(std::integral_constant<int, 1>{});
+      for (int64_t ic = 0; ic < cin_g; ++ic)
+        copy_out_padded<V>(g, l, scratch.data + ic * l.size(),
+                           grad_x + (n * g.in_channels + grp * cin_g + ic) * g.in_h * g.in_w);
+    }
+  }
+}
+
+// ---- grad weight --------------------------------------------------------------------------------------------
+// grad_w[oc][ic][t] = sum over images and output pixels of grad_y[oc] * (input channel ic at tap t). One thread
+// owns each group's grad_w (deterministic, no atomics) and walks the images: the group's input planes go to
+// padded scratches and its grad_y planes to zero-padded rows; then for OCB output channels x TB taps of one input
+// channel, one pass keeps OCB * TB vector sums in registers: per vector of pixels, OCB grad_y loads and TB input
+// loads feed OCB * TB FMAs. A pass covers a tile: on large maps a band of rows of one image (so the band's grad_y
+// and input rows stay in L1 across the passes), on small maps several whole images (so the sums' loads and stores
+// between passes and the call itself are paid once per several images, not per 4x16 map). The sums live in
+// memory between tiles and are reduced across lanes at the end.
+struct WeightTile {
+  int64_t images, oh0, oh1;    // the images of the tile (consecutive in the scratch), and its output rows
+  int64_t x_image, gy_image;   // floats from one image's scratch / grad_y rows to the next
+};
+
+template <class V, int OCB, int TB>
+void grouped_weight_block(const PaddedLayout& l, int64_t stride_h, const WeightTile& tile, int64_t wo_vec,
+                          const float* gy, int64_t gy_plane, const float* xs, const int64_t* toff, float* sums,
+                          int64_t sum_oc_stride) {
+  using R = typename V::reg;
+  constexpr int64_t W = V::width;
+  R acc[OCB][TB];
+  for (int o = 0; o < OCB; ++o)
+    for (int t = 0; t < TB; ++t) acc[o][t] = V::loadu(sums + o * sum_oc_stride + t * W);
+  for (int64_t img = 0; img < tile.images; ++img)
+    for (int64_t oh = tile.oh0; oh < tile.oh1; ++oh) {
+      const float* src = xs + img * tile.x_image + oh * stride_h * l.row_len();
+      const float* gr = gy + img * tile.gy_image + oh * wo_vec;
+      for (int64_t ow = 0; ow < wo_vec; ow += W) {
+        R gv[OCB];
+        for (int o = 0; o < OCB; ++o) gv[o] = V::loadu(gr + o * gy_plane + ow);
+        for (int t = 0; t < TB; ++t) {
+          const R xv = V::loadu(src + toff[t] + ow);
+          for (int o = 0; o < OCB; ++o) acc[o][t] = V::fmadd(gv[o], xv, acc[o][t]);
+        }
+      }
+    }
+  for (int o = 0; o < OCB; ++o)
+    for (int t = 0; t < TB; ++t) V::storeu(sums + o * sum_oc_stride + t * W, acc[o][t]);
+}
+
+template <class V>
+void grouped_backward_weight(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w) {
+  constexpr int64_t W = V::width;
+  // Taps per pass: OCB (4) * TB sums + OCB grad_y vectors + 1 input vector must fit the register file.
+  constexpr int TB = V::grouped_vectors >= 4 ? 6 : 2;
+  const PaddedLayout l = padded_layout<V>(g);
+  const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), taps = g.kernel_area();
+  const int64_t ho = g.out_h(), wo = g.out_w(), wo_vec = (wo + W - 1) / W * W, gy_plane = ho * wo_vec;
+  const int64_t in_plane = g.in_h * g.in_w;
+  // One image's share of the scratch: the group's padded input planes, then its padded grad_y planes.
+  const int64_t x_image = cin_g * l.size(), gy_image = cout_g * gy_plane;
+  const int64_t image_bytes = static_cast<int64_t>(sizeof(float)) * (x_image + gy_image);
+  // Small maps: whole images per tile, up to ~256 KB of them (L2). Large maps: bands of rows whose grad_y rows
+  // and input rows (all of the group's channels) take ~32 KB (L1).
+  const int64_t chunk_budget = 256 * 1024, band_budget = 32 * 1024;
+  const bool whole_images = image_bytes <= 2 * band_budget;
+  int64_t chunk = whole_images ? chunk_budget / image_bytes : 1;
+  chunk = chunk < 1 ? 1 : chunk > g.batch ? g.batch : chunk;
+  const int64_t row_bytes =
+      static_cast<int64_t>(sizeof(float)) * (cout_g * wo_vec + cin_g * g.stride_h * l.row_len());
+  int64_t band_rows = whole_images ? ho : band_budget / row_bytes;
+  band_rows = band_rows < 1 ? 1 : band_rows;
+  Buffer<V> tap_buf(2 * taps);  // int64 offsets, two floats each
+  int64_t* tap_off = reinterpret_cast<int64_t*>(tap_buf.data);
+  tap_offsets<V>(g, l, tap_off);
+#pragma omp parallel if (!omp_in_parallel() && g.groups > 1)
+  {
+    // Images of one chunk side by side: [chunk][x planes], then [chunk][grad_y planes]. Only fill_padded writes
+    // the x part (its padding stays zero).
+    Buffer<V> scratch(chunk * x_image);
+    Buffer<V> gy(chunk * gy_image);
+    Buffer<V> sums(cout_g * cin_g * taps * W);  // one vector of partial sums per weight
+#pragma omp for schedule(static)
+    for (int64_t grp = 0; grp < g.groups; ++grp) {
+      std::memset(sums.data, 0, sizeof(float) * cout_g * cin_g * taps * W);
+      for (int64_t n0 = 0; n0 < g.batch; n0 += chunk) {
+        const int64_t images = n0 + chunk <= g.batch ? chunk : g.batch - n0;
+        for (int64_t img = 0; img < images; ++img) {
+          const int64_t n = n0 + img;
+          for (int64_t ic = 0; ic < cin_g; ++ic)
+            fill_padded<V>(g, l, x + (n * g.in_channels + grp * cin_g + ic) * in_plane,
+                           scratch.data + img * x_image + ic * l.size());
+          copy_padded_rows<V>(grad_y + (n * g.out_channels + grp * cout_g) * ho * wo, cout_g, ho, wo, wo_vec,
+                              gy.data + img * gy_image);
+        }
+        for (int64_t oh0 = 0; oh0 < ho; oh0 += band_rows) {
+          const WeightTile tile{images, oh0, oh0 + band_rows < ho ? oh0 + band_rows : ho, x_image, gy_image};
+          int64_t oc0 = 0;
+          auto run = [&](auto ocb) {
+            constexpr int OCB = decltype(ocb)::value;
+            for (int64_t ic = 0; ic < cin_g; ++ic) {
+              float* s = sums.data + (oc0 * cin_g + ic) * taps * W;
+              const float* xs = scratch.data + ic * l.size();
+              const float* gyo = gy.data + oc0 * gy_plane;
+              int64_t t = 0;
+              for (; t + TB <= taps; t += TB)
+                grouped_weight_block<V, OCB, TB>(l, g.stride_h, tile, wo_vec, gyo, gy_plane, xs, tap_off + t,
+                                                 s + t * W, cin_g * taps * W);
+              if constexpr (TB > 3) {
+                for (; t + 3 <= taps; t += 3)
+                  grouped_weight_block<V, OCB, 3>(l, g.stride_h, tile, wo_vec, gyo, gy_plane, xs, tap_off + t,
+                                                  s + t * W, cin_g * taps * W);
+              }
+              for (; t < taps; ++t)
+                grouped_weight_block<V, OCB, 1>(l, g.stride_h, tile, wo_vec, gyo, gy_plane, xs, tap_off + t,
+                                                s + t * W, cin_g * taps * W);
+            }
+            oc0 += OCB;
+          };
+          while (oc0 + 4 <= cout_g) run(std::integral_constant<int, 4>{});
+          if (oc0 + 2 <= cout_g) run(std::integral_constant<int, 2>{});
+          if (oc0 < cout_g) run(std::integral_constant<int, 1>{});
+        }
+      }
+      float* gw = grad_w + grp * cout_g * cin_g * taps;
+      for (int64_t i = 0; i < cout_g * cin_g * taps; ++i) gw[i] = V::hsum(V::loadu(sums.data + i * W));
+    }
+  }
+}
+
+}  // namespace omniloc::kernels::depthwise_detail
