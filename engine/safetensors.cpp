@@ -315,7 +315,20 @@ const RawTensor* SafetensorsFile::find(const std::string& name) const {
 
 // ---- reading -----------------------------------------------------------------------------------------------
 
-SafetensorsFile parse_safetensors(const uint8_t* data, size_t size, const std::string& file) {
+namespace {
+
+struct IndexEntry {
+  std::string name;
+  DType dtype;
+  Shape shape;
+  uint64_t begin, end;
+};
+
+// Validates the header and the data layout; returns the metadata and the entries in data order, with
+// offsets relative to *data_area. Copies no tensor bytes.
+void index_safetensors(const uint8_t* data, size_t size, const std::string& file,
+                       std::map<std::string, std::string>& metadata, std::vector<IndexEntry>& entries,
+                       const uint8_t** data_area_out) {
   if (size < 8) fail(file, "file is " + std::to_string(size) + " bytes, shorter than the 8-byte header length");
   const uint64_t header_len = read_u64_le(data);
   if (header_len > kMaxHeaderBytes)
@@ -353,16 +366,8 @@ SafetensorsFile parse_safetensors(const uint8_t* data, size_t size, const std::s
   if (!header.is_object()) fail(file, "header is not a JSON object");
 
   const uint64_t data_size = size - 8 - header_len;
-  const uint8_t* data_area = data + 8 + header_len;
-
-  SafetensorsFile out;
-  struct Entry {
-    std::string name;
-    DType dtype;
-    Shape shape;
-    uint64_t begin, end;
-  };
-  std::vector<Entry> entries;
+  *data_area_out = data + 8 + header_len;
+  using Entry = IndexEntry;
   for (auto it = header.begin(); it != header.end(); ++it) {
     const std::string& name = it.key();
     const nlohmann::json& v = it.value();
@@ -370,7 +375,7 @@ SafetensorsFile parse_safetensors(const uint8_t* data, size_t size, const std::s
       if (!v.is_object()) fail(file, "__metadata__ is not an object");
       for (auto m = v.begin(); m != v.end(); ++m) {
         if (!m.value().is_string()) fail(file, "__metadata__ value for '" + m.key() + "' is not a string");
-        out.metadata[m.key()] = m.value().get<std::string>();
+        metadata[m.key()] = m.value().get<std::string>();
       }
       continue;
     }
@@ -427,9 +432,17 @@ SafetensorsFile parse_safetensors(const uint8_t* data, size_t size, const std::s
   if (cursor != data_size)
     fail(file, "data area is " + std::to_string(data_size) + " bytes but the tensors cover only " +
                    std::to_string(cursor) + " (trailing bytes belong to no tensor)");
+}
 
+}  // namespace
+
+SafetensorsFile parse_safetensors(const uint8_t* data, size_t size, const std::string& file) {
+  SafetensorsFile out;
+  std::vector<IndexEntry> entries;
+  const uint8_t* data_area = nullptr;
+  index_safetensors(data, size, file, out.metadata, entries, &data_area);
   out.tensors.reserve(entries.size());
-  for (Entry& e : entries) {
+  for (IndexEntry& e : entries) {
     RawTensor t;
     t.dtype = e.dtype;
     t.shape = std::move(e.shape);
@@ -442,6 +455,46 @@ SafetensorsFile parse_safetensors(const uint8_t* data, size_t size, const std::s
 SafetensorsFile read_safetensors(const std::string& path) {
   MappedFile mapped(path);
   return parse_safetensors(mapped.data(), mapped.size(), path);
+}
+
+// ---- reading tensor by tensor from the mapping ---------------------------------------------------------------
+
+struct SafetensorsReader::Impl {
+  explicit Impl(const std::string& path) : mapped(path) {}
+  MappedFile mapped;
+  const uint8_t* data_area = nullptr;
+};
+
+SafetensorsReader::SafetensorsReader(const std::string& path) : impl_(std::make_unique<Impl>(path)), path_(path) {
+  std::vector<IndexEntry> entries;
+  index_safetensors(impl_->mapped.data(), impl_->mapped.size(), path, metadata_, entries, &impl_->data_area);
+  entries_.reserve(entries.size());
+  for (IndexEntry& e : entries)
+    entries_.push_back(Entry{std::move(e.name), e.dtype, std::move(e.shape), e.begin, e.end - e.begin});
+}
+
+SafetensorsReader::~SafetensorsReader() = default;
+
+const uint8_t* SafetensorsReader::bytes(const Entry& e) const { return impl_->data_area + e.offset; }
+
+RawTensor SafetensorsReader::read(const Entry& e) const {
+  RawTensor t;
+  t.dtype = e.dtype;
+  t.shape = e.shape;
+  t.bytes.assign(bytes(e), bytes(e) + e.size);
+  return t;
+}
+
+void SafetensorsReader::drop_pages(const Entry& e) const { drop_pages(e, 0, e.size); }
+
+void SafetensorsReader::drop_pages(const Entry& e, uint64_t begin_byte, uint64_t end_byte) const {
+  // Whole pages inside the range only: bytes outside it on a shared page stay mapped.
+  end_byte = std::min(end_byte, e.size);
+  if (begin_byte >= end_byte) return;
+  const uintptr_t page = static_cast<uintptr_t>(::sysconf(_SC_PAGESIZE));
+  const uintptr_t begin = reinterpret_cast<uintptr_t>(bytes(e)) + begin_byte;
+  const uintptr_t first = (begin + page - 1) / page * page, last = (begin + (end_byte - begin_byte)) / page * page;
+  if (last > first) ::madvise(reinterpret_cast<void*>(first), last - first, MADV_DONTNEED);
 }
 
 // ---- writing -----------------------------------------------------------------------------------------------

@@ -7,6 +7,7 @@
 
 #include <cstdint>
 #include <map>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -60,6 +61,39 @@ uint64_t checked_byte_size(const Shape& shape, DType dtype, const std::string& w
 // The file is memory-mapped while parsing, so a large file is held in memory once (as the RawTensors).
 SafetensorsFile read_safetensors(const std::string& path);
 SafetensorsFile parse_safetensors(const uint8_t* data, size_t size, const std::string& name_for_errors);
+// The same file read tensor by tensor: the file stays memory-mapped (validated exactly as read_safetensors
+// validates it) and a tensor's bytes are read straight from the mapping, so loading a large model never
+// holds a second copy of it. drop_pages() gives a tensor's pages back once it has been copied out (they are
+// read from the file again if touched). Bytes are valid while the reader lives.
+class SafetensorsReader {
+ public:
+  struct Entry {
+    std::string name;
+    DType dtype = DType::F32;
+    Shape shape;
+    uint64_t offset = 0, size = 0;  // in the data area
+  };
+  explicit SafetensorsReader(const std::string& path);
+  ~SafetensorsReader();
+  SafetensorsReader(const SafetensorsReader&) = delete;
+  SafetensorsReader& operator=(const SafetensorsReader&) = delete;
+
+  const std::string& path() const { return path_; }
+  const std::map<std::string, std::string>& metadata() const { return metadata_; }
+  const std::vector<Entry>& entries() const { return entries_; }  // in data order
+  const uint8_t* bytes(const Entry& e) const;
+  RawTensor read(const Entry& e) const;  // a copy of one tensor
+  void drop_pages(const Entry& e) const;
+  void drop_pages(const Entry& e, uint64_t begin, uint64_t end) const;  // bytes [begin, end) of the tensor
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  std::string path_;
+  std::map<std::string, std::string> metadata_;
+  std::vector<Entry> entries_;
+};
+
 // Writes to path + ".tmp" then renames, so a crash never leaves a half-written file under `path`.
 void write_safetensors(const std::string& path, const SafetensorsFile& file);
 std::vector<uint8_t> serialize_safetensors(const SafetensorsFile& file);

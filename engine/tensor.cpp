@@ -1,5 +1,7 @@
 #include "engine/tensor.h"
 
+#include <sys/mman.h>
+
 #include <algorithm>
 #include <atomic>
 #include <cstdlib>
@@ -15,6 +17,86 @@
 #include "engine/random.h"
 
 namespace omniloc {
+
+// ---- Shape: a small vector with 8 inline dimensions ----------------------------------------------------
+
+int64_t& Shape::at(size_t i) {
+  if (i >= size_) throw std::out_of_range("Shape::at: index " + std::to_string(i) + " of " + std::to_string(size_));
+  return data_[i];
+}
+
+int64_t Shape::at(size_t i) const { return const_cast<Shape*>(this)->at(i); }
+
+void Shape::reserve(size_t n) {
+  if (n <= capacity_) return;
+  if (n > UINT32_MAX) throw std::length_error("Shape: too many dimensions");
+  auto* grown = new int64_t[n];
+  std::copy(data_, data_ + size_, grown);
+  release();
+  data_ = grown;
+  capacity_ = static_cast<uint32_t>(n);
+}
+
+void Shape::resize(size_t n, int64_t value) {
+  reserve(n);
+  for (size_t i = size_; i < n; ++i) data_[i] = value;
+  size_ = static_cast<uint32_t>(n);
+}
+
+void Shape::assign(size_t n, int64_t value) {
+  clear();
+  resize(n, value);
+}
+
+Shape::iterator Shape::insert(const_iterator pos, size_t n, int64_t value) {
+  const Shape values(n, value);
+  return insert_values(pos, values.data(), values.size());
+}
+
+Shape::iterator Shape::insert_values(const_iterator pos, const int64_t* values, size_t n) {
+  const size_t at = static_cast<size_t>(pos - data_);
+  if (size_ + n > capacity_) reserve(std::max<size_t>(size_ + n, 2 * capacity_));
+  std::copy_backward(data_ + at, data_ + size_, data_ + size_ + n);
+  std::copy(values, values + n, data_ + at);
+  size_ += static_cast<uint32_t>(n);
+  return data_ + at;
+}
+
+Shape::iterator Shape::erase(const_iterator first, const_iterator last) {
+  const size_t a = static_cast<size_t>(first - data_), b = static_cast<size_t>(last - data_);
+  std::copy(data_ + b, data_ + size_, data_ + a);
+  size_ -= static_cast<uint32_t>(b - a);
+  return data_ + a;
+}
+
+void Shape::release() {
+  if (data_ != inline_) delete[] data_;
+  data_ = inline_;
+  capacity_ = kInline;
+}
+
+void Shape::take(Shape& other) noexcept {
+  if (other.data_ == other.inline_) {
+    data_ = inline_;
+    capacity_ = kInline;
+    std::copy(other.inline_, other.inline_ + other.size_, inline_);
+  } else {
+    data_ = other.data_;
+    capacity_ = other.capacity_;
+    other.data_ = other.inline_;
+    other.capacity_ = kInline;
+  }
+  size_ = other.size_;
+  other.size_ = 0;
+}
+
+bool operator==(const Shape& a, const Shape& b) {
+  return a.size() == b.size() && std::equal(a.begin(), a.end(), b.begin());
+}
+
+bool operator<(const Shape& a, const Shape& b) {
+  return std::lexicographical_compare(a.begin(), a.end(), b.begin(), b.end());
+}
 
 // ---- shapes ----------------------------------------------------------------------------------------------
 
@@ -58,23 +140,58 @@ namespace {
 
 constexpr size_t kAlignment = 64;
 
+// A freed block is kept on a per-capacity LIFO stack threaded through the blocks themselves (the first bytes
+// of a free block hold the next one), so freeing and reusing a buffer allocates nothing, not even a list
+// node. Stacks are never erased: once a capacity has been seen, its map entry stays.
 struct StorageCache {
   std::mutex mutex;
-  std::multimap<size_t, float*> free_blocks;  // capacity (floats) -> block
+  std::map<size_t, float*> free_blocks;  // capacity (floats) -> most recently freed block of that capacity
   size_t cached_bytes = 0;
   std::atomic<size_t> bytes_in_use{0};
   std::atomic<size_t> bytes_peak{0};
   // Caching every size would pin memory forever after a big model; cap what we keep.
   static constexpr size_t kMaxCachedBytes = size_t(2) << 30;
 
-  ~StorageCache() {
-    for (auto& [cap, p] : free_blocks) std::free(p);
+  static float*& next_of(float* block) { return *reinterpret_cast<float**>(block); }
+  float* pop(size_t capacity) {
+    const auto it = free_blocks.find(capacity);
+    if (it == free_blocks.end() || !it->second) return nullptr;
+    float* block = it->second;
+    it->second = next_of(block);
+    return block;
+  }
+  void push(size_t capacity, float* block) {
+    float*& head = free_blocks[capacity];
+    next_of(block) = head;
+    head = block;
   }
 };
 
 StorageCache& cache() {
   static StorageCache* c = new StorageCache();  // leaked on purpose: storages may die during static teardown
   return *c;
+}
+
+// Large blocks (weights, big activations) are mapped from the kernel directly and unmapped when freed, so
+// memory given back (weights released for inference) leaves the process at once. Through malloc they would
+// stay in its heap as free chunks, and raise glibc's mmap threshold so that other large buffers (packed
+// weight panels) come from that fragmented heap too.
+constexpr size_t kMapThresholdBytes = size_t(64) << 10;
+
+float* allocate_block(size_t bytes) {
+  if (bytes >= kMapThresholdBytes) {
+    void* p = ::mmap(nullptr, bytes, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (p == MAP_FAILED) throw std::bad_alloc();
+    return static_cast<float*>(p);  // page-aligned, so 64-byte aligned
+  }
+  void* p = std::aligned_alloc(kAlignment, (bytes + kAlignment - 1) / kAlignment * kAlignment);
+  if (!p) throw std::bad_alloc();
+  return static_cast<float*>(p);
+}
+
+void free_block(float* p, size_t bytes) {
+  if (bytes >= kMapThresholdBytes) ::munmap(p, bytes);
+  else std::free(p);
 }
 
 // Round up so that near-equal sizes share blocks: 1/8 granularity within each power of two.
@@ -101,20 +218,16 @@ Storage::Storage(size_t numel) : numel_(numel) {
   auto& c = cache();
   {
     std::lock_guard<std::mutex> lock(c.mutex);
-    // The most recently freed block of this size (multimap keeps equal keys in insertion order): it is the
-    // likeliest to be still in cache, so a layer writes its output into lines the last layers just used.
-    const auto range = c.free_blocks.equal_range(capacity_);
-    if (range.first != range.second) {
-      const auto it = std::prev(range.second);
-      data_ = it->second;
-      c.free_blocks.erase(it);
+    // The most recently freed block of this size: it is the likeliest to be still in cache, so a layer writes
+    // its output into lines the last layers just used.
+    if (float* block = c.pop(capacity_)) {
+      data_ = block;
       c.cached_bytes -= capacity_ * sizeof(float);
       return;
     }
   }
   const size_t bytes = capacity_ * sizeof(float);
-  data_ = static_cast<float*>(std::aligned_alloc(kAlignment, (bytes + kAlignment - 1) / kAlignment * kAlignment));
-  if (!data_) throw std::bad_alloc();
+  data_ = allocate_block(bytes);
   note_allocated(bytes);
 }
 
@@ -122,11 +235,11 @@ Storage::~Storage() {
   auto& c = cache();
   const size_t bytes = capacity_ * sizeof(float);
   std::lock_guard<std::mutex> lock(c.mutex);
-  if (c.cached_bytes + bytes <= StorageCache::kMaxCachedBytes) {
-    c.free_blocks.emplace(capacity_, data_);
+  if (!uncached_ && c.cached_bytes + bytes <= StorageCache::kMaxCachedBytes) {
+    c.push(capacity_, data_);
     c.cached_bytes += bytes;
   } else {
-    std::free(data_);
+    free_block(data_, bytes);
     c.bytes_in_use -= bytes;
   }
 }
@@ -134,11 +247,13 @@ Storage::~Storage() {
 void release_cached_storage() {
   auto& c = cache();
   std::lock_guard<std::mutex> lock(c.mutex);
-  for (auto& [cap, p] : c.free_blocks) {
-    std::free(p);
-    c.bytes_in_use -= cap * sizeof(float);
+  for (auto& [cap, head] : c.free_blocks) {
+    while (float* p = head) {
+      head = StorageCache::next_of(p);
+      free_block(p, cap * sizeof(float));
+      c.bytes_in_use -= cap * sizeof(float);
+    }
   }
-  c.free_blocks.clear();
   c.cached_bytes = 0;
 }
 
@@ -146,12 +261,80 @@ size_t storage_bytes_in_use() { return cache().bytes_in_use.load(); }
 size_t storage_bytes_peak() { return cache().bytes_peak.load(); }
 void reset_storage_peak() { cache().bytes_peak.store(cache().bytes_in_use.load()); }
 
+// ---- small-object pool: the shared_ptr blocks of tensors and storages --------------------------------------
+
+namespace {
+
+// Every tensor is a TensorImpl and (unless a view) a Storage behind shared_ptrs: two heap blocks per op
+// output. They come from per-size free lists instead, so a warm forward pass asks the system for nothing.
+class SmallBlockPool {
+ public:
+  void* allocate(size_t bytes) {
+    const size_t cls = (bytes + kGranule - 1) / kGranule;
+    if (cls >= kClasses) return ::operator new(bytes);
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (Block* b = heads_[cls]) {
+        heads_[cls] = b->next;
+        --counts_[cls];
+        return b;
+      }
+    }
+    return ::operator new(cls * kGranule);
+  }
+  void deallocate(void* p, size_t bytes) {
+    const size_t cls = (bytes + kGranule - 1) / kGranule;
+    if (cls < kClasses) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (counts_[cls] < kMaxFreePerClass) {
+        auto* b = static_cast<Block*>(p);
+        b->next = heads_[cls];
+        heads_[cls] = b;
+        ++counts_[cls];
+        return;
+      }
+    }
+    ::operator delete(p);
+  }
+
+ private:
+  struct Block {
+    Block* next;
+  };
+  static constexpr size_t kGranule = 16, kClasses = 32;  // blocks up to 496 bytes
+  static constexpr size_t kMaxFreePerClass = size_t(1) << 16;
+  std::mutex mutex_;
+  Block* heads_[kClasses] = {};
+  size_t counts_[kClasses] = {};
+};
+
+SmallBlockPool& small_pool() {
+  static SmallBlockPool* pool = new SmallBlockPool();  // leaked on purpose, as the storage cache
+  return *pool;
+}
+
+template <class T>
+struct PoolAllocator {
+  using value_type = T;
+  PoolAllocator() = default;
+  template <class U>
+  PoolAllocator(const PoolAllocator<U>&) {}  // NOLINT: rebinding, as std::allocator
+  T* allocate(size_t n) { return static_cast<T*>(small_pool().allocate(n * sizeof(T))); }
+  void deallocate(T* p, size_t n) { small_pool().deallocate(p, n * sizeof(T)); }
+  template <class U>
+  bool operator==(const PoolAllocator<U>&) const {
+    return true;
+  }
+};
+
+}  // namespace
+
 // ---- tensor ----------------------------------------------------------------------------------------------
 
 Tensor Tensor::make(std::shared_ptr<Storage> storage, int64_t offset, Shape shape, Shape strides) {
   if (strides.size() != shape.size()) throw std::invalid_argument("Tensor::make: strides rank != shape rank");
   Tensor t;
-  t.impl_ = std::make_shared<TensorImpl>();
+  t.impl_ = std::allocate_shared<TensorImpl>(PoolAllocator<TensorImpl>());
   t.impl_->storage = std::move(storage);
   t.impl_->offset = offset;
   t.impl_->shape = std::move(shape);
@@ -161,7 +344,8 @@ Tensor Tensor::make(std::shared_ptr<Storage> storage, int64_t offset, Shape shap
 
 Tensor Tensor::empty(const Shape& shape) {
   const int64_t n = shape_numel(shape);
-  return make(std::make_shared<Storage>(static_cast<size_t>(n)), 0, shape, contiguous_strides(shape));
+  return make(std::allocate_shared<Storage>(PoolAllocator<Storage>(), static_cast<size_t>(n)), 0, shape,
+              contiguous_strides(shape));
 }
 
 Tensor Tensor::zeros(const Shape& shape) { return full(shape, 0.0f); }
@@ -231,8 +415,28 @@ bool Tensor::is_contiguous() const {
   return true;
 }
 
-float* Tensor::data() { return checked(impl_).storage->data() + impl_->offset; }
-const float* Tensor::data() const { return checked(impl_).storage->data() + impl_->offset; }
+namespace {
+[[noreturn]] void fail_released(const TensorImpl& impl) {
+  throw std::logic_error("the data of this " + shape_to_string(impl.shape) +
+                         " tensor was released: the model was prepared for inference only "
+                         "(its plain weights are replaced by packed ones); load it again to train or export it");
+}
+}  // namespace
+
+float* Tensor::data() {
+  const TensorImpl& i = checked(impl_);
+  if (!i.storage) fail_released(i);
+  return i.storage->data() + i.offset;
+}
+const float* Tensor::data() const { return const_cast<Tensor*>(this)->data(); }
+
+void Tensor::release_storage() {
+  TensorImpl& i = const_cast<TensorImpl&>(checked(impl_));
+  if (i.storage) i.storage->free_to_system_when_done();
+  i.storage.reset();
+}
+
+bool Tensor::has_storage() const { return checked(impl_).storage != nullptr; }
 
 static int64_t linear_index(const Tensor& t, std::initializer_list<int64_t> index) {
   if (static_cast<int64_t>(index.size()) != t.dim())
@@ -260,7 +464,7 @@ template <class F>
 void for_each_offset(const Shape& shape, const Shape& strides, F&& f) {
   const int64_t n = shape_numel(shape);
   if (n == 0) return;
-  std::vector<int64_t> idx(shape.size(), 0);
+  Shape idx(shape.size(), 0);
   int64_t off = 0;
   for (int64_t i = 0; i < n; ++i) {
     f(i, off);

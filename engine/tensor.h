@@ -18,11 +18,114 @@
 #include <initializer_list>
 #include <memory>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 namespace omniloc {
 
-using Shape = std::vector<int64_t>;
+// A tensor's dimensions (or strides): a vector of int64_t with room for 8 inline, so making a shape, copying
+// one and building a tensor allocate nothing from the heap (the inference path builds hundreds per image).
+// More than 8 dimensions spill to the heap. It converts to and from std::vector<int64_t> and reads like one.
+class Shape {
+ public:
+  using value_type = int64_t;
+  using size_type = size_t;
+  using difference_type = std::ptrdiff_t;
+  using reference = int64_t&;
+  using const_reference = const int64_t&;
+  using pointer = int64_t*;
+  using const_pointer = const int64_t*;
+  using iterator = int64_t*;
+  using const_iterator = const int64_t*;
+  static constexpr size_t kInline = 8;
+
+  Shape() = default;
+  explicit Shape(size_t n, int64_t value = 0) { assign(n, value); }
+  Shape(std::initializer_list<int64_t> values) { assign(values.begin(), values.end()); }
+  template <class It, class = std::enable_if_t<!std::is_integral_v<It>>>
+  Shape(It first, It last) {
+    assign(first, last);
+  }
+  Shape(const std::vector<int64_t>& values) { assign(values.begin(), values.end()); }  // NOLINT: implicit
+  Shape(const Shape& other) { assign(other.begin(), other.end()); }
+  Shape(Shape&& other) noexcept { take(other); }
+  Shape& operator=(const Shape& other) {
+    if (this != &other) assign(other.begin(), other.end());
+    return *this;
+  }
+  Shape& operator=(Shape&& other) noexcept {
+    if (this != &other) {
+      release();
+      take(other);
+    }
+    return *this;
+  }
+  Shape& operator=(std::initializer_list<int64_t> values) {
+    assign(values.begin(), values.end());
+    return *this;
+  }
+  ~Shape() { release(); }
+  operator std::vector<int64_t>() const { return std::vector<int64_t>(begin(), end()); }  // NOLINT: implicit
+
+  size_t size() const { return size_; }
+  bool empty() const { return size_ == 0; }
+  size_t capacity() const { return capacity_; }
+  int64_t* data() { return data_; }
+  const int64_t* data() const { return data_; }
+  iterator begin() { return data_; }
+  iterator end() { return data_ + size_; }
+  const_iterator begin() const { return data_; }
+  const_iterator end() const { return data_ + size_; }
+  const_iterator cbegin() const { return data_; }
+  const_iterator cend() const { return data_ + size_; }
+  int64_t& operator[](size_t i) { return data_[i]; }
+  int64_t operator[](size_t i) const { return data_[i]; }
+  int64_t& at(size_t i);
+  int64_t at(size_t i) const;
+  int64_t& front() { return data_[0]; }
+  int64_t front() const { return data_[0]; }
+  int64_t& back() { return data_[size_ - 1]; }
+  int64_t back() const { return data_[size_ - 1]; }
+
+  void reserve(size_t n);
+  void clear() { size_ = 0; }
+  void resize(size_t n, int64_t value = 0);
+  void push_back(int64_t v) {
+    if (size_ == capacity_) reserve(capacity_ * 2);
+    data_[size_++] = v;
+  }
+  void emplace_back(int64_t v) { push_back(v); }
+  void pop_back() { --size_; }
+  void assign(size_t n, int64_t value);
+  template <class It>
+  void assign(It first, It last) {
+    clear();
+    for (; first != last; ++first) push_back(static_cast<int64_t>(*first));
+  }
+  iterator insert(const_iterator pos, int64_t value) { return insert(pos, &value, &value + 1); }
+  iterator insert(const_iterator pos, size_t n, int64_t value);
+  template <class It, class = std::enable_if_t<!std::is_integral_v<It>>>
+  iterator insert(const_iterator pos, It first, It last) {
+    // Copy first: the range may live in this very shape.
+    const Shape values(first, last);
+    return insert_values(pos, values.data(), values.size());
+  }
+  iterator erase(const_iterator pos) { return erase(pos, pos + 1); }
+  iterator erase(const_iterator first, const_iterator last);
+
+  friend bool operator==(const Shape& a, const Shape& b);
+  friend bool operator!=(const Shape& a, const Shape& b) { return !(a == b); }
+  friend bool operator<(const Shape& a, const Shape& b);
+
+ private:
+  iterator insert_values(const_iterator pos, const int64_t* values, size_t n);
+  void release();
+  void take(Shape& other) noexcept;
+
+  int64_t* data_ = inline_;
+  uint32_t size_ = 0, capacity_ = kInline;
+  int64_t inline_[kInline];
+};
 
 std::string shape_to_string(const Shape& shape);
 int64_t shape_numel(const Shape& shape);
@@ -41,11 +144,15 @@ class Storage {
   float* data() { return data_; }
   const float* data() const { return data_; }
   size_t numel() const { return numel_; }
+  // When this storage dies, its buffer goes back to the system instead of the cache (weights released for
+  // inference: nothing will reuse a buffer of their size, and keeping it would keep the memory).
+  void free_to_system_when_done() { uncached_ = true; }
 
  private:
   float* data_ = nullptr;
   size_t numel_ = 0;
   size_t capacity_ = 0;
+  bool uncached_ = false;
 };
 
 // Drops every cached buffer (after a big model is freed, say).
@@ -95,6 +202,12 @@ class Tensor {
   Tensor view(const Shape& shape) const;  // same storage, new shape; needs is_contiguous(); no autograd
   void copy_(const Tensor& src);  // element-wise copy into this tensor's storage (shapes must match)
   void fill_(float value);
+
+  // Inference-only models (Module::prepare_inference) drop the plain copy of weights that packed panels
+  // replace: the tensor keeps its shape but no data; data() then throws std::logic_error saying so.
+  // The buffer is freed to the system once no view shares it.
+  void release_storage();
+  bool has_storage() const;
 
   // Autograd.
   bool requires_grad() const;

@@ -53,10 +53,10 @@ void CNBlock::on_mode_change() {
   inference_ready_ = false;
 }
 
-Tensor CNBlock::forward_inference(const Tensor& x) {
+void CNBlock::pack_inference_weights() {
   Linear& fc1 = pwconv1();
   Linear& fc2 = pwconv2();
-  if (!inference_ready_) {
+  {
     NoGradGuard no_grad;
     pw1_weight_ = ops::reshape(fc1.weight, {fc1.out_features(), fc1.in_features(), 1, 1}).contiguous();
     const Tensor scale = ops::reshape(layer_scale, {config_.dim, 1});  // one factor per output row
@@ -66,9 +66,28 @@ Tensor CNBlock::forward_inference(const Tensor& x) {
     pw1_packed_.get(pw1_weight_, {});
     pw2_packed_.get(pw2_weight_, {});
     // The scaled copy is only the packing's input: the panels replace it (pw1_weight_ is a view, free).
-    if (pw2_packed_.holds_weights()) pw2_weight_ = Tensor();
+    // (release_storage: straight back to the system, not into the activation cache).
+    if (pw2_packed_.holds_weights()) {
+      pw2_weight_.release_storage();
+      pw2_weight_ = Tensor();
+    }
     inference_ready_ = true;
   }
+}
+
+void CNBlock::on_prepare_inference() {
+  if (!inference_ready_) pack_inference_weights();
+  if (pw1_packed_.holds_weights()) {
+    pw1_weight_ = Tensor();  // a view of fc1.weight: it would keep the storage alive
+    pwconv1().weight.release_storage();
+  }
+  if (pw2_packed_.holds_weights()) pwconv2().weight.release_storage();
+}
+
+Tensor CNBlock::forward_inference(const Tensor& x) {
+  Linear& fc1 = pwconv1();
+  Linear& fc2 = pwconv2();
+  if (!inference_ready_) pack_inference_weights();
   Tensor h = dwconv().forward(x);
   h = norm().forward_channels(h);
   Tensor y = ops::conv2d_inference(h, pw1_weight_, pw1_packed_.get(pw1_weight_, {}), fc1.bias, {});

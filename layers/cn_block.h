@@ -64,10 +64,13 @@ class CNBlock : public Layer {
 
  protected:
   void on_mode_change() override;
+  // Packs both 1x1 GEMMs now and releases the two Linears' plain weights (the panels replace them).
+  void on_prepare_inference() override;
 
  private:
   // Eval mode without a tape: the two 1x1 GEMMs on weights packed once, layer_scale folded into the second.
   Tensor forward_inference(const Tensor& x);
+  void pack_inference_weights();
 
   CNBlockConfig config_;
   PackedConvCache pw1_packed_, pw2_packed_;

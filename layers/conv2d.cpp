@@ -58,6 +58,12 @@ Tensor Conv2d::forward_with(const Tensor& x, const Tensor& w, const Tensor& b, P
   return y;
 }
 
+void Conv2d::on_prepare_inference() {
+  if (!weight.has_storage()) return;
+  packed_.get(weight, options_);
+  if (packed_.holds_weights()) weight.release_storage();
+}
+
 void Conv2d::reset_default(Rng& rng) { init::torch_default_(weight, config_.bias ? &bias : nullptr, rng); }
 
 }  // namespace omniloc

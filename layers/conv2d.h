@@ -38,6 +38,9 @@ class Conv2d : public Layer {
 
  protected:
   void on_mode_change() override { packed_.invalidate(); }
+  // Packs the weights (unless a parent, e.g. a BN fold, has taken them over) and releases the plain copy
+  // when the panels hold it.
+  void on_prepare_inference() override;
 
  private:
   Conv2dConfig config_;

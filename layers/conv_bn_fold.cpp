@@ -47,6 +47,14 @@ const Tensor& ConvBnFold::folded_bias(const Conv2d& conv, const BatchNorm2d& bn)
   return bias_;
 }
 
+void ConvBnFold::prepare_inference(Conv2d& conv, const BatchNorm2d& bn) {
+  if (!conv.weight.has_storage()) return;  // done already
+  compute(conv, bn);
+  packed_.get(weight_, conv.options());
+  release_if_packed();
+  conv.weight.release_storage();
+}
+
 Tensor ConvBnFold::run_folded(const Tensor& x, const Conv2d& conv, const BatchNorm2d& bn, bool relu,
                               const Tensor& identity) {
   if (!valid_) compute(conv, bn);

@@ -26,6 +26,10 @@ class ConvBnFold {
   // The folded weight [Cout, Cin/G, kh, kw] and bias [Cout] (computes them if needed).
   const Tensor& folded_weight(const Conv2d& conv, const BatchNorm2d& bn);
   const Tensor& folded_bias(const Conv2d& conv, const BatchNorm2d& bn);
+  // Inference-only mode (Module::prepare_inference, called by the owner's on_prepare_inference): folds and
+  // packs now, then releases what the fold replaces: the conv's plain weight always (the folded copy or its
+  // panels stand in for it) and the folded copy too once packed.
+  void prepare_inference(Conv2d& conv, const BatchNorm2d& bn);
   void invalidate() {
     valid_ = false;
     packed_.invalidate();
@@ -41,7 +45,10 @@ class ConvBnFold {
   // Once the folded weights are packed for a GEMM-based kernel, the plain folded copy is dead weight (a
   // third copy of the model's weights beside the parameters and the panels): drop it.
   void release_if_packed() {
-    if (packed_.holds_weights()) weight_ = Tensor();
+    if (packed_.holds_weights() && weight_.defined()) {
+      weight_.release_storage();  // to the system, not into the activation cache
+      weight_ = Tensor();
+    }
   }
   Tensor weight_, bias_;
   PackedConvCache packed_;  // weight_ packed for the inference kernels

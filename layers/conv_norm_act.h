@@ -36,6 +36,9 @@ class Conv2dNormActivation : public Layer {
 
  protected:
   void on_mode_change() override { fold_.invalidate(); }
+  void on_prepare_inference() override {
+    if (bn_) fold_.prepare_inference(conv_, *bn_);
+  }
 
  private:
   ConvNormActConfig config_;

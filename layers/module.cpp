@@ -1,5 +1,7 @@
 #include "layers/module.h"
 
+#include <malloc.h>
+
 #include <set>
 #include <sstream>
 #include <stdexcept>
@@ -62,7 +64,30 @@ std::vector<Tensor> Module::parameters() {
   return out;
 }
 
+void Module::check_trainable(const char* what) const {
+  if (inference_only_)
+    throw std::logic_error(std::string(what) +
+                           ": the model was prepared for inference only (its plain weights were released once "
+                           "packed); load it again to train it, change its weights or export them");
+}
+
+void Module::prepare_inference() {
+  if (inference_only_) return;
+  // glibc raises its mmap threshold (up to 32 MB) each time a large mapped block is freed, after which large
+  // buffers come from the heap, where freed ones stay as free chunks. Fixing the threshold keeps every block
+  // above it a mapping of its own, so the plain weights released below really leave the process.
+  static const bool fixed_threshold = mallopt(M_MMAP_THRESHOLD, 128 * 1024) == 1;
+  (void)fixed_threshold;
+  eval();
+  for (auto& [name, m] : named_modules()) {
+    for (auto& [n, t] : m->parameters_) t->set_requires_grad(false);
+    m->on_prepare_inference();
+    m->inference_only_ = true;
+  }
+}
+
 void Module::load_state_dict(const std::map<std::string, Tensor>& state, bool strict) {
+  check_trainable("load_state_dict");
   auto mine = named_tensors();
   std::set<std::string> known;
   std::vector<std::string> missing, mismatched, unexpected;
@@ -101,18 +126,25 @@ void Module::load_state_dict(const std::map<std::string, Tensor>& state, bool st
 }
 
 std::map<std::string, Tensor> Module::state_dict() {
+  check_trainable("state_dict");
   std::map<std::string, Tensor> out;
   for (auto& [name, t] : named_tensors()) out.emplace(name, *t);
   return out;
 }
 
 void Module::train(bool on) {
+  if (inference_only_) {
+    // Eval mode is all it can be in, and nothing changed: the packed weights must survive.
+    if (on) check_trainable("train");
+    return;
+  }
   training_ = on;
   for (auto& [n, m] : children_) m->train(on);
   on_mode_change();
 }
 
 void Module::weights_changed() {
+  check_trainable("weights_changed");
   for (auto& [n, m] : named_modules()) m->on_mode_change();
 }
 

@@ -52,6 +52,18 @@ class Module {
   // load_state_dict() do this themselves.
   void weights_changed();
 
+  // Inference-only mode, for a model that will only ever run forward (omniloc infer and bench, the
+  // Localizer): switches to eval mode, stops every parameter requiring grad, and lets each module, parents
+  // before children, pack its weights for the inference kernels now and release the plain copy the packed
+  // form replaces (Tensor::release_storage), one layer at a time, so the model holds about one copy of its
+  // weights and never two. Afterwards train(true), state_dict(), load_state_dict() and weights_changed()
+  // throw std::logic_error, and so does reading a released tensor's data: compute anything that needs
+  // every weight (model_fingerprint) first. Irreversible: load the model again to train or export it.
+  void prepare_inference();
+  bool inference_only() const { return inference_only_; }
+  // Throws std::logic_error naming `what` when this module was prepared for inference only.
+  void check_trainable(const char* what) const;
+
  protected:
   void register_parameter(const std::string& name, Tensor& t);
   void register_buffer(const std::string& name, Tensor& t);
@@ -59,12 +71,16 @@ class Module {
   // Called by train(), load_state_dict() and weights_changed() on every module of the tree; override to
   // react (e.g. drop folded inference weights).
   virtual void on_mode_change() {}
+  // Called by prepare_inference() on every module of the tree, parents before children: pack what this
+  // module packs and release_storage() what the packs replace (a child then sees the weights released).
+  virtual void on_prepare_inference() {}
 
  private:
   std::vector<std::pair<std::string, Tensor*>> parameters_;
   std::vector<std::pair<std::string, Tensor*>> buffers_;
   std::vector<std::pair<std::string, Module*>> children_;
   bool training_ = true;
+  bool inference_only_ = false;
 };
 
 }  // namespace omniloc

@@ -1,15 +1,24 @@
 // Hierarchical localization, the API a robot embeds:
 //
 //   omniloc::Localizer loc("model.safetensors", "map.safetensors");   // load once
+//   omniloc::Localization r;                                           // reused across calls
 //   omniloc::Image pano = omniloc::read_image("query.jpeg");           // a 512x128 panorama
-//   omniloc::Localization r = loc.localize(pano);                      // then call per image
+//   loc.localize(pano, r);                                             // then call per image
 //   // r.room_name, r.x, r.y, r.distance, r.network_ms, r.search_ms
 //
 // Coarse step: the room with the highest softmax score. Fine step: the nearest map descriptor (exact L2) among
-// that room's map images, or among all of them with `global_search`. After the first call, a call reuses the
-// input buffer, the engine's cached activation storage and the kernels' per-thread scratch: no tensor buffer is
-// allocated from the system per image. Small bookkeeping allocations remain (tensor headers and shapes, about
-// 800 per MobileNetV3-L image).
+// that room's map images, or among all of them with `global_search`.
+//
+// Memory: the constructor checks the map's fingerprint of the weights, then prepares the network for
+// inference only (Module::prepare_inference: weights packed once, the plain copies they replace released),
+// so the process holds about one copy of the weights; network() is then forward-only.
+//
+// Real time: localize(image, out) makes no heap allocation at all once warm (after the first two calls), for
+// every registered backbone, when the image is at the model's input size: shapes are inline, tensor headers
+// and storages come from free lists, activations from the storage cache, kernel scratch is per thread, and
+// `out` keeps its strings' and vector's capacity (tests/localization/test_localizer_alloc.cpp counts
+// operator new). A panorama of another size is resized first, and that allocates a new image; so does the
+// returning localize(image), for its result.
 #pragma once
 
 #include <string>
@@ -48,8 +57,11 @@ class Localizer {
 
   // The image is resized to the model's input size if it differs.
   Localization localize(const Image& panorama);
-  // x: [3, H, W] at the model's input size, already normalised as the model expects.
+  // The same into `out`, reusing its strings' and vector's capacity: the real-time form (see above).
+  void localize(const Image& panorama, Localization& out);
+  // x: [3, H, W] or [1, 3, H, W] at the model's input size, already normalised as the model expects.
   Localization localize_tensor(const Tensor& x);
+  void localize_tensor(const Tensor& x, Localization& out);
 
   const ModelMetadata& model_metadata() const { return model_.meta; }
   const VisualMap& map() const { return map_; }

@@ -86,15 +86,17 @@ std::map<std::string, std::string> model_metadata_strings(const ModelMetadata& m
 }
 
 LoadedModel load_model(const std::string& path) {
-  SafetensorsFile file = read_safetensors(path);
+  // Tensor by tensor from the mapped file into the network (load_state_dict_from_reader): the peak is the
+  // network's weights plus a page window, not the file's bytes, a float copy of them and the network.
+  const SafetensorsReader file(path);
   LoadedModel out;
-  out.meta = parse_model_metadata(file.metadata, path);
+  out.meta = parse_model_metadata(file.metadata(), path);
   try {
     out.net = create_backbone(out.meta.arch, out.meta.num_classes);
   } catch (const std::invalid_argument& e) {
     fail(path, e.what());
   }
-  load_state_dict_from_safetensors(*out.net, file, {.source = path});
+  load_state_dict_from_reader(*out.net, file, {.source = path});
   out.net->eval();
   return out;
 }

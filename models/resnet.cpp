@@ -67,6 +67,11 @@ void BasicBlock::on_mode_change() {
   fold2_.invalidate();
 }
 
+void BasicBlock::on_prepare_inference() {
+  fold1_.prepare_inference(conv1, bn1);
+  fold2_.prepare_inference(conv2, bn2);
+}
+
 Tensor BasicBlock::forward(const Tensor& x) {
   Tensor y = fold1_.forward_relu(x, conv1, bn1, *this);
   const Tensor identity = downsample ? downsample->forward(x) : x;
@@ -102,6 +107,12 @@ void Bottleneck::on_mode_change() {
   fold1_.invalidate();
   fold2_.invalidate();
   fold3_.invalidate();
+}
+
+void Bottleneck::on_prepare_inference() {
+  fold1_.prepare_inference(conv1, bn1);
+  fold2_.prepare_inference(conv2, bn2);
+  fold3_.prepare_inference(conv3, bn3);
 }
 
 Tensor Bottleneck::forward(const Tensor& x) {

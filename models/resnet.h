@@ -62,6 +62,7 @@ class BasicBlock : public Layer {
 
  protected:
   void on_mode_change() override;
+  void on_prepare_inference() override;
 
  private:
   ConvBnFold fold1_, fold2_;
@@ -84,6 +85,7 @@ class Bottleneck : public Layer {
 
  protected:
   void on_mode_change() override;
+  void on_prepare_inference() override;
 
  private:
   ConvBnFold fold1_, fold2_, fold3_;
@@ -110,6 +112,7 @@ class ResNet : public Backbone {
 
  protected:
   void on_mode_change() override { stem_fold_.invalidate(); }
+  void on_prepare_inference() override { stem_fold_.prepare_inference(conv1, bn1); }
 
  private:
   ResNetSpec spec_;

@@ -49,5 +49,9 @@ struct StateDictLoadOptions {
 // Throws std::invalid_argument.
 void load_state_dict_from_safetensors(Module& net, const SafetensorsFile& file,
                                       const StateDictLoadOptions& options = {});
+// The same checks, then the values copied straight from a memory-mapped file, tensor by tensor, dropping
+// each tensor's pages once copied: loading never holds the file's bytes next to the network's.
+void load_state_dict_from_reader(Module& net, const SafetensorsReader& reader,
+                                 const StateDictLoadOptions& options = {});
 
 }  // namespace omniloc

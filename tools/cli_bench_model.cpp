@@ -23,9 +23,12 @@ namespace omniloc::cli {
 
 const char* const kBenchModelUsage =
     "usage: omniloc bench --arch A [--height 128 --width 512 --batch 1 --threads T --classes 9]\n"
-    "                     [--warmup 2 --runs 5 --seed 1] [--json] [--profile [--top 25] [--peak-gflops G] [--cpu-time]]\n"
+    "                     [--warmup 2 --runs 5 --seed 1] [--json] [--keep-weights]\n"
+    "                     [--profile [--top 25] [--peak-gflops G] [--cpu-time]]\n"
     "  Times eval-mode forward passes of backbone A with random weights (no model file). Prints min / median /\n"
     "  max ms, GFLOP/s (2 x conv+linear MACs / median) and peak memory (VmHWM and engine storage peak).\n"
+    "  The network runs as omniloc infer runs it: prepared for inference only (weights packed once, the plain\n"
+    "  copies they replace released); --keep-weights keeps both copies, as a trainable model holds them.\n"
     "  --profile: per-layer median times instead, summed by kind (pointwise, depthwise, ... conv, linear, the\n"
     "  other layer types) with GFLOP/s and % of the FP32 peak (--peak-gflops, default 232 per core x threads),\n"
     "  then the --top slowest layers (0: all); with --json, every layer as JSON. --cpu-time: process CPU time\n"
@@ -46,7 +49,7 @@ double peak_rss_mib() {
 
 int run_bench_model(const std::vector<std::string>& args) {
   ArgParser p(args, {"arch", "height", "width", "batch", "threads", "classes", "warmup", "runs", "seed", "top", "peak-gflops"},
-              {"json", "profile", "cpu-time"});
+              {"json", "profile", "cpu-time", "keep-weights"});
   if (!p.positionals().empty()) throw UsageError("unexpected argument '" + p.positionals()[0] + "'");
   const std::string arch = p.required("arch");
   const int64_t height = p.get_int64("height", 128), width = p.get_int64("width", 512);
@@ -62,6 +65,14 @@ int run_bench_model(const std::vector<std::string>& args) {
   net->reset_parameters(seed);
   net->eval();
   const FlopReport flops = analyze_flops(*net, {.batch = batch, .height = height, .width = width});
+  const double weights_mib = static_cast<double>(flops.params) * sizeof(float) / (1024.0 * 1024.0);
+  // As omniloc infer and the Localizer run: weights packed once, the plain copies they replace released
+  // (--keep-weights: both kept, packed lazily, as before). The profiler's FLOP pass needs training mode, so
+  // --profile keeps them too.
+  if (!p.flag("keep-weights") && !p.flag("profile")) {
+    net->prepare_inference();
+    release_cached_storage();  // the construction's temporaries
+  }
 
   Rng rng(seed + 1);
   const Tensor x = Tensor::uniform({batch, 3, height, width}, rng, 0.0f, 1.0f);
@@ -115,6 +126,8 @@ int run_bench_model(const std::vector<std::string>& args) {
     j["gflops"] = gflops;
     j["peak_rss_mb"] = rss;
     j["storage_peak_mb"] = storage_peak;
+    j["weights_mb"] = weights_mib;
+    j["inference_only"] = net->inference_only();
     std::printf("%s\n", j.dump().c_str());
   } else {
     std::printf("%s  batch %lld  input 3x%lldx%lld  threads %d  kernels %s\n", arch.c_str(),
@@ -124,7 +137,8 @@ int run_bench_model(const std::vector<std::string>& args) {
                 runs, sorted.front(), median, sorted.back(), mean);
     std::printf("  %.2f GFLOP/s  (FLOPs = 2 x %.3f G conv+linear MACs, at the median)\n", gflops,
                 static_cast<double>(flops.macs) / 1e9);
-    std::printf("  peak RSS %.1f MiB, engine storage peak %.1f MiB (live + cached buffers)\n", rss, storage_peak);
+    std::printf("  peak RSS %.1f MiB, engine storage peak %.1f MiB (live + cached buffers), weights %.1f MiB%s\n",
+                rss, storage_peak, weights_mib, net->inference_only() ? "" : " (plain copies kept)");
   }
   return 0;
 }

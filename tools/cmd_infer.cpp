@@ -51,6 +51,9 @@ int run_infer(const std::vector<std::string>& args) {
   if (top < 1) throw omniloc::cli::UsageError("--top must be at least 1");
 
   omniloc::LoadedModel model = omniloc::load_model(model_path);
+  // One forward pass: pack the weights layer by layer and drop the plain copies they replace, so the
+  // process holds about one copy of the weights (issue 7's memory target).
+  model.net->prepare_inference();
   const Tensor x = load_input(input_path, model.meta);
   omniloc::NoGradGuard no_grad;
   const auto start = std::chrono::steady_clock::now();

@@ -96,14 +96,16 @@ Tensor conv2d_inference(const Tensor& x_in, const Tensor& weight_in, const kerne
                         const Tensor& residual_in) {
   if (any_requires_grad({&x_in, &weight_in, &bias_in, &residual_in}))
     throw std::logic_error("conv2d_inference: an input requires grad under grad mode; use conv2d");
-  if (!weight_in.defined() && !packed.holds_weights())
-    throw std::invalid_argument("conv2d_inference: no weight tensor and no packed weights to run on");
+  // A weight tensor whose storage was released (an inference-only model) still gives the shape.
+  const bool plain = weight_in.defined() && weight_in.has_storage();
+  if (!plain && !packed.holds_weights())
+    throw std::invalid_argument("conv2d_inference: no weight data and no packed weights to run on");
   const Shape weight_shape = weight_in.defined() ? weight_in.shape()
                                                  : Shape{packed.out_channels, packed.in_per_group, packed.kernel_h,
                                                          packed.kernel_w};
   const kernels::ConvGeometry g = conv_geometry(x_in, weight_shape, bias_in, options);
   const Tensor x = x_in.contiguous();
-  const Tensor weight = weight_in.defined() ? weight_in.contiguous() : Tensor();
+  const Tensor weight = plain ? weight_in.contiguous() : Tensor();
   const Tensor bias = bias_in.defined() ? bias_in.contiguous() : Tensor();
   Tensor y = Tensor::empty({g.batch, g.out_channels, g.out_h(), g.out_w()});
   Tensor residual;

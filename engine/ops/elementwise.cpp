@@ -82,7 +82,7 @@ void broadcast_general(const Tensor& a, const Tensor& b, Tensor& y, F f) {
   const float* pb = b.data();
   float* py = y.data();
   const int64_t n = y.numel();
-  std::vector<int64_t> idx(out.size(), 0);
+  Shape idx(out.size(), 0);  // inline: no heap allocation
   int64_t oa = 0, ob = 0;
   for (int64_t i = 0; i < n; ++i) {
     py[i] = f(pa[oa], pb[ob]);

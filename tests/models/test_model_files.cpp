@@ -9,6 +9,7 @@
 #include "engine/npy.h"
 #include "engine/random.h"
 #include "engine/safetensors.h"
+#include "layers/conv2d.h"
 #include "models/backbone.h"
 #include "models/model_file.h"
 #include "models/state_dict.h"
@@ -103,6 +104,56 @@ TEST(ModelFile, ErrorsNameTheFileAndListBadKeys) {
   SafetensorsFile no_meta = state_dict_to_safetensors(*net);
   write_safetensors(dir + "/nometa.safetensors", no_meta);
   EXPECT_THROW(load_model(dir + "/nometa.safetensors"), std::invalid_argument);
+}
+
+TEST(ModelFile, LoadsTensorByTensorInAnyFloatDtypeAndInferenceOnlyRefusesExport) {
+  const std::string dir = test::temp_dir();
+  const ModelMetadata meta{.arch = "mobilenet_v3_small", .num_classes = 3, .input_height = 32, .input_width = 64};
+  auto net = create_backbone("mobilenet_v3_small", 3);
+  net->reset_parameters(3);
+  // Non-trivial BatchNorm statistics and a counter, so every kind of tensor is checked.
+  Rng rng(4);
+  for (auto& [name, t] : net->named_buffers())
+    if (name.find("running_var") != std::string::npos) t->copy_(Tensor::uniform(t->shape(), rng, 0.5f, 2.0f));
+    else if (name.find("running_mean") != std::string::npos) t->copy_(Tensor::randn(t->shape(), rng, 0.0f, 0.1f));
+    else t->fill_(7.0f);
+  net->eval();
+  save_model(dir + "/m.safetensors", *net, meta);
+  // Half precision too: the streaming loader converts a tensor at a time.
+  SafetensorsFile half = state_dict_to_safetensors(*net, model_metadata_strings(meta));
+  for (auto& [name, raw] : half.tensors)
+    if (raw.dtype == DType::F32) raw = RawTensor::from_tensor(raw.to_float_tensor(), DType::F16);
+  write_safetensors(dir + "/half.safetensors", half);
+
+  LoadedModel loaded = load_model(dir + "/m.safetensors");
+  LoadedModel loaded_half = load_model(dir + "/half.safetensors");
+  auto mine = net->named_tensors();
+  auto theirs = loaded.net->named_tensors();
+  auto halves = loaded_half.net->named_tensors();
+  ASSERT_EQ(mine.size(), theirs.size());
+  for (size_t i = 0; i < mine.size(); ++i) {
+    EXPECT_EQ(mine[i].second->to_vector(), theirs[i].second->to_vector()) << mine[i].first;  // bit for bit
+    EXPECT_EQ(halves[i].second->to_vector(), half.find(mine[i].first)->to_float_tensor().to_vector())
+        << mine[i].first;
+  }
+
+  Rng xr(9);
+  const Tensor x = Tensor::uniform({1, 3, 32, 64}, xr, 0.0f, 1.0f);
+  NoGradGuard no_grad;
+  const Tensor want = net->forward(x).logits;
+  EXPECT_EQ(loaded.net->forward(x).logits.to_vector(), want.to_vector());
+  loaded.net->prepare_inference();
+  // The 1x1-pixel squeeze-excitation convs run on the packed panels once their plain weights are gone, not
+  // on the GEMV: another float32 summation order, so 1e-5 of the logits' scale, not bit equality.
+  EXPECT_TRUE(test::close_to_scale(loaded.net->forward(x).logits, want, 1e-5));
+  for (auto& [name, m] : loaded.net->named_modules()) {
+    if (auto* c = dynamic_cast<Conv2d*>(m)) {
+      EXPECT_FALSE(c->weight.has_storage()) << name << ": panels or the BN-folded copy replace every conv weight";
+    }
+  }
+  EXPECT_THROW(save_model(dir + "/again.safetensors", *loaded.net, meta), std::logic_error);
+  EXPECT_THROW(loaded.net->train(), std::logic_error);
+  EXPECT_THROW(loaded.net->reset_parameters(1), std::logic_error);
 }
 
 TEST(Npy, RoundTripsAndRejectsWhatItCannotRead) {

@@ -18,9 +18,10 @@ int main(int argc, char** argv) {
   }
   try {
     omniloc::Localizer localizer(argv[1], argv[2]);  // once, at start-up
+    omniloc::Localization where;                      // reused: no allocation per image once warm
     for (int i = 3; i < argc; ++i) {
       const omniloc::Image panorama = omniloc::read_image(argv[i]);  // from the camera, in a real robot
-      const omniloc::Localization where = localizer.localize(panorama);
+      localizer.localize(panorama, where);
       std::printf("%s: %s (p=%.2f) at x=%.3f y=%.3f  [%.1f ms network, %.2f ms search]\n", argv[i],
                   where.room_name.c_str(), where.probability, where.x, where.y, where.network_ms, where.search_ms);
     }

@@ -1,0 +1,91 @@
+// Module::prepare_inference: layers pack their weights once and release the plain copies the panels replace;
+// the outputs are those of the ordinary eval-mode path, and a prepared layer refuses training and export
+// with std::logic_error instead of reading released memory.
+#include <gtest/gtest.h>
+
+#include "engine/autograd.h"
+#include "engine/random.h"
+#include "layers/cn_block.h"
+#include "layers/conv2d.h"
+#include "layers/conv_norm_act.h"
+#include "test_util.h"
+
+namespace omniloc {
+namespace {
+
+void randomize_bn(BatchNorm2d& bn, Rng& rng) {
+  bn.weight.copy_(Tensor::uniform({bn.channels()}, rng, 0.5f, 1.5f));
+  bn.bias.copy_(Tensor::randn({bn.channels()}, rng, 0.0f, 0.2f));
+  bn.running_mean.copy_(Tensor::randn({bn.channels()}, rng, 0.0f, 0.3f));
+  bn.running_var.copy_(Tensor::uniform({bn.channels()}, rng, 0.3f, 2.0f));
+}
+
+Tensor eval_forward(Layer& layer, const Tensor& x) {
+  NoGradGuard no_grad;
+  return layer.forward(x);
+}
+
+void expect_refuses_training(Module& m, Tensor& released) {
+  EXPECT_TRUE(m.inference_only());
+  EXPECT_THROW(m.train(), std::logic_error);
+  EXPECT_THROW(m.state_dict(), std::logic_error);
+  EXPECT_THROW(m.weights_changed(), std::logic_error);
+  EXPECT_THROW(m.load_state_dict({}), std::logic_error);
+  EXPECT_THROW(released.data(), std::logic_error);
+  EXPECT_NO_THROW(m.eval());  // what it is already
+}
+
+TEST(PrepareInference, ConvNormActPacksFoldsAndReleasesTheConvWeight) {
+  Rng rng(5);
+  for (int groups : {1, 16}) {  // a GEMM conv (panels replace everything) and a depthwise one (folded copy)
+    Conv2dNormActivation c(ConvNormActConfig{.in_channels = 16, .out_channels = 16, .kernel = 3,
+                                             .groups = groups, .activation = Activation::ReLU});
+    randomize_bn(*c.bn(), rng);
+    c.eval();
+    const Tensor x = Tensor::randn({1, 16, 9, 13}, rng);
+    const Tensor before = eval_forward(c, x);
+    c.prepare_inference();
+    EXPECT_FALSE(c.conv().weight.has_storage()) << "groups " << groups;
+    EXPECT_EQ(c.conv().weight.shape(), (Shape{16, 16 / groups, 3, 3}));  // the shape stays for traces
+    EXPECT_TRUE(c.bn()->weight.has_storage());                          // small, kept
+    // The same folded weights packed the same way and the same kernels: identical bits.
+    EXPECT_EQ(eval_forward(c, x).to_vector(), before.to_vector()) << "groups " << groups;
+    // Grad mode on: nothing requires grad any more, so the inference path still runs.
+    EXPECT_EQ(c.forward(x).to_vector(), before.to_vector()) << "groups " << groups;
+    expect_refuses_training(c, c.conv().weight);
+  }
+}
+
+TEST(PrepareInference, PlainConvReleasesOnlyWhatThePanelsHold) {
+  Rng rng(6);
+  Conv2d pointwise(Conv2dConfig{.in_channels = 8, .out_channels = 12});
+  Conv2d depthwise(Conv2dConfig{.in_channels = 8, .out_channels = 8, .kernel_h = 3, .kernel_w = 3, .groups = 8});
+  const Tensor x = Tensor::randn({1, 8, 7, 10}, rng);
+  for (Conv2d* c : {&pointwise, &depthwise}) {
+    c->eval();
+    const Tensor before = eval_forward(*c, x);
+    c->prepare_inference();
+    EXPECT_EQ(eval_forward(*c, x).to_vector(), before.to_vector());
+  }
+  EXPECT_FALSE(pointwise.weight.has_storage());
+  EXPECT_TRUE(depthwise.weight.has_storage());  // its direct kernel reads the plain weights
+  expect_refuses_training(pointwise, pointwise.weight);
+}
+
+TEST(PrepareInference, ConvNeXtBlockReleasesBothLinears) {
+  Rng rng(7);
+  CNBlock block(CNBlockConfig{.dim = 16, .layer_scale = 0.5f}, rng);
+  for (auto& [name, t] : block.named_parameters()) t->copy_(Tensor::randn(t->shape(), rng, 0.0f, 0.3f));
+  block.eval();
+  const Tensor x = Tensor::randn({1, 16, 6, 9}, rng);
+  const Tensor before = eval_forward(block, x);
+  block.prepare_inference();
+  EXPECT_FALSE(block.pwconv1().weight.has_storage());
+  EXPECT_FALSE(block.pwconv2().weight.has_storage());
+  EXPECT_TRUE(block.dwconv().weight.has_storage());
+  EXPECT_EQ(eval_forward(block, x).to_vector(), before.to_vector());
+  expect_refuses_training(block, block.pwconv2().weight);
+}
+
+}  // namespace
+}  // namespace omniloc
