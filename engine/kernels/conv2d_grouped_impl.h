@@ -258,16 +258,16 @@ void grouped_backward_weight(const ConvGeometry& g, const float* x, const float*
   // One image's share of the scratch: the group's padded input planes, then its padded grad_y planes.
   const int64_t x_image = cin_g * l.size(), gy_image = cout_g * gy_plane;
   const int64_t image_bytes = static_cast<int64_t>(sizeof(float)) * (x_image + gy_image);
-  // Small maps: whole images per tile, up to ~256 KB of them (L2). Large maps: bands of rows whose grad_y rows
-  // and input rows (all of the group's channels) take ~32 KB (L1).
-  const int64_t chunk_budget = 256 * 1024, band_budget = 32 * 1024;
-  const bool whole_images = image_bytes <= 2 * band_budget;
-  int64_t chunk = whole_images ? chunk_budget / image_bytes : 1;
-  chunk = chunk < 1 ? 1 : chunk > g.batch ? g.batch : chunk;
+  // Large maps: bands of rows whose grad_y rows and input rows (all of the group's channels) take ~32 KB (L1).
+  // Small maps, or bands of under 4 rows (wide groups: ResNeXt's layer4 has 32 channels a group): whole images
+  // per tile, up to ~512 KB of them (L2), so a pass still runs over many vectors.
+  const int64_t chunk_budget = 512 * 1024, band_budget = 32 * 1024;
   const int64_t row_bytes =
       static_cast<int64_t>(sizeof(float)) * (cout_g * wo_vec + cin_g * g.stride_h * l.row_len());
-  int64_t band_rows = whole_images ? ho : band_budget / row_bytes;
-  band_rows = band_rows < 1 ? 1 : band_rows;
+  const bool whole_images = image_bytes <= 2 * band_budget || band_budget / row_bytes < 4;
+  int64_t chunk = whole_images ? chunk_budget / image_bytes : 1;
+  chunk = chunk < 1 ? 1 : chunk > g.batch ? g.batch : chunk;
+  const int64_t band_rows = whole_images ? ho : band_budget / row_bytes;
   Buffer<V> tap_buf(2 * taps);  // int64 offsets, two floats each
   int64_t* tap_off = reinterpret_cast<int64_t*>(tap_buf.data);
   tap_offsets<V>(g, l, tap_off);
