@@ -70,42 +70,65 @@ void check_png_chunks(const uint8_t* data, size_t size, const std::string& name)
 }
 
 // stb 2.27 builds a JPEG Huffman table before checking that its 16 code counts sum to at most 256, writing
-// past a 257-byte array (found by fuzz/fuzz_image.cpp under UBSan, then a segfault). Walk the markers the way
-// stb reads them (bytes that are not 0xFF, such as entropy-coded data or junk between segments, are skipped
-// one by one, as stb does; segments advance by their length) and refuse any DHT table with more than 256
-// codes. Anything else malformed is left to stb, which reports it.
-void check_jpeg_huffman_tables(const uint8_t* data, size_t size, const std::string& name) {
-  size_t pos = 2;  // after SOI
-  while (pos + 1 < size) {
-    if (data[pos] != 0xff) {
-      ++pos;
-      continue;
-    }
-    while (pos + 1 < size && data[pos + 1] == 0xff) ++pos;  // fill bytes
-    if (pos + 1 >= size) return;
-    const uint8_t marker = data[pos + 1];
-    pos += 2;
-    if (marker == 0xd9) return;                                                             // EOI
-    if (marker == 0x00 || marker == 0x01 || (marker >= 0xd0 && marker <= 0xd7)) continue;  // no length field
-    if (pos + 2 > size) return;
-    const size_t length = (size_t{data[pos]} << 8) | data[pos + 1];
-    if (marker == 0xc4) {
-      // stb's loop: while the remaining length is positive, one table of 1 + 16 + codes bytes.
-      long remaining = static_cast<long>(length) - 2;
-      // Past the end of the data stb reads zeros, so a table cut short still counts the bytes present.
-      for (size_t p = pos + 2; remaining > 0 && p < size;) {
-        size_t codes = 0;
-        for (size_t i = 1; i <= 16 && p + i < size; ++i) codes += data[p + i];
-        if (codes > 256)
-          fail(name, "corrupt JPEG: Huffman table at byte " + std::to_string(p) + " declares " + std::to_string(codes) +
-                         " codes (at most 256)");
-        p += 17 + codes;
-        remaining -= static_cast<long>(17 + codes);
-      }
-    }
-    pos += std::max<size_t>(length, 2);
+// past a 257-byte array (found by fuzz/fuzz_image.cpp under UBSan, then a segfault). An earlier version walked
+// the markers the way stb reads them, but stb resyncs after a scan in ways such a walk can miss (the fuzzer
+// found a file starting FF FF D8, which stb takes for a JPEG and the walk did not, and stb's end-of-scan
+// skip takes the byte after ANY 0xFF as a marker). So this check does not model stb's position at all:
+// stb only ever parses a DHT after reading the marker byte 0xC4, and in every path that yields a marker
+// (stbi__get_marker, the entropy decoder's stbi__grow_buffer_unsafe, the end-of-scan skip in
+// stbi__decode_jpeg_image) that byte immediately follows a 0xFF byte in the file. Running stb's own table loop
+// from EVERY FF C4 pair (reading zeros past the end, as stbi__get8 does) therefore sees every table stb could
+// build, whatever path led there: a provable superset. The price is a false reject when FF C4 occurs by
+// chance inside other data (APPn/EXIF/ICC metadata, a DQT) AND the bytes after it look like a table header
+// with more than 256 codes; entropy-coded data cannot hold FF C4 (an FF there is always stuffed as FF 00).
+// See docs/augmentation.md for the measured rate on real files (none rejected).
+class JpegHuffmanGuard {
+ public:
+  JpegHuffmanGuard(const uint8_t* data, size_t size, const std::string& name)
+      : data_(data), size_(size), name_(name) {}
+
+  void check_all() {
+    for (size_t i = 0; i + 1 < size_; ++i)
+      if (data_[i] == 0xff && data_[i + 1] == 0xc4) check_segment_after(i + 2);
   }
-}
+
+ private:
+  uint8_t byte(size_t p) const { return p < size_ ? data_[p] : 0; }  // stbi__get8 gives 0 past the end
+
+  // stb's DHT loop (stbi__process_marker, case 0xC4) from the length field at `p`.
+  void check_segment_after(size_t p) {
+    long remaining = ((long{byte(p)} << 8) | byte(p + 1)) - 2;
+    p += 2;
+    while (remaining > 0) {
+      const uint8_t q = byte(p);
+      if ((q >> 4) > 1 || (q & 15) > 3) return;  // stb refuses the header before building anything
+      // Overlapping FF C4 pairs in crafted data could make the walks quadratic in the file size (each up to
+      // 3855 tables); a real file needs a few dozen table reads, so past a generous budget the file is refused.
+      if (--budget_ < 0)
+        fail(name_, "corrupt JPEG: too many overlapping Huffman table markers to check (over " +
+                        std::to_string(budget_limit()) + " tables)");
+      size_t codes = 0;
+      for (size_t i = 1; i <= 16; ++i) codes += byte(p + i);
+      if (codes > 256)
+        fail(name_, "corrupt JPEG: Huffman table at byte " + std::to_string(p) + " declares " +
+                        std::to_string(codes) + " codes (at most 256)");
+      p += 17 + codes;
+      remaining -= static_cast<long>(17 + codes);
+      if (p >= size_) return;  // only zeros from here on: tables of 0 codes, never over 256
+    }
+  }
+
+  long budget_limit() const { return static_cast<long>(size_ / 4) + (1L << 16); }
+
+  const uint8_t* data_;
+  size_t size_;
+  const std::string& name_;
+  long budget_ = budget_limit();
+};
+
+// stb decodes a buffer as JPEG only if its first byte is 0xFF (stbi__jpeg_test: fill bytes, then SOI); PNG is
+// tried before JPEG when loading and starts 0x89, so the two checks never both apply.
+bool stb_may_read_as_jpeg(const uint8_t* data, size_t size) { return size >= 1 && data[0] == 0xff; }
 
 }  // namespace
 
@@ -135,7 +158,7 @@ Image decode_image(const uint8_t* data, size_t size, const std::string& name, co
   // Before stb sees any byte: stbi_info already parses JPEG tables up to the frame header.
   static constexpr uint8_t kPngSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
   if (size >= 8 && std::memcmp(data, kPngSignature, 8) == 0) check_png_chunks(data, size, name);
-  if (size >= 2 && data[0] == 0xff && data[1] == 0xd8) check_jpeg_huffman_tables(data, size, name);
+  if (stb_may_read_as_jpeg(data, size)) JpegHuffmanGuard(data, size, name).check_all();
   // Only the header is read here, so a bomb is refused before any pixel memory is allocated.
   if (!stbi_info_from_memory(data, len, &w, &h, &comp)) {
     const char* reason = stbi_failure_reason();

@@ -181,21 +181,133 @@ double outer_crossing(const Grey& g, double cx, double cy, double c, double s, d
   return -1;
 }
 
-// Scans a ray outwards from the centre; the radius where a dark central blob ends, or negative if the centre
-// is already bright.
-double inner_crossing(const Grey& g, double cx, double cy, double c, double s, double threshold, double r_max) {
-  float prev = g.sample(cx, cy);
-  if (prev > threshold) return -1;
-  for (double q = kStep; q < r_max; q += kStep) {
-    const float cur = g.sample(cx + q * c, cy + q * s);
-    if (cur > threshold) {
-      bool run = true;
-      for (int k = 1; k < kRun && run; ++k) run = g.sample(cx + (q + k * kStep) * c, cy + (q + k * kStep) * s) > threshold;
-      if (run) return q - kStep * (cur - threshold) / (cur - prev);
+float median_of(std::vector<float> v) { return percentile(std::move(v), 0.5); }
+
+// Moves an edge found near radius r0 on the ray (c, s) to where the grey level crosses halfway between the
+// ray's own level just inside (radii r0 - 4 .. r0 - 1.5) and just outside (r0 + 1.5 .. r0 + 4): a threshold
+// fixed for the whole image sits closer to one side on rays whose content is dark or bright, which biases the
+// crossing by up to a pixel; the local half level does not. Returns a negative value if the two levels differ
+// by less than min_contrast or no crossing lies within 2.5 px of r0.
+double refine_edge(const Grey& g, double cx, double cy, double c, double s, double r0, double min_contrast) {
+  constexpr double kFine = 0.25;
+  if (r0 < 5 || !g.inside(cx + (r0 + 4) * c, cy + (r0 + 4) * s)) return -1;
+  auto at = [&](double r) { return g.sample(cx + r * c, cy + r * s); };
+  std::vector<float> inner, outer;
+  for (double d = 1.5; d <= 4.0 + 1e-9; d += kFine) inner.push_back(at(r0 - d)), outer.push_back(at(r0 + d));
+  const float lo = median_of(inner), hi = median_of(outer);
+  if (std::fabs(hi - lo) < min_contrast) return -1;
+  const float half = 0.5f * (lo + hi);
+  double best = -1;
+  float prev = at(r0 - 2.5) - half;
+  for (double r = r0 - 2.5 + kFine; r <= r0 + 2.5 + 1e-9; r += kFine) {
+    const float cur = at(r) - half;
+    if ((prev <= 0) != (cur <= 0)) {
+      const double x = r - kFine + kFine * prev / (prev - cur);
+      if (best < 0 || std::fabs(x - r0) < std::fabs(best - r0)) best = x;
     }
     prev = cur;
   }
-  return -1;
+  return best;
+}
+
+// Fits a circle, then repeatedly drops points whose residual exceeds max(0.5 px, 3 robust sigmas (1.4826 x the
+// median absolute residual)) and refits, until no more points go: a bright object touching the rim or a dark
+// corner of the scene gives a few points far off the circle, which would pull a plain least-squares fit.
+bool robust_fit_circle(const std::vector<std::array<double, 2>>& pts, Circle* out,
+                       std::vector<std::array<double, 2>>* kept_out) {
+  std::vector<std::array<double, 2>> kept = pts;
+  Circle fit;
+  if (!fit_circle(kept, &fit)) return false;
+  for (int iteration = 0; iteration < 10; ++iteration) {
+    std::vector<float> res;
+    for (const auto& p : kept)
+      res.push_back(static_cast<float>(std::fabs(std::hypot(p[0] - fit.cx, p[1] - fit.cy) - fit.r)));
+    const double cut = std::max(0.5, 3.0 * 1.4826 * median_of(res));
+    std::vector<std::array<double, 2>> next;
+    for (size_t i = 0; i < kept.size(); ++i)
+      if (res[i] <= cut) next.push_back(kept[i]);
+    if (next.size() == kept.size()) break;
+    Circle refit;
+    if (!fit_circle(next, &refit)) break;
+    kept.swap(next);
+    fit = refit;
+  }
+  *out = fit;
+  if (kept_out) *kept_out = std::move(kept);
+  return true;
+}
+
+// The dark central blob (the camera's own reflection) and where it ends, or a negative value if there is none.
+// The blob may carry rings of its own (a lens rim), and the scene just outside may be nearly uniform (a floor),
+// so neither the first bright sample nor the first angular texture marks its edge reliably. What does: the
+// blob's grey level b (median of the disc of radius max(2, 0.03 R) around the centre) must be below the
+// image's bright level, and the angular median profile m(r) (the median over many directions of the grey at
+// radius r: a ring inside the blob is in it, any single object in the scene is not) is scanned INWARDS from
+// 0.7 R; the outermost radius where m(r) is back at the blob's level (within max(6, 3 sigma of the disc's
+// noise)) lies just inside the blob's edge, whatever rings the blob holds further in. The edge is where m(r)
+// crosses halfway between that level and the scene's level just outside; each ray then refines it
+// (refine_edge) and the median of the rays is kept.
+double estimate_blob_radius(const Grey& g, const Circle& mirror, double bright_level, int rays) {
+  const double disc = std::max(2.0, 0.03 * mirror.r);
+  std::vector<float> centre;
+  const int x0 = static_cast<int>(std::floor(mirror.cx - disc)), x1 = static_cast<int>(std::ceil(mirror.cx + disc));
+  const int y0 = static_cast<int>(std::floor(mirror.cy - disc)), y1 = static_cast<int>(std::ceil(mirror.cy + disc));
+  for (int y = y0; y <= y1; ++y)
+    for (int x = x0; x <= x1; ++x)
+      if (x >= 0 && y >= 0 && x < g.w && y < g.h && std::hypot(x - mirror.cx, y - mirror.cy) <= disc)
+        centre.push_back(g.at(x, y));
+  if (centre.size() < 5) return -1;
+  const float blob = median_of(centre);
+  if (blob >= bright_level) return -1;
+  std::vector<float> deviation;
+  for (float v : centre) deviation.push_back(std::fabs(v - blob));
+  const double tolerance = std::max(6.0, 3.0 * 1.4826 * median_of(deviation));
+  // Angular median profile from the centre to 0.7 R, every 0.25 px.
+  constexpr double kFine = 0.25;
+  const int angles = std::max(720, rays);
+  const int n = static_cast<int>(0.7 * mirror.r / kFine) + 1;
+  std::vector<double> cs(angles), sn(angles);
+  for (int a = 0; a < angles; ++a) {
+    cs[a] = std::cos(2 * std::numbers::pi * a / angles);
+    sn[a] = std::sin(2 * std::numbers::pi * a / angles);
+  }
+  std::vector<float> profile(n), ring(angles);
+  for (int k = 0; k < n; ++k) {
+    const double r = k * kFine;
+    for (int a = 0; a < angles; ++a) ring[a] = g.sample(mirror.cx + r * cs[a], mirror.cy + r * sn[a]);
+    profile[k] = median_of(ring);
+  }
+  const int k_min = static_cast<int>(std::ceil(disc / kFine));
+  int k_plateau = -1;
+  for (int k = n - 1; k >= k_min; --k)
+    if (profile[k] <= blob + tolerance) {
+      k_plateau = k;
+      break;
+    }
+  if (k_plateau < 0 || k_plateau + static_cast<int>(4.0 / kFine) >= n) return -1;  // no edge inside 0.7 R
+  std::vector<float> outside(profile.begin() + k_plateau + static_cast<int>(1.5 / kFine),
+                             profile.begin() + k_plateau + static_cast<int>(4.0 / kFine) + 1);
+  const float scene = median_of(outside);
+  // The first sample within the tolerance may still be on the edge's slope: go down to the blob's level.
+  while (k_plateau > k_min && profile[k_plateau - 1] <= profile[k_plateau]) --k_plateau;
+  const double min_contrast = std::max(10.0, tolerance);
+  if (scene - profile[k_plateau] < min_contrast) return -1;  // the scene is as dark as the blob: no usable edge
+  const float half = 0.5f * (profile[k_plateau] + scene);
+  double edge = -1;
+  for (int k = k_plateau + 1; k < n; ++k)
+    if (profile[k] >= half) {
+      edge = (k - 1 + (half - profile[k - 1]) / (profile[k] - profile[k - 1])) * kFine;
+      break;
+    }
+  if (edge < 0) return -1;
+  // Per ray (a blob a little off the mirror's centre blurs the profile): the median of the refined edges.
+  std::vector<float> per_ray;
+  for (int a = 0; a < angles; a += std::max(1, angles / std::max(8, rays))) {
+    const double r = refine_edge(g, mirror.cx, mirror.cy, cs[a], sn[a], edge, min_contrast);
+    if (r > 0) per_ray.push_back(static_cast<float>(r));
+  }
+  if (per_ray.size() * 4 >= static_cast<size_t>(std::max(8, rays))) edge = median_of(per_ray);
+  return edge;
 }
 
 }  // namespace
@@ -239,25 +351,22 @@ MirrorCircle estimate_mirror_circle(const Image& omni, const MirrorCircleOptions
   Circle circle{sx / n, sy / n, std::sqrt(n / std::numbers::pi)};
   MirrorCircle result;
   const int rays = std::max(8, options.rays);
+  // Rim points need a local step of at least a third of the disc's contrast to be refined; weaker ones (a
+  // dark part of the scene at the rim) keep the threshold crossing and are left to the robust fit.
+  const double rim_contrast = std::max(5.0, 0.33 * (fg - bg));
   for (int pass = 0; pass < std::max(1, options.refinement_passes); ++pass) {
     std::vector<std::array<double, 2>> pts;
     for (int k = 0; k < rays; ++k) {
       const double t = 2 * std::numbers::pi * k / rays, c = std::cos(t), s = std::sin(t);
-      const double r = outer_crossing(g, circle.cx, circle.cy, c, s, threshold);
-      if (r > 0) pts.push_back({circle.cx + r * c, circle.cy + r * s});
+      double r = outer_crossing(g, circle.cx, circle.cy, c, s, threshold);
+      if (r <= 0) continue;
+      const double refined = refine_edge(g, circle.cx, circle.cy, c, s, r, rim_contrast);
+      if (refined > 0) r = refined;
+      pts.push_back({circle.cx + r * c, circle.cy + r * s});
     }
     Circle fit;
-    if (!fit_circle(pts, &fit)) throw ImageError("mirror circle: too few boundary points for a fit");
-    // Drop outliers (a bright object touching the rim, a cable) and refit.
-    std::vector<double> res;
-    for (const auto& p : pts) res.push_back(std::fabs(std::hypot(p[0] - fit.cx, p[1] - fit.cy) - fit.r));
-    std::vector<double> sorted = res;
-    std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
-    const double cut = std::max(1.5, 3.0 * sorted[sorted.size() / 2]);
     std::vector<std::array<double, 2>> kept;
-    for (size_t i = 0; i < pts.size(); ++i)
-      if (res[i] <= cut) kept.push_back(pts[i]);
-    if (!fit_circle(kept, &fit)) throw ImageError("mirror circle: boundary fit failed");
+    if (!robust_fit_circle(pts, &fit, &kept)) throw ImageError("mirror circle: too few boundary points for a fit");
     circle = fit;
     double ss = 0;
     for (const auto& p : kept) ss += std::pow(std::hypot(p[0] - fit.cx, p[1] - fit.cy) - fit.r, 2);
@@ -267,21 +376,13 @@ MirrorCircle estimate_mirror_circle(const Image& omni, const MirrorCircleOptions
   result.center_x = circle.cx;
   result.center_y = circle.cy;
   result.outer_radius = circle.r;
-  // Inner radius: the dark reflection of the camera in the middle, if there is one.
-  std::vector<float> inner;
-  for (int k = 0; k < rays; ++k) {
-    const double t = 2 * std::numbers::pi * k / rays;
-    const double r = inner_crossing(g, circle.cx, circle.cy, std::cos(t), std::sin(t), threshold, circle.r);
-    if (r > 0) inner.push_back(static_cast<float>(r));
+  const double blob = estimate_blob_radius(g, circle, fg, rays);
+  if (blob >= std::max(3.0, 0.03 * circle.r) && blob <= 0.7 * circle.r) {
+    result.inner_radius = blob;
+    result.inner_from_blob = true;
+  } else {
+    result.inner_radius = options.fallback_inner_fraction * circle.r;
   }
-  if (inner.size() * 2 >= static_cast<size_t>(rays)) {
-    const double median = percentile(inner, 0.5);
-    if (median < 0.7 * circle.r) {
-      result.inner_radius = median;
-      result.inner_from_blob = true;
-    }
-  }
-  if (!result.inner_from_blob) result.inner_radius = options.fallback_inner_fraction * circle.r;
   return result;
 }
 

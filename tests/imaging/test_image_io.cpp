@@ -165,6 +165,76 @@ TEST(ImageIo, FuzzerFindsStayFixed) {
     const std::string path = std::string(OMNILOC_SOURCE_DIR) + "/fuzz/corpus/image/" + f;
     expect_image_error([&] { read_image(path); }, {f});
   }
+  // Starts FF FF D8 (stb skips the fill byte and takes it for a JPEG) and defines a 6000-code table between
+  // progressive scans: the marker walk missed it, every-FF-C4 scanning does not.
+  const char* open = "open_dht_progressive.jpeg";
+  expect_image_error([&] { read_image(std::string(OMNILOC_SOURCE_DIR) + "/fuzz/corpus/image/" + open); },
+                     {open, "Huffman table at byte", "codes (at most 256)"});
+}
+
+// Index of the first `marker` segment (the 0xFF byte) in an encoded JPEG.
+size_t find_marker(const std::vector<uint8_t>& jpeg, uint8_t marker) {
+  for (size_t i = 2; i + 1 < jpeg.size(); ++i)
+    if (jpeg[i] == 0xff && jpeg[i + 1] == marker) return i;
+  return jpeg.size();
+}
+
+TEST(ImageIo, EveryHuffmanTableStbCouldReadIsChecked) {
+  const auto jpeg = encode_jpeg(gradient_image(16, 16), 90);
+  const size_t dht = find_marker(jpeg, 0xc4);
+  ASSERT_LT(dht + 21, jpeg.size());
+  // Leading fill bytes before SOI: stb still decodes the file as JPEG, so the check must run too.
+  std::vector<uint8_t> filled = jpeg;
+  filled.insert(filled.begin(), 0xff);
+  EXPECT_EQ(decode_image(filled.data(), filled.size(), "filled.jpeg").pixels,
+            decode_image(jpeg.data(), jpeg.size(), "plain.jpeg").pixels);
+  filled[1 + dht + 5 + 14] = 200, filled[1 + dht + 5 + 15] = 200;
+  expect_image_error([&] { decode_image(filled.data(), filled.size(), "filled.jpeg"); }, {"filled.jpeg", "Huffman"});
+  // The price of checking every FF C4 pair (documented in docs/augmentation.md): one inside an APP segment is
+  // checked like a real DHT. It is refused only if the bytes after it form a table header (class 0-1, id
+  // 0-3) with over 256 codes; anything else (here a header byte 0xFF, as in a 16-bit curve near 0xFFC4) decodes.
+  auto with_app = [&](uint8_t header_byte) {
+    std::vector<uint8_t> app = {0xff, 0xe5, 0x00, 24, 0xff, 0xc4, 0x00, 0x40, header_byte};
+    for (int i = 0; i < 16; ++i) app.push_back(100);  // 1600 "codes"
+    app.push_back(0);
+    std::vector<uint8_t> f = jpeg;
+    f.insert(f.begin() + 2, app.begin(), app.end());
+    return f;
+  };
+  const auto benign = with_app(0xff);
+  EXPECT_EQ(decode_image(benign.data(), benign.size(), "benign.jpeg").pixels,
+            decode_image(jpeg.data(), jpeg.size(), "plain.jpeg").pixels);
+  const auto table_like = with_app(0x01);
+  expect_image_error([&] { decode_image(table_like.data(), table_like.size(), "app.jpeg"); },
+                     {"app.jpeg", "Huffman table at byte 10 declares 1600 codes"});
+  // Overlapping FF C4 pairs: a grid of 21-byte "tables" (header 0, counts 0..0 4, values FF C4 FF FF), so every
+  // table ends with a pair whose 65533-byte walk runs over the same grid; 2000 of them would need ~6 million
+  // table reads (quadratic). The walk is cut at its budget (size / 4 + 65536 tables) with a clear error.
+  std::vector<uint8_t> grid;
+  for (int i = 0; i < 2000; ++i) {
+    grid.insert(grid.end(), 15, 0x00);
+    grid.insert(grid.end(), {0x00, 0x04, 0xff, 0xc4, 0xff, 0xff});
+  }
+  std::vector<uint8_t> dense = jpeg;
+  dense.insert(dense.begin() + 2, grid.begin(), grid.end());
+  expect_image_error([&] { decode_image(dense.data(), dense.size(), "dense.jpeg"); },
+                     {"dense.jpeg", "too many overlapping Huffman table markers"});
+}
+
+TEST(ImageIo, UndefinedHuffmanTableDecodesAsMidGrey) {
+  // A scan whose components name Huffman tables 2 and 3, which no DHT defined. stb 2.27 mallocs its decoder
+  // state, so it would read uninitialised tables (valgrind: 890 errors on this input); stb_config.h makes its
+  // allocations zeroed, and an all-zero table decodes every coefficient as 0: exactly mid-grey, every time.
+  // A flat image keeps 0xFF bytes out of the entropy data, which stb would otherwise hit as a bad marker.
+  auto jpeg = encode_jpeg(Image::blank(16, 16, 3, 200), 90);
+  const size_t sos = find_marker(jpeg, 0xda);
+  ASSERT_LT(sos + 12, jpeg.size());
+  const int components = jpeg[sos + 4];
+  ASSERT_EQ(components, 3);
+  for (int k = 0; k < components; ++k) jpeg[sos + 6 + 2 * k] = 0x23;  // DC table 2, AC table 3
+  const Image im = decode_image(jpeg.data(), jpeg.size(), "undefined_tables.jpeg");
+  ASSERT_EQ(im.width, 16);
+  for (uint8_t v : im.pixels) ASSERT_EQ(v, 128);
 }
 
 TEST(ImageIo, ImageToTensorMatchesToTensorAndNormalize) {

@@ -1,6 +1,7 @@
 // Unwrapping a synthetic omni image drawn in polar coordinates, and recovering its mirror circle.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <functional>
 #include <numbers>
@@ -96,8 +97,11 @@ TEST(Unwrap, MapIsReusableAndChecksTheSourceSize) {
 }
 
 TEST(Unwrap, EstimateRecoversAKnownCircle) {
-  // The tolerance asked for is 1-2 px; sub-pixel threshold crossings over 360 rays and a least-squares fit
-  // do much better on a clean image, so 1 px for centre and outer radius, 1.5 px for the inner blob.
+  // Each edge point is where the grey level crosses halfway between the ray's own levels on either side, and
+  // the 4 x 4 supersampled edges are anti-aliased symmetrically, so the crossing is unbiased; 360 rays and a
+  // least-squares fit average the rest. Measured worst over the three cases: centre 0.005 px, outer radius
+  // 0.008 px, inner radius 0.017 px, fit rms 0.061 px. 0.1 px (0.15 px rms) is 5x that and still fails the
+  // previous fixed-threshold estimate (outer radius 0.36 px too large, centre 0.11 px off).
   struct Case {
     int w, h;
     double cx, cy, r0, r1;
@@ -106,13 +110,39 @@ TEST(Unwrap, EstimateRecoversAKnownCircle) {
                         Case{300, 260, 149.5, 131.2, 22, 110}}) {
     const Image omni = draw_omni(c.w, c.h, c.cx, c.cy, PolarPattern{c.r0, c.r1}, 4);
     const MirrorCircle m = estimate_mirror_circle(omni);
-    EXPECT_NEAR(m.center_x, c.cx, 1.0) << c.w;
-    EXPECT_NEAR(m.center_y, c.cy, 1.0) << c.w;
-    EXPECT_NEAR(m.outer_radius, c.r1, 1.0) << c.w;
+    EXPECT_NEAR(m.center_x, c.cx, 0.1) << c.w;
+    EXPECT_NEAR(m.center_y, c.cy, 0.1) << c.w;
+    EXPECT_NEAR(m.outer_radius, c.r1, 0.1) << c.w;
     EXPECT_TRUE(m.inner_from_blob);
-    EXPECT_NEAR(m.inner_radius, c.r0, 1.5) << c.w;
-    EXPECT_LT(m.rms_residual, 0.5);
+    EXPECT_NEAR(m.inner_radius, c.r0, 0.1) << c.w;
+    EXPECT_LT(m.rms_residual, 0.15);
   }
+}
+
+TEST(Unwrap, EstimateIgnoresRingsInsideTheBlobAndNoise) {
+  // A camera's reflection is not flat: a lighter ring inside the dark blob (as the synthetic renderer draws
+  // one, 40 levels above the blob, at 0.8 of its radius) made the first bright sample outwards the "edge"
+  // (the previous estimate: 10.06 px short here). Add the ring and +-6 levels of uniform noise; the blob's
+  // edge is found from outside, where the angular median profile is back at the blob's level. Measured:
+  // inner radius 0.008 px off, centre 0.010 px, outer 0.001 px; 0.3 px leaves room for another noise draw.
+  const double cx = 200.6, cy = 190.3, r0 = 48, r1 = 170;
+  Image omni = draw_omni(400, 380, cx, cy, PolarPattern{r0, r1}, 2);
+  uint32_t state = 12345;
+  for (int y = 0; y < omni.height; ++y)
+    for (int x = 0; x < omni.width; ++x) {
+      const double r = std::hypot(x - cx, y - cy);
+      const double ring = r < r0 ? std::max(0.0, 1.0 - std::fabs(r - 0.8 * r0) / 4.0) * 40 : 0.0;
+      state = state * 1664525u + 1013904223u;
+      const double noise = (static_cast<double>(state >> 8) / (1u << 24) - 0.5) * 12;
+      for (int c = 0; c < 3; ++c)
+        omni.at(x, y)[c] = static_cast<uint8_t>(std::clamp(std::lround(omni.at(x, y)[c] + ring + noise), 0L, 255L));
+    }
+  const MirrorCircle m = estimate_mirror_circle(omni);
+  EXPECT_TRUE(m.inner_from_blob);
+  EXPECT_NEAR(m.inner_radius, r0, 0.3);
+  EXPECT_NEAR(m.center_x, cx, 0.3);
+  EXPECT_NEAR(m.center_y, cy, 0.3);
+  EXPECT_NEAR(m.outer_radius, r1, 0.3);
 }
 
 TEST(Unwrap, EstimateFallsBackOrFailsClearly) {
