@@ -223,7 +223,7 @@ TEST(SynthLighting, NightDimWarmAndLitSunnyClipsWithHardEdgesAndWashesOut) {
   EXPECT_GT(n_sum.mean, 0.5 * c_sum.mean);
   EXPECT_GT(n_sum.red / n_sum.blue, 1.03 * (c_sum.red / c_sum.blue));
   // Sunny: glare clips many pixels, sun patches and shadows raise the local contrast, colours wash out.
-  // (Measured: 18.6 % clipped against 0.2 %, contrast 1.21 times cloudy's, saturation 0.47 times.)
+  // (Measured: 15.2 % clipped against 0.2 %, contrast 1.19 times cloudy's, saturation 0.52 times.)
   EXPECT_GT(s_sum.clipped, 3 * c_sum.clipped + 0.01);
   EXPECT_GT(s_sum.contrast, 1.1 * c_sum.contrast);
   EXPECT_LT(s_sum.saturation, 0.8 * c_sum.saturation);
