@@ -3,6 +3,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "engine/autograd.h"
+#include "engine/kernels/gemm_bf16.h"
 #include "engine/ops.h"
 #include "layers/init.h"
 #include "layers/layer_trace.h"
@@ -36,9 +38,36 @@ Tensor Linear::forward(const Tensor& x) {
     layer_trace::record_linear(*this, x, y, weight, bias.defined());
     return y;
   }
+  if (!is_training() && !any_requires_grad({&x, &weight, &bias})) {
+    if (const kernels::LinearWeightsBf16* w16 = bf16_weights()) {
+      const Tensor xc = x.contiguous();
+      Shape s = x.shape();
+      s.back() = out_;
+      Tensor y = Tensor::empty(s);
+      kernels::linear_forward_bf16(*w16, xc.data(), xc.numel() / in_, bias.defined() ? bias.data() : nullptr,
+                                   y.data());
+      layer_trace::record_linear(*this, x, y, weight, bias.defined());
+      return y;
+    }
+  }
   Tensor y = ops::linear(x, weight, bias);
   layer_trace::record_linear(*this, x, y, weight, bias.defined());
   return y;
+}
+
+const kernels::LinearWeightsBf16* Linear::bf16_weights() {
+  if (bf16_.empty()) {
+    if (kernels::packing_precision() != kernels::Precision::Bf16 || !weight.has_storage()) return nullptr;
+    const Tensor w = weight.contiguous();
+    bf16_ = kernels::LinearWeightsBf16(w.data(), out_, in_);
+  }
+  return &bf16_;
+}
+
+void Linear::on_prepare_inference() {
+  if (kernels::packing_precision() != kernels::Precision::Bf16 || !weight.has_storage()) return;
+  bf16_weights();
+  weight.release_storage();
 }
 
 void Linear::reset_default(Rng& rng) { init::torch_default_(weight, bias.defined() ? &bias : nullptr, rng); }

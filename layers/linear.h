@@ -1,6 +1,7 @@
 // nn.Linear: "weight" [out, in], "bias" [out]; y = x W^T + b over the last dimension.
 #pragma once
 
+#include "engine/kernels/linear_bf16.h"
 #include "engine/random.h"
 #include "layers/layer.h"
 
@@ -17,8 +18,18 @@ class Linear : public Layer {
   Tensor weight;
   Tensor bias;
 
+ protected:
+  void on_mode_change() override { bf16_ = {}; }
+  // With kernels::packing_precision() == Bf16: rounds the weights now and releases the plain copy.
+  void on_prepare_inference() override;
+
  private:
+  // The weights for inference in BF16 (--precision bf16), rounded on the first such call or at
+  // prepare_inference(); null when inference runs in FP32.
+  const kernels::LinearWeightsBf16* bf16_weights();
+
   int64_t in_, out_;
+  kernels::LinearWeightsBf16 bf16_;
 };
 
 }  // namespace omniloc
