@@ -16,8 +16,7 @@ struct Taps {
   std::vector<float> frac;
 };
 
-Taps bilinear_taps(int in_size, int out_size) {
-  Taps t;
+void fill_bilinear_taps(int in_size, int out_size, Taps& t) {
   t.lo.resize(out_size);
   t.hi.resize(out_size);
   t.frac.resize(out_size);
@@ -31,28 +30,31 @@ Taps bilinear_taps(int in_size, int out_size) {
     t.hi[o] = std::min(lo + 1, in_size - 1);
     t.frac[o] = src - static_cast<float>(lo);
   }
+}
+
+Taps bilinear_taps(int in_size, int out_size) {
+  Taps t;
+  fill_bilinear_taps(in_size, out_size, t);
   return t;
 }
 
-}  // namespace
-
-Image resize_bilinear(const Image& image, int width, int height) {
+void check_sizes(const Image& image, int width, int height) {
   if (width <= 0 || height <= 0)
     throw std::invalid_argument("resize_bilinear: target size " + std::to_string(width) + "x" +
                                 std::to_string(height) + " must be positive");
   if (image.width <= 0 || image.height <= 0)
     throw std::invalid_argument("resize_bilinear: empty source image");
-  if (width == image.width && height == image.height) return image;
+}
+
+// out (already width x height x channels) from image through the taps.
+void resample(const Image& image, const Taps& tx, const Taps& ty, Image& out) {
   const int c = image.channels;
-  const Taps tx = bilinear_taps(image.width, width);
-  const Taps ty = bilinear_taps(image.height, height);
-  Image out = Image::blank(width, height, c);
-  for (int y = 0; y < height; ++y) {
+  for (int y = 0; y < out.height; ++y) {
     const uint8_t* r0 = image.at(0, ty.lo[y]);
     const uint8_t* r1 = image.at(0, ty.hi[y]);
     const float fy = ty.frac[y];
     uint8_t* dst = out.at(0, y);
-    for (int x = 0; x < width; ++x) {
+    for (int x = 0; x < out.width; ++x) {
       const int a = tx.lo[x] * c, b = tx.hi[x] * c;
       const float fx = tx.frac[x];
       for (int k = 0; k < c; ++k) {
@@ -64,7 +66,33 @@ Image resize_bilinear(const Image& image, int width, int height) {
       }
     }
   }
+}
+
+}  // namespace
+
+Image resize_bilinear(const Image& image, int width, int height) {
+  check_sizes(image, width, height);
+  if (width == image.width && height == image.height) return image;
+  Image out = Image::blank(width, height, image.channels);
+  resample(image, bilinear_taps(image.width, width), bilinear_taps(image.height, height), out);
   return out;
+}
+
+void resize_bilinear_into(const Image& image, int width, int height, Image& out) {
+  check_sizes(image, width, height);
+  if (&out == &image) throw std::invalid_argument("resize_bilinear_into: out aliases the source image");
+  out.width = width;
+  out.height = height;
+  out.channels = image.channels;
+  out.pixels.resize(static_cast<size_t>(width) * height * image.channels);  // keeps its capacity
+  if (width == image.width && height == image.height) {
+    std::copy(image.pixels.begin(), image.pixels.end(), out.pixels.begin());
+    return;
+  }
+  thread_local Taps tx, ty;
+  fill_bilinear_taps(image.width, width, tx);
+  fill_bilinear_taps(image.height, height, ty);
+  resample(image, tx, ty, out);
 }
 
 Image crop(const Image& image, int x, int y, int width, int height) {

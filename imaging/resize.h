@@ -12,6 +12,9 @@ namespace omniloc {
 // nearest integer. No antialiasing: a strong downscale aliases, exactly as F.interpolate does (PIL's
 // BILINEAR, which widens the filter when shrinking, differs there). Any channel count.
 Image resize_bilinear(const Image& image, int width, int height);
+// The same into `out` (not aliasing `image`), reusing its pixel buffer and this thread's tap tables: once they
+// have held an image of this size, a call allocates nothing (the Localizer's per-query resize).
+void resize_bilinear_into(const Image& image, int width, int height, Image& out);
 
 // The w x h window whose top-left pixel is (x, y); the window must lie inside the image (std::invalid_argument).
 Image crop(const Image& image, int x, int y, int width, int height);

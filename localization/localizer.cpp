@@ -76,7 +76,7 @@ void Localizer::localize(const Image& panorama, Localization& out) {
   const int w = model_.meta.input_width, h = model_.meta.input_height;
   const Image* src = &panorama;
   if (panorama.width != w || panorama.height != h) {
-    resized_ = resize_bilinear(panorama, w, h);
+    resize_bilinear_into(panorama, w, h, resized_);
     src = &resized_;
   }
   image_to_tensor_into(*src, normalization(), input_.data());

@@ -17,8 +17,8 @@
 // every registered backbone, when the image is at the model's input size: shapes are inline, tensor headers
 // and storages come from free lists, activations from the storage cache, kernel scratch is per thread, and
 // `out` keeps its strings' and vector's capacity (tests/localization/test_localizer_alloc.cpp counts
-// operator new). A panorama of another size is resized first, and that allocates a new image; so does the
-// returning localize(image), for its result.
+// operator new). A panorama of another size is resized first into a buffer the localizer keeps (no allocation
+// either once it has seen that size). The returning localize(image) allocates its result.
 #pragma once
 
 #include <string>

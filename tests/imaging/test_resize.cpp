@@ -1,6 +1,7 @@
 // Bilinear resize against PyTorch's F.interpolate(bilinear, align_corners=False, antialias=False), and crop.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <cstring>
 
@@ -54,6 +55,27 @@ TEST(Resize, MatchesTorchInterpolateBilinear) {
     for (size_t j = 0; j < want.size(); ++j) worst = std::max(worst, std::fabs(got.pixels[j] - double(want[j])));
     EXPECT_LE(worst, 0.5 + 1e-3) << "case " << i;
   }
+}
+
+// The in-place form (the Localizer's per-query resize) gives the same bytes as resize_bilinear (itself checked
+// against PyTorch above), reuses the buffer it was given once that is big enough, and refuses aliasing.
+TEST(Resize, IntoABufferEqualsResizeBilinearAndReusesIt) {
+  Image out;
+  const uint8_t* buffer = nullptr;
+  for (int round = 0; round < 2; ++round)
+    for (const auto& [w, h, ow, oh] : {std::array<int, 4>{512, 128, 256, 64}, {64, 32, 20, 9}, {40, 20, 40, 20}}) {
+      const Image src = random_image(w, h, 3, 9 + w);
+      resize_bilinear_into(src, ow, oh, out);
+      const Image want = resize_bilinear(src, ow, oh);
+      ASSERT_EQ(out.width, ow);
+      ASSERT_EQ(out.height, oh);
+      ASSERT_EQ(out.pixels, want.pixels) << w << "x" << h << " -> " << ow << "x" << oh;
+      if (round == 0 && w == 512) buffer = out.pixels.data();
+    }
+  EXPECT_EQ(out.pixels.data(), buffer) << "the largest image's buffer should have been kept";
+  Image same = random_image(8, 8, 3, 1);
+  EXPECT_THROW(resize_bilinear_into(same, 4, 4, same), std::invalid_argument);
+  EXPECT_THROW(resize_bilinear_into(same, 0, 4, out), std::invalid_argument);
 }
 
 TEST(Resize, CropCopiesTheWindowAndChecksBounds) {

@@ -154,27 +154,33 @@ class LocalizerAllocation : public ::testing::TestWithParam<std::string> {};
 
 TEST_P(LocalizerAllocation, NoHeapAllocationPerCallOnceWarm) {
   Localizer loc = make_localizer(GetParam());
-  // At the model's input size, as a robot's camera delivers it (a panorama of another size is resized
-  // first, and imaging's resize_bilinear returns a new image: that path allocates).
-  const Image image = random_image(kWidth, kHeight, 5);
-  Localization first, out;
-  if (g_trace) trace_allocation();  // backtrace() loads its unwinder on first use: not while counting
-  loc.localize(image, first);
-  loc.localize(image, out);  // warm: caches and out's capacity are now sized
-  ASSERT_GE(first.room, 0);
-  ASSERT_GE(first.map_index, 0);
-  long allocations = 0;
-  for (int call = 0; call < 3; ++call) {
-    {
-      AllocationCounter counter;
-      loc.localize(image, out);
-      allocations += counter.count();
+  // At the model's input size, as a robot's camera delivers it, and at twice it (the demo's 512x128 panoramas
+  // for a 256x64 model): resized into the localizer's own buffer, which must not allocate either once warm.
+  for (const int scale : {1, 2}) {
+    const Image image = random_image(kWidth * scale, kHeight * scale, 5);
+    Localization first, out;
+    if (g_trace) trace_allocation();  // backtrace() loads its unwinder on first use: not while counting
+    loc.localize(image, first);
+    loc.localize(image, out);  // warm: caches and out's capacity are now sized
+    ASSERT_GE(first.room, 0);
+    ASSERT_GE(first.map_index, 0);
+    long allocations = 0;
+    for (int call = 0; call < 3; ++call) {
+      {
+        AllocationCounter counter;
+        loc.localize(image, out);
+        allocations += counter.count();
+      }
+      expect_same(first, out);
     }
-    expect_same(first, out);
+    EXPECT_EQ(allocations, 0) << GetParam() << ": heap allocations over 3 warm localize() calls, image "
+                              << image.width << "x" << image.height;
   }
-  EXPECT_EQ(allocations, 0) << GetParam() << ": heap allocations over 3 warm localize() calls";
   // The returning overload gives the same answer (it allocates its result, by design).
-  expect_same(first, loc.localize(image));
+  const Image image = random_image(kWidth, kHeight, 5);
+  Localization reused;
+  loc.localize(image, reused);
+  expect_same(reused, loc.localize(image));
 }
 
 // By default one member per block type (every layer class the registry uses: AlexNet's plain convs and
