@@ -4,7 +4,7 @@
 // independent FMA chains cover Zen 5's 2 FMA pipes x 4-cycle latency several times over.
 #include <immintrin.h>
 
-#include "engine/kernels/gemm_microkernel.h"
+#include "engine/kernels/gemm_store_avx512.h"
 
 namespace omniloc::kernels::gemm_detail {
 namespace avx512 {
@@ -12,18 +12,6 @@ namespace {
 
 // 14 x 32 measured within noise of 6 x 64, 8 x 48 and 12 x 32 at 1024^3 (docs/gemm.md).
 constexpr int kMr = 14, kNv = 2, kNr = 16 * kNv;
-
-inline __m512 finish(const TileStore& s, __m512 acc, const float* c, __mmask16 mask, float row_bias,
-                     const float* col_bias, const float* residual) {
-  __m512 v = _mm512_mul_ps(_mm512_set1_ps(s.alpha), acc);
-  if (s.beta != 0.0f) v = _mm512_fmadd_ps(_mm512_set1_ps(s.beta), _mm512_maskz_loadu_ps(mask, c), v);
-  if (s.row_bias) v = _mm512_add_ps(v, _mm512_set1_ps(row_bias));
-  if (col_bias) v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, col_bias));
-  if (residual) v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, residual));
-  // relu as a blend on v < 0 (false for NaN, so NaN stays NaN, as torch.relu)
-  if (s.relu) v = _mm512_mask_blend_ps(_mm512_cmp_ps_mask(v, _mm512_setzero_ps(), _CMP_LT_OQ), v, _mm512_setzero_ps());
-  return v;
-}
 
 // An MR x (16*NV) tile: MR rows of NV zmm accumulators.
 template <int MR, int NV>
@@ -55,25 +43,7 @@ void tile(int64_t kc, const float* a, const float* b, float* c, int64_t ldc, int
     a += MR;
     b += NR;
   }
-  __mmask16 mask[NV];
-#pragma GCC unroll 4
-  for (int v = 0; v < NV; ++v) {
-    const int live = nr - 16 * v;
-    mask[v] = live >= 16 ? __mmask16(0xFFFF) : live <= 0 ? __mmask16(0) : __mmask16((1u << live) - 1u);
-  }
-#pragma GCC unroll 16
-  for (int i = 0; i < MR; ++i) {
-    if (i >= mr) break;
-    float* row = c + i * ldc;
-    const float rb = s.row_bias ? s.row_bias[i] : 0.0f;
-    const float* res = s.residual ? s.residual + i * s.ldr : nullptr;
-#pragma GCC unroll 4
-    for (int v = 0; v < NV; ++v)
-      if (mask[v])
-        _mm512_mask_storeu_ps(row + 16 * v, mask[v],
-                              finish(s, acc[i][v], row + 16 * v, mask[v], rb, s.col_bias ? s.col_bias + 16 * v : nullptr,
-                                     res ? res + 16 * v : nullptr));
-  }
+  store_tile_avx512<MR, NV>(acc, c, ldc, mr, nr, s);
 }
 
 }  // namespace

@@ -203,18 +203,8 @@ void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64
           const int nr = static_cast<int>(std::min<int64_t>(kNr, nc - jr));
           for (int64_t ir = 0; ir < mc; ir += kMr) {
             const int mr = static_cast<int>(std::min<int64_t>(kMr, mc - ir));
-            TileStore store;
-            store.alpha = pr.alpha;
-            store.beta = pc == 0 ? pr.beta : 1.0f;
-            if (last_k) {
-              if (pr.epilogue.row_bias) store.row_bias = pr.epilogue.row_bias + ic + ir;
-              if (pr.epilogue.col_bias) store.col_bias = pr.epilogue.col_bias + jc + jr;
-              if (pr.epilogue.residual) {
-                store.residual = pr.epilogue.residual + (ic + ir) * pr.epilogue.ldr + jc + jr;
-                store.ldr = pr.epilogue.ldr;
-              }
-              store.relu = pr.epilogue.activation == GemmActivation::Relu;
-            }
+            const TileStore store =
+                gemm_detail::tile_store(pr.epilogue, pr.alpha, pr.beta, pc, last_k, ic + ir, jc + jr);
             pr.kernel->run(kp, a_block + (ic + ir) * kp, bbuf + jr * kp, pr.c + (ic + ir) * pr.ldc + jc + jr, pr.ldc,
                            mr, nr, store);
           }

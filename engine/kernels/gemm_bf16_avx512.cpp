@@ -4,6 +4,7 @@
 #include <immintrin.h>
 
 #include "engine/kernels/gemm_bf16_microkernel.h"
+#include "engine/kernels/gemm_store_avx512.h"
 
 namespace omniloc::kernels::gemm_bf16_detail {
 namespace avx512 {
@@ -11,18 +12,6 @@ namespace {
 
 using gemm_detail::TileStore;
 constexpr int kNv = kNr / 16;
-
-inline __m512 finish(const TileStore& s, __m512 acc, const float* c, __mmask16 mask, float row_bias,
-                     const float* col_bias, const float* residual) {
-  __m512 v = _mm512_mul_ps(_mm512_set1_ps(s.alpha), acc);
-  if (s.beta != 0.0f) v = _mm512_fmadd_ps(_mm512_set1_ps(s.beta), _mm512_maskz_loadu_ps(mask, c), v);
-  if (s.row_bias) v = _mm512_add_ps(v, _mm512_set1_ps(row_bias));
-  if (col_bias) v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, col_bias));
-  if (residual) v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, residual));
-  // ReLU as a blend on v < 0 (false for NaN, so NaN stays NaN, as torch.relu)
-  if (s.relu) v = _mm512_mask_blend_ps(_mm512_cmp_ps_mask(v, _mm512_setzero_ps(), _CMP_LT_OQ), v, _mm512_setzero_ps());
-  return v;
-}
 
 void tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ldc, int mr, int nr,
           const TileStore& s) {
@@ -50,25 +39,7 @@ void tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ld
     a += kMr;
     b += kNr;
   }
-  __mmask16 mask[kNv];
-#pragma GCC unroll 4
-  for (int v = 0; v < kNv; ++v) {
-    const int live = nr - 16 * v;
-    mask[v] = live >= 16 ? __mmask16(0xFFFF) : live <= 0 ? __mmask16(0) : __mmask16((1u << live) - 1u);
-  }
-#pragma GCC unroll 16
-  for (int i = 0; i < kMr; ++i) {
-    if (i >= mr) break;
-    float* row = c + i * ldc;
-    const float rb = s.row_bias ? s.row_bias[i] : 0.0f;
-    const float* res = s.residual ? s.residual + i * s.ldr : nullptr;
-#pragma GCC unroll 4
-    for (int v = 0; v < kNv; ++v)
-      if (mask[v])
-        _mm512_mask_storeu_ps(row + 16 * v, mask[v],
-                              finish(s, acc[i][v], row + 16 * v, mask[v], rb, s.col_bias ? s.col_bias + 16 * v : nullptr,
-                                     res ? res + 16 * v : nullptr));
-  }
+  gemm_detail::store_tile_avx512<kMr, kNv>(acc, c, ldc, mr, nr, s);
 }
 
 // Rows 2q and 2q+1 of the FP32 panel, 16 columns at a time: VCVTNE2PS2BF16 rounds both (row 2q into the low

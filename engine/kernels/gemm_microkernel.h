@@ -9,6 +9,8 @@
 
 #include <cstdint>
 
+#include "engine/kernels/gemm.h"
+
 namespace omniloc::kernels::gemm_detail {
 
 // What a micro-kernel does with its MR x NR accumulator tile `acc` when writing C:
@@ -23,6 +25,28 @@ struct TileStore {
   int64_t ldr = 0;
   bool relu = false;
 };
+
+// The store of the tile whose first element is C[i0][j0], for the K block starting at pc: the caller's beta on
+// the first block and 1 (accumulate) after it; the epilogue on the last block only. Shared by the FP32 and BF16
+// drivers. (Anonymous namespace, as store_one below: no ISA translation unit's copy can be linked for another.)
+namespace {
+inline TileStore tile_store(const GemmEpilogue& e, float alpha, float beta, int64_t pc, bool last_k, int64_t i0,
+                            int64_t j0) {
+  TileStore s;
+  s.alpha = alpha;
+  s.beta = pc == 0 ? beta : 1.0f;
+  if (last_k) {
+    if (e.row_bias) s.row_bias = e.row_bias + i0;
+    if (e.col_bias) s.col_bias = e.col_bias + j0;
+    if (e.residual) {
+      s.residual = e.residual + i0 * e.ldr + j0;
+      s.ldr = e.ldr;
+    }
+    s.relu = e.activation == GemmActivation::Relu;
+  }
+  return s;
+}
+}  // namespace
 
 using MicroKernelFn = void (*)(int64_t kc, const float* a_panel, const float* b_panel, float* c, int64_t ldc,
                                int mr, int nr, const TileStore& store);
