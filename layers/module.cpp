@@ -14,6 +14,13 @@ std::string join(const std::string& prefix, const std::string& name) {
 }
 }  // namespace
 
+void append_key_list(std::ostream& os, const char* what, const std::vector<std::string>& keys) {
+  if (keys.empty()) return;
+  os << "\n  " << keys.size() << " " << what << ":";
+  for (size_t i = 0; i < keys.size() && i < 20; ++i) os << "\n    " << keys[i];
+  if (keys.size() > 20) os << "\n    ... and " << (keys.size() - 20) << " more";
+}
+
 void Module::register_parameter(const std::string& name, Tensor& t) { parameters_.emplace_back(name, &t); }
 void Module::register_buffer(const std::string& name, Tensor& t) { buffers_.emplace_back(name, &t); }
 void Module::register_module(const std::string& name, Module& m) { children_.emplace_back(name, &m); }
@@ -107,15 +114,9 @@ void Module::load_state_dict(const std::map<std::string, Tensor>& state, bool st
   if (!missing.empty() || !mismatched.empty() || !unexpected.empty()) {
     std::ostringstream os;
     os << "state_dict does not match the model:";
-    auto list = [&](const char* what, const std::vector<std::string>& v) {
-      if (v.empty()) return;
-      os << "\n  " << v.size() << " " << what << ":";
-      for (size_t i = 0; i < v.size() && i < 20; ++i) os << "\n    " << v[i];
-      if (v.size() > 20) os << "\n    ... and " << (v.size() - 20) << " more";
-    };
-    list("missing keys", missing);
-    list("unexpected keys", unexpected);
-    list("shape mismatches", mismatched);
+    append_key_list(os, "missing keys", missing);
+    append_key_list(os, "unexpected keys", unexpected);
+    append_key_list(os, "shape mismatches", mismatched);
     throw std::invalid_argument(os.str());
   }
   for (auto& [name, t] : mine) {

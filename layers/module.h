@@ -13,6 +13,7 @@
 // so a Module is neither copyable nor movable.
 #pragma once
 
+#include <iosfwd>
 #include <map>
 #include <string>
 #include <utility>
@@ -21,6 +22,10 @@
 #include "engine/tensor.h"
 
 namespace omniloc {
+
+// "\n  N what:" then up to 20 of `keys`, one per line, and how many more: the key lists of the
+// state_dict-mismatch errors (Module::load_state_dict, models/state_dict.cpp). Nothing when `keys` is empty.
+void append_key_list(std::ostream& os, const char* what, const std::vector<std::string>& keys);
 
 class Module {
  public:

@@ -108,15 +108,9 @@ void check_state_keys(const std::vector<StateEntry>& expected,
   std::ostringstream os;
   os << options.source << ": the tensors do not match the model (" << expected.size() << " expected, "
      << given.size() << " in the file):";
-  auto list = [&](const char* what, const std::vector<std::string>& v) {
-    if (v.empty()) return;
-    os << "\n  " << v.size() << " " << what << ":";
-    for (size_t i = 0; i < v.size() && i < 20; ++i) os << "\n    " << v[i];
-    if (v.size() > 20) os << "\n    ... and " << (v.size() - 20) << " more";
-  };
-  list("missing keys", missing);
-  list("unexpected keys", unexpected);
-  list("shape or dtype mismatches", mismatched);
+  append_key_list(os, "missing keys", missing);
+  append_key_list(os, "unexpected keys", unexpected);
+  append_key_list(os, "shape or dtype mismatches", mismatched);
   throw std::invalid_argument(os.str());
 }
 
