@@ -6,7 +6,6 @@
 
 #include <algorithm>
 #include <atomic>
-#include <cstring>
 #include <cstdlib>
 #include <new>
 #include <optional>
@@ -123,20 +122,17 @@ const gemm_bf16_detail::Bf16MicroKernel& micro_kernel_for(Isa isa) {
   return gemm_bf16_detail::bf16_plain_micro_kernel();
 }
 
-// op(B) from a matrix, for sgemm_packed_a's plain form: the BPanelSource contract of gemm.h.
-class MatrixPanels : public BPanelSource {
+// A transposed op(B) (B stored [N, K]) for sgemm_packed_a's plain form, gathered into FP32 panels (the BPanelSource
+// contract of gemm.h); a row-major B is instead rounded straight from the matrix (Problem::b_rows).
+class TransposedMatrixPanels : public BPanelSource {
  public:
-  MatrixPanels(const float* b, bool trans, int64_t ldb) : b_(b), trans_(trans), ldb_(ldb) {}
+  TransposedMatrixPanels(const float* b, int64_t ldb) : b_(b), ldb_(ldb) {}
   void pack(int64_t p0, int64_t kc, int64_t j0, int64_t cols, int nr, float* dst) const override {
     for (int64_t q = 0; q < cols; q += nr, dst += nr * kc) {
       const int live = static_cast<int>(std::min<int64_t>(nr, cols - q));
       for (int64_t p = 0; p < kc; ++p) {
         float* out = dst + p * nr;
-        if (trans_) {
-          for (int j = 0; j < live; ++j) out[j] = b_[(j0 + q + j) * ldb_ + p0 + p];
-        } else {
-          std::memcpy(out, b_ + (p0 + p) * ldb_ + j0 + q, sizeof(float) * live);
-        }
+        for (int j = 0; j < live; ++j) out[j] = b_[(j0 + q + j) * ldb_ + p0 + p];
         for (int j = live; j < nr; ++j) out[j] = 0.0f;
       }
     }
@@ -144,7 +140,6 @@ class MatrixPanels : public BPanelSource {
 
  private:
   const float* b_;
-  bool trans_;
   int64_t ldb_;
 };
 
@@ -301,7 +296,7 @@ void sgemm_packed_a_bf16(const PackedA& a, int64_t n, const BPanelSource& b, flo
 
 void sgemm_packed_a_bf16(const PackedA& a, const PackedGemmShape& s, float alpha, const float* b, float beta,
                          float* c, const GemmEpilogue& epilogue) {
-  const MatrixPanels panels(b, s.trans_b, s.ldb);
+  const TransposedMatrixPanels panels(b, s.ldb);
   Problem pr{&micro_kernel_for(a.isa()), a.m(), s.n, a.k(), PackedABf16Access::kc(a), alpha, beta,
              PackedABf16Access::panels(a), &panels, s.trans_b ? nullptr : b, s.ldb, c, s.ldc, epilogue};
   run_parallel(pr);

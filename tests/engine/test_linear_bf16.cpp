@@ -26,7 +26,7 @@ struct Shape {
 const std::vector<Shape> kShapes = {{1, 1, 1},   {3, 15, 2},  {65, 16, 1},  {7, 17, 3},   {130, 33, 8},
                                     {5, 47, 9},  {9, 64, 11}, {600, 1000, 1}, {600, 1000, 5}, {40, 9216, 2}};
 
-void check(bool integers, double* worst_ratio) {
+void check(bool integers) {
   Rng rng(integers ? 3 : 4);
   auto value = [&] { return integers ? float(rng.uniform_int(17) - 8) : rng.uniform(-1.0f, 1.0f); };
   for (const Shape& s : kShapes) {
@@ -53,7 +53,6 @@ void check(bool integers, double* worst_ratio) {
         } else {
           const double bound = (s.in + 2) * std::ldexp(1.0, -24) * (abs_sum + std::abs(bias[j]));
           ASSERT_LE(std::abs(got - want), bound) << where;
-          if (bound > 0) *worst_ratio = std::max(*worst_ratio, std::abs(got - want) / bound);
         }
       }
   }
@@ -66,9 +65,8 @@ TEST(LinearBf16, EveryKernelMatchesTheRoundedReference) {
     ScopedIsa scoped(isa);
     for (int threads : {1, 2}) {
       ScopedNumThreads nt(threads);
-      double worst = 0;
-      check(true, &worst);
-      check(false, &worst);
+      check(true);
+      check(false);
     }
   }
 }
