@@ -299,7 +299,9 @@ OmniProjector::OmniProjector(const OmniCamera& cam, int pano_w, int pano_h)
   rim_.assign(n, 1.0f);
   background_.assign(n * 3, 10);
   const double two_pi = 2 * kPi, first = deg(cam.first_column_deg);
-  const double blob_r = cam.inner_radius * 0.92;
+  // The camera's reflection covers the mirror's centre out to the inner radius, where the usable panorama
+  // starts (the panorama's bottom row is drawn from there on, as unwrap samples it).
+  const double blob_r = cam.inner_radius;
   const int W = pano_w, H = pano_h;
   for (int py = 0; py < cam.height; ++py) {
     for (int px = 0; px < cam.width; ++px) {

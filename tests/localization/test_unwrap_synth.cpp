@@ -24,14 +24,14 @@ TEST(UnwrapSynth, MirrorCircleEstimateMatchesTheRenderer) {
                  .outer_radius = 160},
   };
   // What the renderer draws (render.cpp, docs/synthetic_building.md): the mirror's content up to the outer
-  // radius, then one pixel fading to the housing, so the disc's half-level edge lies at outer + 0.5; the
-  // camera's dark reflection ends at 0.92 x the inner radius, and the ring between it and the inner radius
-  // repeats the panorama's bottom row (the renderer clamps rows there). Only the reflection's edge is in the
-  // image, so that is what the estimate is held to; the renderer's inner radius itself lies 8 % further out
-  // by construction, which no estimate from the pixels can see.
-  // Measured over the 18 images below: centre within 0.04 px, outer radius - (outer + 0.5) within 0.02 px,
-  // inner radius - 0.92 x inner within 0.06 px (the previous estimate: centre 1 px off at night, inner radius
-  // 8-43 px short of the reflection, or the fallback). 0.25 px is 4x the worst and a quarter of a pixel.
+  // radius, then one pixel fading to the housing, so the disc's half-level edge lies at outer + 0.5; inside, the
+  // camera's dark reflection covers every pixel centre closer than inner_radius to the centre and the panorama
+  // starts there, so the reflection's half-level edge is camera.json's inner_radius itself.
+  // Measured over the 18 images below: centre within 0.02 px, outer radius - (outer + 0.5) within 0.01 px,
+  // inner radius - inner_radius within 0.07 px (with the reflection drawn to 0.92 x inner_radius, as before,
+  // the inner estimate sat 2.8-4.8 px inside camera.json's value). 0.25 px is about 4x the worst measured, a
+  // quarter of a pixel (the unwrap then samples the panorama's bottom row within a fifth of a row of where the
+  // renderer put it) and far below the 2.8 px of the old offset, so it fails on any such bias.
   const double poses[][3] = {{-1.5, 3.0, 1.0}, {-4.0, 1.5, 0.3}};
   for (Condition condition : {Condition::Cloudy, Condition::Night, Condition::Sunny}) {
     const LightingModel lighting = lighting_for(condition);
@@ -45,15 +45,15 @@ TEST(UnwrapSynth, MirrorCircleEstimateMatchesTheRenderer) {
         std::snprintf(where_text, sizeof where_text, "%s pose (%.1f, %.1f) camera %dx%d", condition_name(condition),
                       pose[0], pose[1], camera.width, camera.height);
         const std::string where = where_text;
-        std::printf("%s: centre %+.3f %+.3f, outer %+.3f, inner %+.3f vs the reflection (%+.3f vs inner_radius)\n",
-                    where.c_str(), m.center_x - camera.center_x, m.center_y - camera.center_y,
-                    m.outer_radius - camera.outer_radius, m.inner_radius - 0.92 * camera.inner_radius,
-                    m.inner_radius - camera.inner_radius);
-        EXPECT_NEAR(m.center_x, camera.center_x, 0.25) << where;
-        EXPECT_NEAR(m.center_y, camera.center_y, 0.25) << where;
-        EXPECT_NEAR(m.outer_radius, camera.outer_radius + 0.5, 0.25) << where;
+        const OmniCameraGeometry recorded = geometry_of(camera, panorama_camera.width);  // camera.json's values
+        std::printf("%s: centre %+.3f %+.3f, outer %+.3f, inner %+.3f (estimate - camera.json)\n", where.c_str(),
+                    m.center_x - recorded.center_x, m.center_y - recorded.center_y,
+                    m.outer_radius - recorded.outer_radius, m.inner_radius - recorded.inner_radius);
+        EXPECT_NEAR(m.center_x, recorded.center_x, 0.25) << where;
+        EXPECT_NEAR(m.center_y, recorded.center_y, 0.25) << where;
+        EXPECT_NEAR(m.outer_radius, recorded.outer_radius + 0.5, 0.25) << where;
         EXPECT_TRUE(m.inner_from_blob) << where;
-        EXPECT_NEAR(m.inner_radius, 0.92 * camera.inner_radius, 0.25) << where;
+        EXPECT_NEAR(m.inner_radius, recorded.inner_radius, 0.25) << where;
       }
     }
   }
