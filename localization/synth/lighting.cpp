@@ -23,29 +23,33 @@ LightingModel lighting_for(Condition c) {
       // Office lamps (warm white, ~3000 K) with the light they bounce off walls and ceiling (ambient), so the
       // rooms are well lit but dimmer than daylight; the windows are dark grey, darker than the walls: the
       // outside at night (street lamps, the neighbouring buildings) and the lit room mirrored in the glass.
-      // The camera's gain is up (more noise) but does not make up for the dimmer light (exposure < 1).
+      // The camera's gain is up (more noise) and makes up for most but not all of the dimmer light (exposure
+      // 0.95: about 7 % darker than by day; at 0.92, 10 % darker, the demo's models lost up to 29 points on
+      // night, far more than the paper's networks do, and more than on sunny).
       m.ambient = 0.65f;
       m.window_glow = 0.0f;
       m.window_emission = {0.52f, 0.52f, 0.51f};
       m.lamp_power = 0.6f;
       m.lamp_color = {1.0f, 0.92f, 0.82f};
-      m.exposure = 0.92f;
+      m.exposure = 0.95f;
       m.noise_sigma = 2.5f;
       break;
     case Condition::Sunny:
       // From the south-south-east, fairly low (a morning sun): it reaches deep into the south rooms and clips
       // there. The sky is bright everywhere: strong glow near every window, windows far above white with a
-      // wide glare, the camera over-exposes (exposure > 1) and its saturation washes colours out. (A harsher sun, glow
-      // 2.4, exposure 1.1, saturation 0.45, bloom 0.8, power 4.5, cut the demo's sunny accuracy to 68.7 %.)
+      // wide glare, the camera over-exposes (exposure > 1) and its saturation washes colours out. Between the
+      // softer setting of session 3 (glow 2.0, power 4.0, exposure 1.05, saturation 0.5, bloom 0.7: sunny only
+      // tied with night for one trained model) and a harsher one (glow 2.4, power 4.5, exposure 1.1, saturation
+      // 0.45, bloom 0.8); docs/synthetic_building.md has the figures per trained model.
       m.ambient = 1.0f;
-      m.window_glow = 2.0f;
+      m.window_glow = 2.2f;
       m.window_emission = {4.0f, 4.0f, 3.9f};
-      m.sun_power = 4.0f;
+      m.sun_power = 4.25f;
       m.sun_azimuth = -65.0 * std::numbers::pi / 180.0;
       m.sun_elevation = 25.0 * std::numbers::pi / 180.0;
-      m.exposure = 1.05f;
-      m.saturation = 0.5f;
-      m.bloom = 0.7f;
+      m.exposure = 1.08f;
+      m.saturation = 0.47f;
+      m.bloom = 0.75f;
       m.noise_sigma = 1.5f;
       break;
   }

@@ -218,12 +218,12 @@ TEST(SynthLighting, NightDimWarmAndLitSunnyClipsWithHardEdgesAndWashesOut) {
   // values (the docs list them) and a retuning that loses a property fails, one that shifts it a little does not.
   // Night: dimmer (the camera's gain cannot make up for the lamps being weaker than daylight), but lit: more
   // than half cloudy's mean level (not a black image), and warmer (more red against blue than daylight).
-  // (Measured: 0.90 of cloudy's level, red/blue 1.07 times cloudy's.)
+  // (Measured: 0.93 of cloudy's level, red/blue 1.07 times cloudy's.)
   EXPECT_LT(n_sum.mean, 0.95 * c_sum.mean);
   EXPECT_GT(n_sum.mean, 0.5 * c_sum.mean);
   EXPECT_GT(n_sum.red / n_sum.blue, 1.03 * (c_sum.red / c_sum.blue));
   // Sunny: glare clips many pixels, sun patches and shadows raise the local contrast, colours wash out.
-  // (Measured: 15.2 % clipped against 0.2 %, contrast 1.19 times cloudy's, saturation 0.52 times.)
+  // (Measured: 16.9 % clipped against 0.2 %, contrast 1.20 times cloudy's, saturation 0.49 times.)
   EXPECT_GT(s_sum.clipped, 3 * c_sum.clipped + 0.01);
   EXPECT_GT(s_sum.contrast, 1.1 * c_sum.contrast);
   EXPECT_LT(s_sum.saturation, 0.8 * c_sum.saturation);
