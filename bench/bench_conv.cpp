@@ -22,6 +22,7 @@
 #include <vector>
 
 #include "engine/kernels/conv2d.h"
+#include "engine/kernels/conv2d_winograd.h"
 #include "engine/kernels/cpu_features.h"
 #include "engine/random.h"
 #include "engine/tensor.h"
@@ -80,6 +81,8 @@ const std::vector<Layer>& layers() {
       {"mobilenet_v3_large/features.14 depthwise 5x5 960", dw(960, 4, 16, 5, 1)},
       {"mobilenet_v3_large/features.16 1x1 160->960", conv(160, 4, 16, 960, 1, 1)},
       {"efficientnet_v2_l/features.1.0 3x3 32", conv(32, 64, 256, 32, 3, 1)},
+      {"efficientnet_v2_l/features.2.1 3x3 64->256", conv(64, 32, 128, 256, 3, 1)},
+      {"efficientnet_v2_l/features.3.1 3x3 96->384", conv(96, 16, 64, 384, 3, 1)},
       {"efficientnet_v2_l/features.4.0 depthwise 3x3s2 384", dw(384, 16, 64, 3, 2)},
       {"efficientnet_v2_l/features.4.1 depthwise 3x3 768", dw(768, 8, 32, 3, 1)},
       {"efficientnet_v2_l/features.6.1 depthwise 3x3 2304", dw(2304, 4, 16, 3, 1)},
@@ -107,16 +110,21 @@ double clock_seconds(bool cpu_clock) {
   return (ts.tv_sec + 1e-9 * ts.tv_nsec) / omniloc::num_threads();
 }
 
-// packed: the inference path (weights packed once before timing, conv2d_forward_packed).
-void run_layer(benchmark::State& state, const Layer& layer, ConvAlgorithm algo, bool packed = false) {
+// packed: the inference path (weights packed once before timing, conv2d_forward_packed); winograd = false packs
+// a Winograd-eligible layer for the im2col GEMM instead (the in-run reference for Winograd).
+void run_layer(benchmark::State& state, const Layer& layer, ConvAlgorithm algo, bool packed = false,
+               bool winograd = true) {
   const ConvGeometry& g = layer.g;
   omniloc::Rng rng(1);
   omniloc::Tensor x = omniloc::Tensor::randn({g.batch, g.in_channels, g.in_h, g.in_w}, rng);
   omniloc::Tensor w = omniloc::Tensor::randn({g.out_channels, g.in_per_group(), g.kernel_h, g.kernel_w}, rng);
   omniloc::Tensor b = omniloc::Tensor::randn({g.out_channels}, rng);
   omniloc::Tensor y = omniloc::Tensor::empty({g.batch, g.out_channels, g.out_h(), g.out_w()});
+  const bool winograd_was = omniloc::kernels::conv_winograd_enabled();
+  omniloc::kernels::set_conv_winograd(winograd_was && winograd);
   const omniloc::kernels::PackedConvWeights pw =
       packed ? omniloc::kernels::pack_conv_weights(g, w.data()) : omniloc::kernels::PackedConvWeights{};
+  omniloc::kernels::set_conv_winograd(winograd_was);
   auto forward = [&] {
     if (packed) omniloc::kernels::conv2d_forward_packed(g, x.data(), pw, w.data(), b.data(), y.data());
     else omniloc::kernels::conv2d_forward(g, x.data(), w.data(), b.data(), y.data(), algo);
@@ -140,9 +148,9 @@ void run_layer(benchmark::State& state, const Layer& layer, ConvAlgorithm algo, 
     state.counters["roofline_x"] = per_iter / roofline;
   }
   state.SetLabel(std::string(cpu_clock ? "cpu-clock " : "wall-clock ") + (packed ? "packed " : "") +
-                 omniloc::kernels::conv_algorithm_name(algo == ConvAlgorithm::Auto
-                                                           ? omniloc::kernels::choose_conv_algorithm(g)
-                                                           : algo) +
+                 omniloc::kernels::conv_algorithm_name(packed                        ? pw.algorithm
+                                                       : algo == ConvAlgorithm::Auto ? omniloc::kernels::choose_conv_algorithm(g)
+                                                                                     : algo) +
                  " " + omniloc::kernels::isa_name(omniloc::kernels::active_isa()) + " threads " +
                  std::to_string(omniloc::num_threads()));
 }
@@ -195,6 +203,10 @@ const int kRegistered = [] {
                                    [&layer](benchmark::State& s) { run_layer(s, layer, ConvAlgorithm::Auto, true); })
           ->Unit(benchmark::kMicrosecond)
           ->UseRealTime();
+    if (omniloc::kernels::winograd_supports(layer.g))
+      benchmark::RegisterBenchmark((layer.name + "/packed_im2col").c_str(), [&layer](benchmark::State& s) {
+        run_layer(s, layer, ConvAlgorithm::Auto, true, false);
+      })->Unit(benchmark::kMicrosecond)->UseRealTime();
     if (chosen != ConvAlgorithm::Im2colGemm)
       benchmark::RegisterBenchmark((layer.name + "/im2col_gemm").c_str(),
                                    [&layer](benchmark::State& s) { run_layer(s, layer, ConvAlgorithm::Im2colGemm); })

@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <optional>
 
+#include "engine/kernels/conv2d.h"
 #include "engine/kernels/gemm_bf16.h"
 #include "engine/threading.h"
 
@@ -119,6 +120,13 @@ void apply_precision(const ArgParser& args) {
     std::fprintf(stderr, "warning: this CPU has no AVX512_BF16; --precision bf16 runs a plain loop with the same "
                          "rounding, much slower than fp32\n");
   kernels::set_packing_precision(*p);
+}
+
+void apply_winograd(const ArgParser& args) {
+  if (!args.has("winograd")) return;
+  const std::string v = args.get("winograd", "on");
+  if (v != "on" && v != "off") throw UsageError("--winograd: '" + v + "' is not on or off");
+  kernels::set_conv_winograd(v == "on");
 }
 
 void apply_threads(const ArgParser& args) {

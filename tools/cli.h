@@ -60,5 +60,9 @@ void apply_threads(const ArgParser& args);
 // Applies --precision fp32|bf16 (if given): the precision the model's convolutions pack their weights in
 // (engine/kernels/gemm_bf16.h). Call it before the model runs its first inference.
 void apply_precision(const ArgParser& args);
+// Applies --winograd on|off (if given): whether the inference path may run 3x3 stride-1 convolutions by
+// Winograd F(2x2, 3x3) (engine/kernels/conv2d_winograd.h; on by default, OMNILOC_WINOGRAD=0 switches it off
+// for any program). Off keeps the im2col GEMM and 16/9 less memory for those layers' weights.
+void apply_winograd(const ArgParser& args);
 
 }  // namespace omniloc::cli

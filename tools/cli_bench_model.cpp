@@ -17,6 +17,7 @@
 #include "models/backbone.h"
 #include "models/flops.h"
 #include "models/profile.h"
+#include "engine/kernels/conv2d.h"
 #include "tools/bench_modes.h"
 #include "tools/cli.h"
 
@@ -24,13 +25,15 @@ namespace omniloc::cli {
 
 const char* const kBenchModelUsage =
     "usage: omniloc bench --arch A [--height 128 --width 512 --batch 1 --threads T --classes 9]\n"
-    "                     [--warmup 2 --runs 5 --seed 1] [--precision fp32|bf16] [--json] [--keep-weights]\n"
+    "                     [--warmup 2 --runs 5 --seed 1] [--precision fp32|bf16] [--winograd on|off]\n"
+    "                     [--json] [--keep-weights]\n"
     "                     [--profile [--top 25] [--peak-gflops G] [--cpu-time]]\n"
     "  Times eval-mode forward passes of backbone A with random weights (no model file). Prints min / median /\n"
     "  max ms, GFLOP/s (2 x conv+linear MACs / median) and peak memory (VmHWM and engine storage peak).\n"
     "  The network runs as omniloc infer runs it: prepared for inference only (weights packed once, the plain\n"
     "  copies they replace released); --keep-weights keeps both copies, as a trainable model holds them.\n"
     "  --precision bf16: GEMM convolutions and linear layers in bfloat16 with FP32 sums (AVX512_BF16).\n"
+    "  --winograd off: 3x3 stride-1 convolutions by im2col GEMM instead of Winograd F(2x2, 3x3) (FP32 only).\n"
     "  --profile: per-layer median times instead, summed by kind (pointwise, depthwise, ... conv, linear, the\n"
     "  other layer types) with GFLOP/s and % of the FP32 peak (--peak-gflops, default 232 per core x threads),\n"
     "  then the --top slowest layers (0: all); with --json, every layer as JSON. --cpu-time: process CPU time\n"
@@ -51,7 +54,7 @@ double peak_rss_mib() {
 
 int run_bench_model(const std::vector<std::string>& args) {
   ArgParser p(args, {"arch", "height", "width", "batch", "threads", "classes", "warmup", "runs", "seed", "top", "peak-gflops",
-                     "precision"},
+                     "precision", "winograd"},
               {"json", "profile", "cpu-time", "keep-weights"});
   if (!p.positionals().empty()) throw UsageError("unexpected argument '" + p.positionals()[0] + "'");
   const std::string arch = p.required("arch");
@@ -64,6 +67,7 @@ int run_bench_model(const std::vector<std::string>& args) {
     throw UsageError("--height, --width, --batch, --classes and --runs must be positive, --warmup >= 0");
   apply_threads(p);
   apply_precision(p);
+  apply_winograd(p);
 
   auto net = create_backbone(arch, classes);
   net->reset_parameters(seed);
@@ -120,6 +124,7 @@ int run_bench_model(const std::vector<std::string>& args) {
     j["threads"] = num_threads();
     j["isa"] = kernels::isa_name(kernels::active_isa());
     j["precision"] = kernels::precision_name(kernels::packing_precision());
+    j["winograd"] = kernels::conv_winograd_enabled();
     j["warmup"] = warmup;
     j["runs"] = runs;
     j["min_ms"] = sorted.front();
@@ -135,10 +140,11 @@ int run_bench_model(const std::vector<std::string>& args) {
     j["inference_only"] = net->inference_only();
     std::printf("%s\n", j.dump().c_str());
   } else {
-    std::printf("%s  batch %lld  input 3x%lldx%lld  threads %d  kernels %s %s\n", arch.c_str(),
+    std::printf("%s  batch %lld  input 3x%lldx%lld  threads %d  kernels %s %s%s\n", arch.c_str(),
                 static_cast<long long>(batch), static_cast<long long>(height), static_cast<long long>(width),
                 num_threads(), kernels::isa_name(kernels::active_isa()),
-                kernels::precision_name(kernels::packing_precision()));
+                kernels::precision_name(kernels::packing_precision()),
+                kernels::conv_winograd_enabled() ? "" : " (winograd off)");
     std::printf("  %d warm-up, %d timed runs: min %.2f ms  median %.2f ms  max %.2f ms  (mean %.2f)\n", warmup,
                 runs, sorted.front(), median, sorted.back(), mean);
     std::printf("  %.2f GFLOP/s  (FLOPs = 2 x %.3f G conv+linear MACs, at the median)\n", gflops,

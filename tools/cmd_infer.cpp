@@ -42,10 +42,11 @@ Tensor load_input(const std::string& path, const omniloc::ModelMetadata& meta) {
 }
 
 int run_infer(const std::vector<std::string>& args) {
-  omniloc::cli::ArgParser parsed(args, {"model", "input", "logits", "descriptor", "threads", "top", "precision"}, {"json"});
+  omniloc::cli::ArgParser parsed(args, {"model", "input", "logits", "descriptor", "threads", "top", "precision", "winograd"}, {"json"});
   if (!parsed.positionals().empty()) throw omniloc::cli::UsageError("unexpected argument " + parsed.positionals()[0]);
   omniloc::cli::apply_threads(parsed);
   omniloc::cli::apply_precision(parsed);
+  omniloc::cli::apply_winograd(parsed);
   const std::string model_path = parsed.required("model");
   const std::string input_path = parsed.required("input");
   const int top = parsed.get_int("top", 3);
@@ -110,12 +111,13 @@ int run_infer(const std::vector<std::string>& args) {
 const omniloc::cli::Command kInfer{
     {"infer", "run a model file on an image or a .npy batch: top classes, logits and descriptors",
      "usage: omniloc infer --model M.safetensors --input X [--logits L.npy] [--descriptor D.npy]\n"
-     "                     [--json] [--threads T] [--top K] [--precision fp32|bf16]\n"
+     "                     [--json] [--threads T] [--top K] [--precision fp32|bf16] [--winograd on|off]\n"
      "  X is a JPEG/PNG image (resized to the model's input size, RGB / 255, normalised as the model file\n"
      "  says) or a float32 .npy of shape [N, 3, H, W] or [3, H, W] taken as the network input unchanged.\n"
      "  --logits / --descriptor write float32 .npy, batch first. Prints the top K classes (default 3) with\n"
      "  softmax probabilities; --json prints one JSON object instead. --precision bf16: GEMM convolutions and\n"
-     "  linear layers in bfloat16 with FP32 sums (AVX512_BF16).",
+     "  linear layers in bfloat16 with FP32 sums (AVX512_BF16). --winograd off: 3x3 stride-1 convolutions by\n"
+     "  im2col GEMM instead of Winograd F(2x2, 3x3) (slower, 16/9 less memory for their weights).",
      run_infer}};
 
 }  // namespace

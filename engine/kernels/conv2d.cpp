@@ -4,6 +4,8 @@
 
 #include <omp.h>
 
+#include <atomic>
+#include <cstdlib>
 #include <cstring>
 #include <sstream>
 #include <stdexcept>
@@ -11,6 +13,7 @@
 #include "engine/kernels/conv2d_depthwise.h"
 #include "engine/kernels/conv2d_im2col.h"
 #include "engine/kernels/conv2d_reference.h"
+#include "engine/kernels/conv2d_winograd.h"
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/gemm.h"
 #include "engine/kernels/gemm_bf16.h"
@@ -49,6 +52,7 @@ const char* conv_algorithm_name(ConvAlgorithm a) {
     case ConvAlgorithm::Im2colGemm: return "im2col_gemm";
     case ConvAlgorithm::Depthwise: return "depthwise";
     case ConvAlgorithm::Grouped: return "grouped";
+    case ConvAlgorithm::Winograd: return "winograd";
   }
   return "?";
 }
@@ -70,9 +74,27 @@ bool conv_algorithm_supports(ConvAlgorithm a, const ConvGeometry& g) {
     case ConvAlgorithm::Grouped: return true;
     case ConvAlgorithm::Pointwise: return g.is_pointwise();
     case ConvAlgorithm::Depthwise: return g.is_depthwise();
+    case ConvAlgorithm::Winograd: return winograd_supports(g);
   }
   return false;
 }
+
+namespace {
+bool winograd_from_environment() {
+  const char* v = std::getenv("OMNILOC_WINOGRAD");
+  return !(v && (std::string(v) == "0" || std::string(v) == "off" || std::string(v) == "false"));
+}
+std::atomic<bool> winograd_enabled{winograd_from_environment()};
+
+// Winograd's 16 GEMMs have K = Cin and M = Cout: with fewer than 16 channels they cannot fill the
+// micro-kernel's tile, and the im2col GEMM (K = 9 Cin) is faster.
+bool winograd_pays(const ConvGeometry& g) {
+  return winograd_supports(g) && g.in_channels >= 16 && g.out_channels >= 16;
+}
+}  // namespace
+
+bool conv_winograd_enabled() { return winograd_enabled.load(); }
+void set_conv_winograd(bool enabled) { winograd_enabled.store(enabled); }
 
 namespace {
 
@@ -185,6 +207,9 @@ void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const
     case ConvAlgorithm::Grouped:
       depthwise_for_active_isa().grouped_forward(g, x, w, bias, y, act == ConvActivation::Relu);
       return;
+    case ConvAlgorithm::Winograd:
+      winograd_forward(g, x, winograd_pack_weights(g, w), bias, y, act == ConvActivation::Relu, nullptr);
+      return;
     case ConvAlgorithm::Pointwise:
     case ConvAlgorithm::Im2colGemm:
     case ConvAlgorithm::Auto:
@@ -201,6 +226,12 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
   p.in_per_group = g.in_per_group();
   p.kernel_h = g.kernel_h;
   p.kernel_w = g.kernel_w;
+  if (p.algorithm == ConvAlgorithm::Im2colGemm && winograd_pays(g) && conv_winograd_enabled() &&
+      packing_precision() == Precision::Fp32) {
+    p.algorithm = ConvAlgorithm::Winograd;
+    p.winograd = winograd_pack_weights(g, w);
+    return p;
+  }
   if (p.algorithm != ConvAlgorithm::Pointwise && p.algorithm != ConvAlgorithm::Im2colGemm) return p;
   const int64_t cout_g = g.out_per_group(), k = g.in_per_group() * g.kernel_area();
   for (int64_t grp = 0; grp < g.groups; ++grp)
@@ -214,6 +245,11 @@ void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedCo
   g.validate();
   const ConvAlgorithm algo = choose_conv_algorithm(g);
   const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
+  if (packed.algorithm == ConvAlgorithm::Winograd && winograd_supports(g) && !packed.winograd.empty() &&
+      (hw_out > 1 || w == nullptr)) {
+    winograd_forward(g, x, packed.winograd, bias, y, act == ConvActivation::Relu, residual);
+    return;
+  }
   // A single output pixel (the SE blocks' 1x1 convs on pooled vectors) is a matrix-vector product: sgemm's
   // vector path reads the plain weights once, which beats the panels; so do the direct kernels' shapes.
   const bool packed_fits = packed.algorithm == algo && packed.holds_weights() &&
@@ -267,6 +303,7 @@ void conv2d_backward_input(const ConvGeometry& g, const float* grad_y, const flo
     case ConvAlgorithm::Grouped: depthwise_for_active_isa().grouped_backward_input(g, grad_y, w, grad_x); return;
     case ConvAlgorithm::Pointwise:
     case ConvAlgorithm::Im2colGemm:
+    case ConvAlgorithm::Winograd:  // a forward algorithm: the gradients are the same products either way
     case ConvAlgorithm::Auto: gemm_backward_input(g, grad_y, w, grad_x); return;
   }
 }
@@ -281,6 +318,7 @@ void conv2d_backward_weight(const ConvGeometry& g, const float* x, const float* 
       return;
     case ConvAlgorithm::Pointwise:
     case ConvAlgorithm::Im2colGemm:
+    case ConvAlgorithm::Winograd:
     case ConvAlgorithm::Auto: gemm_backward_weight(g, x, grad_y, grad_w); return;
   }
 }

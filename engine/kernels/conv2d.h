@@ -55,10 +55,16 @@ enum class ConvAlgorithm {
   Im2colGemm,  // per image and group: im2col panel, then one sgemm (any shape)
   Depthwise,   // direct kernel vectorised along W (groups == Cin == Cout)
   Grouped,     // direct kernels for few channels per group (ResNeXt), any shape, forward and backward
+  Winograd,    // F(2x2, 3x3) for 3x3 stride-1 kernels (conv2d_winograd.h); forward only, backward = Im2colGemm
 };
 const char* conv_algorithm_name(ConvAlgorithm a);
-// The algorithm Auto runs for this shape.
+// The algorithm Auto runs for this shape (conv2d_forward, training and backward: never Winograd).
 ConvAlgorithm choose_conv_algorithm(const ConvGeometry& g);
+// Whether pack_conv_weights may choose Winograd for the inference path (FP32 packing only). On by default;
+// OMNILOC_WINOGRAD=0 in the environment, or set_conv_winograd(false), keeps the im2col GEMM (16/9 less
+// memory for the 3x3 weights). Takes effect for weights packed afterwards.
+bool conv_winograd_enabled();
+void set_conv_winograd(bool enabled);
 // True if `a` can run this shape (Reference, Im2colGemm and Auto run any shape).
 bool conv_algorithm_supports(ConvAlgorithm a, const ConvGeometry& g);
 
@@ -69,16 +75,18 @@ void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const
                     ConvAlgorithm algo = ConvAlgorithm::Auto, ConvActivation act = ConvActivation::None);
 // Inference with the weights packed once (at load, or on the first eval-mode call) instead of on every call:
 // for the GEMM-based algorithms (Pointwise, Im2colGemm) one PackedA per group, and the im2col panel gathered
-// straight into the GEMM's B panels. Depthwise and Grouped run their direct kernels on the plain weights, so
+// straight into the GEMM's B panels; for Winograd (3x3 stride 1, FP32, at least 16 channels in and out) the
+// 16 transformed weight matrices. Depthwise and Grouped run their direct kernels on the plain weights, so
 // they pack nothing. The packing depends only on the kernel, stride, padding, groups and channels, not on
 // the input's size.
 struct PackedConvWeights {
   ConvAlgorithm algorithm = ConvAlgorithm::Auto;  // what pack_conv_weights chose; Auto = nothing packed yet
   std::vector<PackedA> groups;                   // GEMM-based algorithms only
+  std::vector<PackedA> winograd;                 // Winograd only: U_xi [Cout, Cin], xi = 0..15
   int64_t out_channels = 0, in_per_group = 0, kernel_h = 0, kernel_w = 0;  // the weights' [Cout, Cin/G, Kh, Kw]
   bool empty() const { return algorithm == ConvAlgorithm::Auto; }
   // True when the packed panels are all the forward pass needs: the plain weights may then be released.
-  bool holds_weights() const { return !groups.empty(); }
+  bool holds_weights() const { return !groups.empty() || !winograd.empty(); }
 };
 PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w);
 // As conv2d_forward with Auto. `w`, the plain weights, is needed by the direct kernels; when

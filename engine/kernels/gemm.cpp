@@ -18,6 +18,7 @@
 #include "engine/kernels/gemm_bf16.h"
 #include "engine/kernels/gemm_microkernel.h"
 #include "engine/kernels/gemv.h"
+#include "engine/kernels/scratch_buffer.h"
 #include "engine/threading.h"
 
 namespace omniloc::kernels {
@@ -56,27 +57,6 @@ int64_t m_block(const MicroKernel& mk, int64_t kc) {
   const int64_t rows = mk.blocks.a_block_bytes / static_cast<int64_t>(sizeof(float)) / kc;
   return std::max<int64_t>(mk.mr, rows / mk.mr * mk.mr);
 }
-
-// Per-thread packing scratch, 64-byte aligned, grown on demand and reused across calls (OpenMP keeps its
-// worker threads, so this is one allocation per thread in steady state).
-class ScratchBuffer {
- public:
-  ~ScratchBuffer() { std::free(data_); }
-  float* get(int64_t floats) {
-    if (floats > capacity_) {
-      std::free(data_);
-      const size_t bytes = static_cast<size_t>(round_up(floats, 16)) * sizeof(float);
-      data_ = static_cast<float*>(std::aligned_alloc(64, bytes));
-      if (!data_) throw std::bad_alloc();
-      capacity_ = floats;
-    }
-    return data_;
-  }
-
- private:
-  float* data_ = nullptr;
-  int64_t capacity_ = 0;
-};
 
 // One GEMM problem as the loop nest sees it. A is either raw (a, trans_a, lda) or pre-packed (a_packed: K
 // blocks of kc, each holding every MR-row panel of the whole M, see pack_a_panels); likewise B (b_packed: K

@@ -87,7 +87,7 @@ TEST(ConvKernels, EveryFastPathEqualsTheReferenceExactlyOnSmallIntegers) {
     for (kernels::Isa isa : kernels::supported_isas()) {
       kernels::ScopedIsa scoped(isa);
       for (ConvAlgorithm algo : {ConvAlgorithm::Auto, ConvAlgorithm::Pointwise, ConvAlgorithm::Im2colGemm,
-                                 ConvAlgorithm::Depthwise, ConvAlgorithm::Grouped}) {
+                                 ConvAlgorithm::Depthwise, ConvAlgorithm::Grouped, ConvAlgorithm::Winograd}) {
         if (!kernels::conv_algorithm_supports(algo, g)) continue;
         for (int threads : {1, 2}) {
           ScopedNumThreads scoped_threads(threads);

@@ -1,0 +1,172 @@
+// Winograd F(2x2, 3x3) driver: the weight transform and packing, the blocking over tile rows, the threading
+// and the 16 GEMMs per block. The transforms themselves are in conv2d_winograd_impl.h.
+#include "engine/kernels/conv2d_winograd.h"
+
+#include <omp.h>
+
+#include <algorithm>
+#include <stdexcept>
+
+#include "engine/kernels/conv2d_winograd_impl.h"
+#include "engine/kernels/cpu_features.h"
+#include "engine/kernels/scratch_buffer.h"
+#include "engine/threading.h"
+
+namespace omniloc::kernels {
+
+namespace {
+
+// V and M of one block (16 x (Cin + Cout) x tiles floats) are kept near this size so they stay in L2 while
+// the 16 GEMMs stream the packed weights past them. Measured (one thread, CPU clock, ResNet-152, AlexNet and
+// EfficientNetV2-L 3x3 layers): 256 KiB to 2 MiB within noise of each other; at least 64 tiles per block (the
+// GEMMs' N) matters more: AlexNet's 7x31 maps at one 16-tile row per block ran 1.8x slower.
+constexpr int64_t kBlockBytes = 512 << 10;
+constexpr int64_t kMinTiles = 64;
+
+WinogradTransforms transforms_for_active_isa() {
+  switch (active_isa()) {
+    case Isa::Avx512: return winograd_transforms_avx512();
+    case Isa::Avx2: return winograd_transforms_avx2();
+    case Isa::Scalar: break;
+  }
+  return winograd_transforms_scalar();
+}
+
+struct Plan {
+  const ConvGeometry& g;
+  const float* x;
+  const std::vector<PackedA>& u;
+  const float* bias;
+  const float* residual;
+  float* y;
+  bool relu;
+  WinogradTransforms transforms;
+  int64_t tiles_h, tiles_w, rows_per_block, blocks_per_image;
+
+  WinogradBlock block(int64_t job) const {
+    WinogradBlock b;
+    b.in_h = g.in_h, b.in_w = g.in_w, b.pad_h = g.pad_h, b.pad_w = g.pad_w;
+    b.out_h = g.out_h(), b.out_w = g.out_w(), b.tiles_w = tiles_w;
+    b.first_row = (job % blocks_per_image) * rows_per_block;
+    b.rows = std::min(rows_per_block, tiles_h - b.first_row);
+    return b;
+  }
+  const float* input_plane(int64_t job, int64_t c) const {
+    return x + ((job / blocks_per_image) * g.in_channels + c) * g.in_h * g.in_w;
+  }
+  int64_t output_offset(int64_t job, int64_t co) const {
+    return ((job / blocks_per_image) * g.out_channels + co) * g.out_h() * g.out_w();
+  }
+  void input(int64_t job, const WinogradBlock& b, int64_t c, float* v, float* scratch) const {
+    transforms.input(b, input_plane(job, c), v + c * b.tiles(), g.in_channels * b.tiles(), scratch);
+  }
+  void gemm(const WinogradBlock& b, int xi, const float* v, float* m) const {
+    const int64_t t = b.tiles();
+    sgemm_packed_a(u[xi], PackedGemmShape{.n = t, .trans_b = false, .ldb = t, .ldc = t}, 1.0f,
+                   v + xi * g.in_channels * t, 0.0f, m + xi * g.out_channels * t);
+  }
+  void output(int64_t job, const WinogradBlock& b, int64_t co, const float* m, float* scratch) const {
+    const int64_t off = output_offset(job, co);
+    transforms.output(b, m + co * b.tiles(), g.out_channels * b.tiles(), bias ? bias[co] : 0.0f,
+                      residual ? residual + off : nullptr, relu, y + off, scratch);
+  }
+};
+
+}  // namespace
+
+WinogradTransforms winograd_transforms_scalar() {
+  return {winograd_detail::input_transform, winograd_detail::output_transform};
+}
+
+int64_t winograd_transform_scratch(const WinogradBlock& b) { return 10 * (b.tiles_w + 1) + 32; }
+
+bool winograd_supports(const ConvGeometry& g) {
+  return g.kernel_h == 3 && g.kernel_w == 3 && g.stride_h == 1 && g.stride_w == 1 && g.dilation_h == 1 &&
+         g.dilation_w == 1 && g.groups == 1 && g.pad_h <= 2 && g.pad_w <= 2;
+}
+
+std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w) {
+  if (!winograd_supports(g)) throw std::invalid_argument("winograd_pack_weights: cannot run " + g.to_string());
+  const int64_t cout = g.out_channels, cin = g.in_channels, pairs = cout * cin;
+  std::vector<float> u(static_cast<size_t>(16 * pairs));
+  for (int64_t p = 0; p < pairs; ++p) {
+    const float* k = w + 9 * p;  // [3][3] of (co, ci) = p
+    float h[4][3];               // G g
+    for (int s = 0; s < 3; ++s) {
+      h[0][s] = k[s];
+      h[1][s] = 0.5f * (k[s] + k[3 + s] + k[6 + s]);
+      h[2][s] = 0.5f * (k[s] - k[3 + s] + k[6 + s]);
+      h[3][s] = k[6 + s];
+    }
+    for (int i = 0; i < 4; ++i) {  // (G g) G^T
+      const float uu[4] = {h[i][0], 0.5f * (h[i][0] + h[i][1] + h[i][2]), 0.5f * (h[i][0] - h[i][1] + h[i][2]),
+                           h[i][2]};
+      for (int j = 0; j < 4; ++j) u[(4 * i + j) * pairs + p] = uu[j];
+    }
+  }
+  std::vector<PackedA> packed;
+  packed.reserve(16);
+  for (int xi = 0; xi < 16; ++xi)
+    packed.push_back(pack_a({.m = cout, .k = cin, .trans_a = false, .lda = cin}, u.data() + xi * pairs));
+  return packed;
+}
+
+void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,
+                      float* y, bool relu, const float* residual) {
+  if (!winograd_supports(g) || u.size() != 16 || u[0].m() != g.out_channels || u[0].k() != g.in_channels)
+    throw std::invalid_argument("winograd_forward: weights that do not fit " + g.to_string());
+  const int64_t tiles_h = (g.out_h() + 1) / 2, tiles_w = (g.out_w() + 1) / 2;
+  const int64_t row_bytes = 16 * (g.in_channels + g.out_channels) * tiles_w * static_cast<int64_t>(sizeof(float));
+  // As many tile rows as fit the budget but at least kMinTiles tiles (the GEMMs' N: a micro-tile is 32
+  // wide), then evened out so the last block is not a sliver.
+  const int64_t rows_wanted =
+      std::clamp<int64_t>(std::max(kBlockBytes / row_bytes, (kMinTiles + tiles_w - 1) / tiles_w), 1, tiles_h);
+  const int64_t blocks = (tiles_h + rows_wanted - 1) / rows_wanted;
+  const int64_t rows_per_block = (tiles_h + blocks - 1) / blocks;
+  const Plan plan{g, x, u, bias, residual, y, relu, transforms_for_active_isa(), tiles_h, tiles_w, rows_per_block,
+                  (tiles_h + rows_per_block - 1) / rows_per_block};
+  const int64_t jobs = g.batch * plan.blocks_per_image;
+  const int64_t block_floats = 16 * (g.in_channels + g.out_channels) * rows_per_block * tiles_w;
+  const int64_t vm_offset = 16 * g.in_channels * rows_per_block * tiles_w;  // M after V in one buffer
+  WinogradBlock widest = plan.block(0);
+  const int64_t transform_floats = winograd_transform_scratch(widest);
+  const int threads = omp_in_parallel() ? 1 : std::max(1, num_threads());
+
+  if (threads == 1 || jobs >= 2 * threads) {
+    // Enough blocks: each thread transforms, multiplies and writes back whole blocks on its own scratch.
+#pragma omp parallel num_threads(threads) if (threads > 1)
+    {
+      static thread_local ScratchBuffer vm_scratch, transform_scratch;
+      float* vm = vm_scratch.get(block_floats);
+      float* tmp = transform_scratch.get(transform_floats);
+#pragma omp for schedule(dynamic, 1)
+      for (int64_t job = 0; job < jobs; ++job) {
+        const WinogradBlock b = plan.block(job);
+        for (int64_t c = 0; c < g.in_channels; ++c) plan.input(job, b, c, vm, tmp);
+        for (int xi = 0; xi < 16; ++xi) plan.gemm(b, xi, vm, vm + vm_offset);
+        for (int64_t co = 0; co < g.out_channels; ++co) plan.output(job, b, co, vm + vm_offset, tmp);
+      }
+    }
+    return;
+  }
+  // Few blocks (small maps, wide layers): all threads work on one block at a time, splitting the channels of
+  // the transforms and the 16 GEMMs between them.
+  static thread_local ScratchBuffer shared_scratch;
+  float* vm = shared_scratch.get(block_floats);
+#pragma omp parallel num_threads(threads)
+  {
+    static thread_local ScratchBuffer transform_scratch;
+    float* tmp = transform_scratch.get(transform_floats);
+    for (int64_t job = 0; job < jobs; ++job) {
+      const WinogradBlock b = plan.block(job);
+#pragma omp for schedule(static)
+      for (int64_t c = 0; c < g.in_channels; ++c) plan.input(job, b, c, vm, tmp);
+#pragma omp for schedule(static)
+      for (int xi = 0; xi < 16; ++xi) plan.gemm(b, xi, vm, vm + vm_offset);
+#pragma omp for schedule(static)
+      for (int64_t co = 0; co < g.out_channels; ++co) plan.output(job, b, co, vm + vm_offset, tmp);
+    }
+  }
+}
+
+}  // namespace omniloc::kernels

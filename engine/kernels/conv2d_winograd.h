@@ -1,0 +1,53 @@
+// Winograd F(2x2, 3x3) convolution for inference: 3x3, stride 1, undilated, ungrouped kernels (ResNet's
+// bottleneck 3x3s, EfficientNetV2's fused-MBConv 3x3s, AlexNet's conv3-5). Each 2x2 block of outputs is computed
+// from a 4x4 block of inputs with 16 multiplies per (input, output) channel pair instead of 36 (2.25x fewer):
+//   Y = A^T [ (G g G^T) .* (B^T d B) ] A
+// summed over input channels, which turns into 16 independent GEMMs (one per position xi of the 4x4 transform
+// domain): M_xi [Cout, tiles] = U_xi [Cout, Cin] x V_xi [Cin, tiles]. The transformed weights U are packed once
+// (16 PackedA, 16/9 the size of the plain 3x3 weights); the input transform V and the GEMM results M are
+// computed for a block of tile rows at a time into per-thread scratch so they stay in cache.
+//
+// Exactness: G's entries are 0, 1 and 1/2 and B's and A's are 0 and +-1, so on small integers every
+// intermediate is a multiple of 1/4 and the result equals the reference bit for bit (the exact tests rely on
+// it). On real data the rounding differs from the direct sum (docs/convolution.md gives the measured error).
+#pragma once
+
+#include <vector>
+
+#include "engine/kernels/conv2d.h"
+
+namespace omniloc::kernels {
+
+// The geometries the Winograd path runs: 3x3, stride 1, dilation 1, groups 1, padding 0..2.
+bool winograd_supports(const ConvGeometry& g);
+
+// The 16 transformed weight matrices U_xi = (G g G^T)_xi, each [Cout, Cin], packed for sgemm_packed_a (FP32).
+std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w);
+
+// y [N, Cout, Ho, Wo] = act(conv(x) + bias + residual); bias and residual may be null; residual must not alias y.
+void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,
+                      float* y, bool relu, const float* residual);
+
+// The transforms, one set per ISA (plain loops compiled with each ISA's flags: conv2d_winograd_impl.h).
+struct WinogradBlock {
+  int64_t in_h = 0, in_w = 0, pad_h = 0, pad_w = 0, out_h = 0, out_w = 0;
+  int64_t tiles_w = 0;       // ceil(out_w / 2)
+  int64_t first_row = 0;     // the block's first tile row
+  int64_t rows = 0;          // tile rows in the block; tile t = (ty - first_row) * tiles_w + tx
+  int64_t tiles() const { return rows * tiles_w; }
+};
+struct WinogradTransforms {
+  // V_xi[t] = (B^T d_t B)_xi for one input channel plane [in_h, in_w]: writes v[xi * xi_stride + t].
+  void (*input)(const WinogradBlock& b, const float* plane, float* v, int64_t xi_stride, float* scratch);
+  // One output channel: y_plane [out_h, out_w] = act((A^T m_t A) + bias + residual) for the block's tiles,
+  // reading m[xi * xi_stride + t]; residual_plane may be null.
+  void (*output)(const WinogradBlock& b, const float* m, int64_t xi_stride, float bias, const float* residual_plane,
+                 bool relu, float* y_plane, float* scratch);
+};
+// Floats of scratch either transform needs for a block of this width.
+int64_t winograd_transform_scratch(const WinogradBlock& b);
+WinogradTransforms winograd_transforms_scalar();
+WinogradTransforms winograd_transforms_avx2();
+WinogradTransforms winograd_transforms_avx512();
+
+}  // namespace omniloc::kernels

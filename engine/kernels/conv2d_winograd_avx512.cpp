@@ -1,0 +1,8 @@
+// The Winograd transforms (conv2d_winograd_impl.h) compiled with the AVX-512 flags.
+#include "engine/kernels/conv2d_winograd_impl.h"
+
+namespace omniloc::kernels {
+WinogradTransforms winograd_transforms_avx512() {
+  return {winograd_detail::input_transform, winograd_detail::output_transform};
+}
+}  // namespace omniloc::kernels

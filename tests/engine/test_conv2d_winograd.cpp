@@ -1,0 +1,177 @@
+// Winograd F(2x2, 3x3) (engine/kernels/conv2d_winograd.h) against the scalar reference: exactly on small
+// integers (every intermediate is a multiple of 1/4, see the header) for every ISA, 1 and 2 threads and both
+// threading schemes, and within a measured bound on random floats; plus which layers pack_conv_weights gives it.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include "engine/kernels/conv2d.h"
+#include "engine/kernels/conv2d_reference.h"
+#include "engine/kernels/conv2d_winograd.h"
+#include "engine/kernels/cpu_features.h"
+#include "engine/kernels/gemm_bf16.h"
+#include "engine/random.h"
+#include "engine/threading.h"
+
+namespace omniloc {
+namespace {
+
+using kernels::ConvAlgorithm;
+using kernels::ConvGeometry;
+
+ConvGeometry geom3x3(int64_t n, int64_t cin, int64_t h, int64_t w, int64_t cout, int64_t pad) {
+  ConvGeometry g;
+  g.batch = n, g.in_channels = cin, g.in_h = h, g.in_w = w, g.out_channels = cout;
+  g.kernel_h = g.kernel_w = 3;
+  g.pad_h = g.pad_w = pad;
+  return g;
+}
+
+std::vector<float> small_ints(int64_t n, Rng& rng) {
+  std::vector<float> v(static_cast<size_t>(n));
+  for (auto& x : v) x = static_cast<float>(rng.uniform_int(7) - 3);  // -3..3
+  return v;
+}
+
+int64_t input_size(const ConvGeometry& g) { return g.batch * g.in_channels * g.in_h * g.in_w; }
+int64_t weight_size(const ConvGeometry& g) { return g.out_channels * g.in_channels * 9; }
+int64_t output_size(const ConvGeometry& g) { return g.batch * g.out_channels * g.out_h() * g.out_w(); }
+
+// Shapes for every leftover: odd output sizes (half-used tiles), padding 0, 1 and 2, a 1x1 output, batch 2,
+// channel counts off the GEMM tile; and for both threading schemes: many blocks per image (each thread its
+// own blocks: 17 -> 18 channels at 64x150 is 6 blocks of 6 tile rows) and few (all threads on one block: 64 ->
+// 48 at 6x40 is one block; 128 -> 128 at 10x64 is three, the last a single tile row).
+std::vector<ConvGeometry> winograd_cases() {
+  return {geom3x3(1, 16, 5, 7, 16, 1),    geom3x3(2, 19, 9, 33, 21, 0),  geom3x3(1, 24, 11, 17, 40, 2),
+          geom3x3(1, 16, 1, 1, 20, 1),    geom3x3(1, 3, 4, 6, 5, 1),     geom3x3(1, 17, 64, 150, 18, 1),
+          geom3x3(1, 64, 6, 40, 48, 1),   geom3x3(1, 128, 10, 64, 128, 1), geom3x3(2, 33, 3, 3, 17, 0)};
+}
+
+TEST(Winograd, EqualsTheReferenceExactlyOnSmallIntegers) {
+  Rng rng(21);
+  for (const ConvGeometry& g : winograd_cases()) {
+    ASSERT_TRUE(kernels::winograd_supports(g)) << g.to_string();
+    const int64_t ny = output_size(g);
+    const auto x = small_ints(input_size(g), rng), w = small_ints(weight_size(g), rng);
+    const auto b = small_ints(g.out_channels, rng), residual = small_ints(ny, rng);
+    std::vector<float> y_ref(ny), relu_ref(ny), residual_ref(ny);
+    kernels::conv2d_forward_reference<float>(g, x.data(), w.data(), b.data(), y_ref.data());
+    for (int64_t i = 0; i < ny; ++i) {
+      relu_ref[i] = std::max(0.0f, y_ref[i]);
+      residual_ref[i] = std::max(0.0f, y_ref[i] + residual[i]);
+    }
+    for (kernels::Isa isa : kernels::supported_isas()) {
+      kernels::ScopedIsa scoped(isa);
+      const std::vector<kernels::PackedA> u = kernels::winograd_pack_weights(g, w.data());
+      for (int threads : {1, 2}) {
+        ScopedNumThreads scoped_threads(threads);
+        SCOPED_TRACE(g.to_string() + " isa " + kernels::isa_name(isa) + " threads " + std::to_string(threads));
+        std::vector<float> y(ny, NAN);
+        kernels::conv2d_forward(g, x.data(), w.data(), b.data(), y.data(), ConvAlgorithm::Winograd);
+        EXPECT_EQ(y, y_ref);
+        std::fill(y.begin(), y.end(), NAN);
+        kernels::winograd_forward(g, x.data(), u, b.data(), y.data(), true, nullptr);
+        EXPECT_EQ(y, relu_ref);
+        std::fill(y.begin(), y.end(), NAN);
+        kernels::winograd_forward(g, x.data(), u, b.data(), y.data(), true, residual.data());
+        EXPECT_EQ(y, residual_ref);
+      }
+    }
+  }
+}
+
+// The inference path: pack_conv_weights picks Winograd for 3x3 stride-1 layers with >= 16 channels in and
+// out (FP32 packing, not switched off), and conv2d_forward_packed runs it, epilogue included.
+TEST(Winograd, PackedInferencePathChoosesItAndEqualsTheReference) {
+  Rng rng(22);
+  for (const ConvGeometry& g : winograd_cases()) {
+    const bool expected = g.in_channels >= 16 && g.out_channels >= 16;
+    const int64_t ny = output_size(g);
+    const auto x = small_ints(input_size(g), rng), w = small_ints(weight_size(g), rng);
+    const auto b = small_ints(g.out_channels, rng), residual = small_ints(ny, rng);
+    std::vector<float> residual_ref(ny);
+    kernels::conv2d_forward_reference<float>(g, x.data(), w.data(), b.data(), residual_ref.data());
+    for (int64_t i = 0; i < ny; ++i) residual_ref[i] = std::max(0.0f, residual_ref[i] + residual[i]);
+    const kernels::PackedConvWeights packed = kernels::pack_conv_weights(g, w.data());
+    EXPECT_EQ(packed.algorithm == ConvAlgorithm::Winograd, expected) << g.to_string();
+    EXPECT_TRUE(packed.holds_weights());
+    for (int threads : {1, 2}) {
+      ScopedNumThreads scoped_threads(threads);
+      std::vector<float> y(ny, NAN);
+      // No plain weights: the packed ones must be all the forward needs.
+      kernels::conv2d_forward_packed(g, x.data(), packed, nullptr, b.data(), y.data(),
+                                     kernels::ConvActivation::Relu, residual.data());
+      EXPECT_EQ(y, residual_ref) << g.to_string() << " threads " << threads;
+    }
+  }
+}
+
+TEST(Winograd, NotChosenWhenSwitchedOffInBf16OrForOtherShapes) {
+  Rng rng(23);
+  const ConvGeometry g = geom3x3(1, 32, 8, 8, 32, 1);
+  const auto w = small_ints(weight_size(g), rng);
+  EXPECT_EQ(kernels::pack_conv_weights(g, w.data()).algorithm, ConvAlgorithm::Winograd);
+  kernels::set_conv_winograd(false);
+  EXPECT_EQ(kernels::pack_conv_weights(g, w.data()).algorithm, ConvAlgorithm::Im2colGemm);
+  kernels::set_conv_winograd(true);
+  {
+    kernels::ScopedPackingPrecision bf16(kernels::Precision::Bf16);
+    EXPECT_EQ(kernels::pack_conv_weights(g, w.data()).algorithm, ConvAlgorithm::Im2colGemm);
+  }
+  ConvGeometry strided = g;
+  strided.stride_h = strided.stride_w = 2;
+  EXPECT_FALSE(kernels::winograd_supports(strided));
+  EXPECT_EQ(kernels::pack_conv_weights(strided, w.data()).algorithm, ConvAlgorithm::Im2colGemm);
+  ConvGeometry dilated = g;
+  dilated.dilation_h = dilated.dilation_w = 2;
+  dilated.pad_h = dilated.pad_w = 2;
+  EXPECT_FALSE(kernels::winograd_supports(dilated));
+  ConvGeometry grouped = g;
+  grouped.groups = 2;
+  EXPECT_FALSE(kernels::winograd_supports(grouped));
+  EXPECT_THROW(kernels::winograd_pack_weights(strided, w.data()), std::invalid_argument);
+  EXPECT_THROW(kernels::conv2d_forward(strided, w.data(), w.data(), nullptr, nullptr, ConvAlgorithm::Winograd),
+               std::invalid_argument);
+}
+
+// Random floats: the transforms round differently from the direct sum. Against the reference in double, the
+// largest error relative to the largest |output| must stay within 4x the im2col GEMM's on the same data (the
+// F(2x2, 3x3) transforms add at most 4 terms at a time, so a few times the direct error is what theory allows;
+// measured: see the trace) and below 2e-6 absolute on these O(1) outputs.
+TEST(Winograd, RandomFloatsWithinAFewTimesTheGemmError) {
+  Rng rng(24);
+  for (const ConvGeometry& g : {geom3x3(1, 64, 16, 64, 64, 1), geom3x3(1, 256, 8, 32, 256, 1)}) {
+    const int64_t nx = input_size(g), nw = weight_size(g), ny = output_size(g);
+    std::vector<float> x(nx), w(nw), b(g.out_channels);
+    for (auto& v : x) v = static_cast<float>(rng.uniform(-1.0, 1.0));
+    const double bound = 1.0 / std::sqrt(9.0 * g.in_channels);  // keeps the outputs O(1)
+    for (auto& v : w) v = static_cast<float>(rng.uniform(-bound, bound));
+    for (auto& v : b) v = static_cast<float>(rng.uniform(-0.1, 0.1));
+    std::vector<double> xd(x.begin(), x.end()), wd(w.begin(), w.end()), bd(b.begin(), b.end()), yd(ny);
+    kernels::conv2d_forward_reference<double>(g, xd.data(), wd.data(), bd.data(), yd.data());
+    double scale = 0;
+    for (double v : yd) scale = std::max(scale, std::abs(v));
+    auto max_error = [&](ConvAlgorithm algo) {
+      std::vector<float> y(ny);
+      kernels::conv2d_forward(g, x.data(), w.data(), b.data(), y.data(), algo);
+      double e = 0;
+      for (int64_t i = 0; i < ny; ++i) e = std::max(e, std::abs(y[i] - yd[i]));
+      return e;
+    };
+    const double winograd = max_error(ConvAlgorithm::Winograd), gemm = max_error(ConvAlgorithm::Im2colGemm);
+    SCOPED_TRACE(g.to_string() + ": max |error| winograd " + std::to_string(winograd) + ", im2col gemm " +
+                 std::to_string(gemm) + ", max |y| " + std::to_string(scale));
+    std::printf("  %s: max |error| winograd %.3g, im2col gemm %.3g (ratio %.2f), max |y| %.3g\n",
+                g.to_string().c_str(), winograd, gemm, winograd / gemm, scale);
+    EXPECT_GT(scale, 0.5);
+    EXPECT_LE(winograd, 4.0 * gemm);
+    EXPECT_LE(winograd, 2e-6 * scale);
+  }
+}
+
+}  // namespace
+}  // namespace omniloc
