@@ -226,10 +226,9 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
   p.in_per_group = g.in_per_group();
   p.kernel_h = g.kernel_h;
   p.kernel_w = g.kernel_w;
-  if (p.algorithm == ConvAlgorithm::Im2colGemm && winograd_pays(g) && conv_winograd_enabled() &&
-      packing_precision() == Precision::Fp32) {
+  if (p.algorithm == ConvAlgorithm::Im2colGemm && winograd_pays(g) && conv_winograd_enabled()) {
     p.algorithm = ConvAlgorithm::Winograd;
-    p.winograd = winograd_pack_weights(g, w);
+    p.winograd = winograd_pack_weights(g, w, packing_precision());
     return p;
   }
   if (p.algorithm != ConvAlgorithm::Pointwise && p.algorithm != ConvAlgorithm::Im2colGemm) return p;

@@ -60,7 +60,7 @@ enum class ConvAlgorithm {
 const char* conv_algorithm_name(ConvAlgorithm a);
 // The algorithm Auto runs for this shape (conv2d_forward, training and backward: never Winograd).
 ConvAlgorithm choose_conv_algorithm(const ConvGeometry& g);
-// Whether pack_conv_weights may choose Winograd for the inference path (FP32 packing only). On by default;
+// Whether pack_conv_weights may choose Winograd for the inference path (in the packing precision). On by default;
 // OMNILOC_WINOGRAD=0 in the environment, or set_conv_winograd(false), keeps the im2col GEMM (16/9 less
 // memory for the 3x3 weights). Takes effect for weights packed afterwards.
 bool conv_winograd_enabled();
@@ -75,8 +75,8 @@ void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const
                     ConvAlgorithm algo = ConvAlgorithm::Auto, ConvActivation act = ConvActivation::None);
 // Inference with the weights packed once (at load, or on the first eval-mode call) instead of on every call:
 // for the GEMM-based algorithms (Pointwise, Im2colGemm) one PackedA per group, and the im2col panel gathered
-// straight into the GEMM's B panels; for Winograd (3x3 stride 1, FP32, at least 16 channels in and out) the
-// 16 transformed weight matrices. Depthwise and Grouped run their direct kernels on the plain weights, so
+// straight into the GEMM's B panels; for Winograd (3x3 stride 1, at least 16 channels in and out) the 16
+// transformed weight matrices. Depthwise and Grouped run their direct kernels on the plain weights, so
 // they pack nothing. The packing depends only on the kernel, stride, padding, groups and channels, not on
 // the input's size.
 struct PackedConvWeights {

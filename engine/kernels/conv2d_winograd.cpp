@@ -85,7 +85,7 @@ bool winograd_supports(const ConvGeometry& g) {
          g.dilation_w == 1 && g.groups == 1 && g.pad_h <= 2 && g.pad_w <= 2;
 }
 
-std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w) {
+std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w, Precision precision) {
   if (!winograd_supports(g)) throw std::invalid_argument("winograd_pack_weights: cannot run " + g.to_string());
   const int64_t cout = g.out_channels, cin = g.in_channels, pairs = cout * cin;
   std::vector<float> u(static_cast<size_t>(16 * pairs));
@@ -107,7 +107,8 @@ std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w
   std::vector<PackedA> packed;
   packed.reserve(16);
   for (int xi = 0; xi < 16; ++xi)
-    packed.push_back(pack_a({.m = cout, .k = cin, .trans_a = false, .lda = cin}, u.data() + xi * pairs));
+    packed.push_back(
+        pack_a({.m = cout, .k = cin, .trans_a = false, .lda = cin}, u.data() + xi * pairs, precision));
   return packed;
 }
 

@@ -21,8 +21,11 @@ namespace omniloc::kernels {
 // The geometries the Winograd path runs: 3x3, stride 1, dilation 1, groups 1, padding 0..2.
 bool winograd_supports(const ConvGeometry& g);
 
-// The 16 transformed weight matrices U_xi = (G g G^T)_xi, each [Cout, Cin], packed for sgemm_packed_a (FP32).
-std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w);
+// The 16 transformed weight matrices U_xi = (G g G^T)_xi, each [Cout, Cin], packed for sgemm_packed_a in
+// `precision` (Bf16: U rounded to bfloat16 once, the transformed input V rounded as the GEMM packs it, FP32
+// sums and transforms; on small integers U and V are exact in bfloat16 too).
+std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w,
+                                           Precision precision = Precision::Fp32);
 
 // y [N, Cout, Ho, Wo] = act(conv(x) + bias + residual); bias and residual may be null; residual must not alias y.
 void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,

@@ -110,7 +110,31 @@ TEST(Winograd, PackedInferencePathChoosesItAndEqualsTheReference) {
   }
 }
 
-TEST(Winograd, NotChosenWhenSwitchedOffInBf16OrForOtherShapes) {
+// BF16 (engine/kernels/gemm_bf16.h): U is rounded to bfloat16 at packing and V as the GEMM packs it. On
+// small integers both are exact in bfloat16 (|U| <= 27 in steps of 1/4 and |V| <= 48: at most 7 significant
+// bits), so the result still equals the reference exactly.
+TEST(Winograd, Bf16PackingEqualsTheReferenceExactlyOnSmallIntegers) {
+  Rng rng(25);
+  for (const ConvGeometry& g : {geom3x3(1, 32, 9, 33, 40, 1), geom3x3(1, 128, 10, 64, 128, 1)}) {
+    const int64_t ny = output_size(g);
+    const auto x = small_ints(input_size(g), rng), w = small_ints(weight_size(g), rng);
+    const auto b = small_ints(g.out_channels, rng);
+    std::vector<float> y_ref(ny);
+    kernels::conv2d_forward_reference<float>(g, x.data(), w.data(), b.data(), y_ref.data());
+    kernels::ScopedPackingPrecision bf16(kernels::Precision::Bf16);
+    const kernels::PackedConvWeights packed = kernels::pack_conv_weights(g, w.data());
+    ASSERT_EQ(packed.algorithm, ConvAlgorithm::Winograd);
+    ASSERT_EQ(packed.winograd[0].precision(), kernels::Precision::Bf16);
+    for (int threads : {1, 2}) {
+      ScopedNumThreads scoped_threads(threads);
+      std::vector<float> y(ny, NAN);
+      kernels::conv2d_forward_packed(g, x.data(), packed, nullptr, b.data(), y.data());
+      EXPECT_EQ(y, y_ref) << g.to_string() << " threads " << threads;
+    }
+  }
+}
+
+TEST(Winograd, NotChosenWhenSwitchedOffOrForOtherShapes) {
   Rng rng(23);
   const ConvGeometry g = geom3x3(1, 32, 8, 8, 32, 1);
   const auto w = small_ints(weight_size(g), rng);
@@ -118,10 +142,10 @@ TEST(Winograd, NotChosenWhenSwitchedOffInBf16OrForOtherShapes) {
   kernels::set_conv_winograd(false);
   EXPECT_EQ(kernels::pack_conv_weights(g, w.data()).algorithm, ConvAlgorithm::Im2colGemm);
   kernels::set_conv_winograd(true);
-  {
-    kernels::ScopedPackingPrecision bf16(kernels::Precision::Bf16);
-    EXPECT_EQ(kernels::pack_conv_weights(g, w.data()).algorithm, ConvAlgorithm::Im2colGemm);
-  }
+  ConvGeometry thin = g;  // too few channels for the 16 GEMMs: im2col's K = 9 Cin does better
+  thin.in_channels = 8;
+  EXPECT_TRUE(kernels::winograd_supports(thin));
+  EXPECT_EQ(kernels::pack_conv_weights(thin, w.data()).algorithm, ConvAlgorithm::Im2colGemm);
   ConvGeometry strided = g;
   strided.stride_h = strided.stride_w = 2;
   EXPECT_FALSE(kernels::winograd_supports(strided));
