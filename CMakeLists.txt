@@ -105,6 +105,11 @@ set_target_properties(omniloc_all PROPERTIES EXPORT_NAME omniloc)
 foreach(lib ${OMNILOC_LIBS})
   set_target_properties(${lib} PROPERTIES EXPORT_NAME ${lib})
 endforeach()
+if(OMNILOC_SANITIZE)
+  # A sanitizer build's libraries call the ASan/UBSan runtimes, so whatever links them (a robot's project via
+  # find_package, the Install test's consumer) must link the runtimes too: the exported targets carry it.
+  target_link_options(omniloc_engine INTERFACE -fsanitize=address,undefined)
+endif()
 install(TARGETS ${OMNILOC_LIBS} omniloc_all EXPORT omniloc-targets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
         INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/omniloc)
