@@ -1,4 +1,13 @@
 # Google Benchmark programs: bench/bench_*.cpp, one executable each.
+# bench_gemm's Eigen reference: one translation unit per ISA (eigen_sgemm_ref*.cpp, *_avx2/*_avx512 get that
+# ISA's flags as everywhere in the project), chosen at run time, so "omniloc vs Eigen" is against Eigen's best.
+if(TARGET Eigen3::Eigen)
+  file(GLOB eigen_ref_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/eigen_sgemm_ref*.cpp)
+  omniloc_isa_flags(${eigen_ref_srcs})
+  add_library(omniloc_bench_eigen_ref STATIC ${eigen_ref_srcs})
+  target_include_directories(omniloc_bench_eigen_ref PUBLIC ${CMAKE_SOURCE_DIR})
+  target_link_libraries(omniloc_bench_eigen_ref PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX)
+endif()
 file(GLOB bench_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench_*.cpp)
 foreach(src ${bench_srcs})
   get_filename_component(name ${src} NAME_WE)
@@ -10,3 +19,6 @@ foreach(src ${bench_srcs})
   endif()
   set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 endforeach()
+if(TARGET omniloc_bench_eigen_ref)
+  target_link_libraries(bench_gemm PRIVATE omniloc_bench_eigen_ref)
+endif()

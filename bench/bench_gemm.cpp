@@ -1,9 +1,15 @@
 // SGEMM throughput, omniloc against Eigen in the same run: square sizes 256..2048 on 1 and 2 threads, and the
 // real GEMM shapes of the backbones' 1x1 convolutions at a 128x512 input (8x32 pixels at stride 16/32).
 // Each benchmark reports GFLOP/s (2*M*N*K per iteration over wall time) as the counter "GFLOP/s".
+// Eigen runs the variant compiled for the best ISA this CPU has (bench/eigen_sgemm_ref.h: AVX-512, AVX2+FMA or
+// the SSE2 baseline; the Isa/eigen_* rows time each one), so the ratio is against Eigen's best here, not
+// against an SSE2 build. On the console a table of omniloc / Eigen GFLOP/s ratios follows the rows.
 //   build-<you>/bin/bench_gemm --benchmark_filter='Square/.*/1024/'
 #include <benchmark/benchmark.h>
 
+#include <cstdio>
+#include <cstring>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -13,7 +19,7 @@
 #include "engine/threading.h"
 
 #ifdef OMNILOC_HAVE_EIGEN
-#include <Eigen/Core>
+#include "bench/eigen_sgemm_ref.h"
 #endif
 
 namespace {
@@ -69,21 +75,77 @@ void omniloc_sgemm_packed_a(benchmark::State& state) {
 }
 
 #ifdef OMNILOC_HAVE_EIGEN
-using RowMajor = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+// args: m, n, k, threads, isa of the Eigen build to run
 void eigen_sgemm(benchmark::State& state) {
   const int64_t m = state.range(0), n = state.range(1), k = state.range(2);
-  Eigen::setNbThreads(static_cast<int>(state.range(3)));
+  const auto isa = static_cast<Isa>(state.range(4));
+  if (isa > omniloc::kernels::best_supported_isa()) {
+    state.SkipWithError("this CPU cannot run that ISA");
+    return;
+  }
   Operands o(m, n, k);
-  Eigen::Map<const RowMajor> a(o.a.data(), m, k), b(o.b.data(), k, n);
-  Eigen::Map<RowMajor> c(o.c.data(), m, n);
+  const omniloc::bench::EigenSgemmArgs args{.m = m, .n = n, .k = k, .a = o.a.data(), .b = o.b.data(),
+                                            .c = o.c.data(), .threads = static_cast<int>(state.range(3))};
   for (auto _ : state) {
-    c.noalias() = a * b;
+    omniloc::bench::eigen_sgemm(isa, args);
     benchmark::DoNotOptimize(o.c.data());
     benchmark::ClobberMemory();
   }
   set_rate(state, m, n, k);
 }
 #endif
+
+// The console table, then "omniloc / Eigen" for every omniloc row whose Eigen twin (the same name with
+// "eigen" for the omniloc variant) ran: the ratio of wall-clock GFLOP/s, and the ratio of CPU time per call
+// (Eigen's over omniloc's), which is the A/B figure on a loaded machine for one thread (with two, it also
+// counts the OpenMP threads' waiting). A row's median aggregate when --benchmark_repetitions asks for them,
+// else its single run.
+class RatioReporter : public benchmark::ConsoleReporter {
+ public:
+  RatioReporter() : ConsoleReporter(OO_Tabular) {}
+  void ReportRuns(const std::vector<Run>& runs) override {
+    ConsoleReporter::ReportRuns(runs);
+    for (const Run& run : runs) {
+      const auto it = run.counters.find("GFLOP/s");
+      if (run.error_occurred || it == run.counters.end()) continue;
+      const bool median = run.run_type == Run::RT_Aggregate && run.aggregate_name == "median";
+      if (run.run_type == Run::RT_Aggregate && !median) continue;
+      const std::string name = run.run_name.str();
+      if (median || !medians_.count(name)) {
+        if (!gflops_.count(name)) order_.push_back(name);
+        gflops_[name] = it->second.value;
+        cpu_time_[name] = run.GetAdjustedCPUTime();
+        if (median) medians_[name] = true;
+      }
+    }
+  }
+  void Finalize() override {
+    bool header = false;
+    for (const std::string& name : order_) {
+      for (const char* variant : {"/omniloc/", "/omniloc_packed_a/"}) {
+        const auto at = name.find(variant);
+        if (at == std::string::npos) continue;
+        const std::string twin = name.substr(0, at) + "/eigen/" + name.substr(at + std::strlen(variant));
+        const auto eigen = gflops_.find(twin);
+        if (eigen == gflops_.end() || eigen->second <= 0) continue;
+        if (!header) {
+          std::printf("\nomniloc / Eigen (Eigen built for %s): wall GFLOP/s ratio, CPU-time ratio\n",
+                      omniloc::kernels::isa_name(omniloc::kernels::best_supported_isa()));
+          header = true;
+        }
+        const double cpu = cpu_time_[name] > 0 ? cpu_time_[twin] / cpu_time_[name] : 0.0;
+        std::printf("  %-62s %7.1f / %7.1f GFLOP/s = %5.2fx   cpu %5.2fx\n", name.c_str(), gflops_[name],
+                    eigen->second, gflops_[name] / eigen->second, cpu);
+      }
+    }
+    ConsoleReporter::Finalize();
+  }
+
+ private:
+  std::vector<std::string> order_;
+  std::map<std::string, double> gflops_, cpu_time_;
+  std::map<std::string, bool> medians_;
+};
 
 struct Shape {
   const char* name;
@@ -98,39 +160,65 @@ const Shape kLayerShapes[] = {
 
 void register_all() {
   const int kIsas[] = {int(Isa::Scalar), int(Isa::Avx2), int(Isa::Avx512)};
+  // The last argument is the ISA of omniloc's kernel or of Eigen's build; both use the best this CPU has
+  // (so a row and its Eigen twin have the same arguments; omniloc_packed_a ignores it: it runs the active ISA,
+  // the best by default).
+  const int best = int(omniloc::kernels::best_supported_isa());
   for (int64_t size : {256, 512, 1024, 2048})
     for (int threads : {1, 2}) {
       benchmark::RegisterBenchmark("Square/omniloc", omniloc_sgemm)
-          ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({size, size, size, threads, int(omniloc::kernels::best_supported_isa())});
+          ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({size, size, size, threads, best});
 #ifdef OMNILOC_HAVE_EIGEN
-      benchmark::RegisterBenchmark("Square/eigen", eigen_sgemm)->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({size, size, size, threads, 0});
+      benchmark::RegisterBenchmark("Square/eigen", eigen_sgemm)
+          ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({size, size, size, threads, best});
 #endif
     }
-  // Each ISA's kernel on one mid size, one thread.
+  // Each ISA's kernel (and each Eigen build) on one mid size, one thread.
   for (int isa : kIsas)
-    if (isa <= int(omniloc::kernels::best_supported_isa()))
+    if (isa <= best) {
       benchmark::RegisterBenchmark((std::string("Isa/") + omniloc::kernels::isa_name(Isa(isa))).c_str(),
                                    omniloc_sgemm)
           ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({512, 512, 512, 1, isa});
+#ifdef OMNILOC_HAVE_EIGEN
+      // In place of "scalar", Eigen's baseline build: SSE2, which every x86-64 has.
+      const std::string eigen_isa = isa == int(Isa::Scalar) ? "sse2" : omniloc::kernels::isa_name(Isa(isa));
+      benchmark::RegisterBenchmark(("Isa/eigen_" + eigen_isa).c_str(), eigen_sgemm)
+          ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({512, 512, 512, 1, isa});
+#endif
+    }
   for (const Shape& s : kLayerShapes)
     for (int threads : {1, 2}) {
       benchmark::RegisterBenchmark((std::string("Layer/omniloc/") + s.name).c_str(), omniloc_sgemm)
-          ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({s.m, s.n, s.k, threads, int(omniloc::kernels::best_supported_isa())});
+          ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({s.m, s.n, s.k, threads, best});
       benchmark::RegisterBenchmark((std::string("Layer/omniloc_packed_a/") + s.name).c_str(), omniloc_sgemm_packed_a)
-          ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({s.m, s.n, s.k, threads, 0});
+          ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({s.m, s.n, s.k, threads, best});
 #ifdef OMNILOC_HAVE_EIGEN
       benchmark::RegisterBenchmark((std::string("Layer/eigen/") + s.name).c_str(), eigen_sgemm)
-          ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({s.m, s.n, s.k, threads, 0});
+          ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({s.m, s.n, s.k, threads, best});
 #endif
     }
+}
+
+// --benchmark_format=json/csv keeps Google Benchmark's own reporter (machine-readable output, no ratio table).
+bool console_output(int argc, char** argv) {
+  for (int i = 1; i < argc; ++i)
+    if (std::strncmp(argv[i], "--benchmark_format=", 19) == 0 && std::strcmp(argv[i] + 19, "console") != 0)
+      return false;
+  return true;
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
   register_all();
+  const bool console = console_output(argc, argv);
   benchmark::Initialize(&argc, argv);
-  benchmark::RunSpecifiedBenchmarks();
+  if (console) {
+    RatioReporter reporter;
+    benchmark::RunSpecifiedBenchmarks(&reporter);
+  } else {
+    benchmark::RunSpecifiedBenchmarks();
+  }
   benchmark::Shutdown();
   return 0;
 }
