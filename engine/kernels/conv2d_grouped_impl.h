@@ -16,25 +16,38 @@ namespace omniloc::kernels::depthwise_detail {
 
 // ---- forward --------------------------------------------------------------------------------------------------
 // Per (image, group): the group's input planes go to padded scratches as above; then for blocks of OCB output
-// channels x NV vectors of output columns, every (input channel, tap) loads NV input vectors once and feeds
-// OCB * NV accumulators (OCB broadcast weights). Per-group GEMMs would have M = Cout_g = 4..32 rows, far below
-// the GEMM micro-tile; this keeps all FMAs useful.
+// channels x NV vectors of outputs, every (input channel, tap) loads NV input vectors once and feeds OCB * NV
+// accumulators (OCB broadcast weights). Per-group GEMMs would have M = Cout_g = 4..32 rows, far below the GEMM
+// micro-tile; this keeps all FMAs useful. The NV vectors are NV / vpr consecutive output rows of vpr vectors
+// each: on maps narrower than NV vectors (ResNeXt's 8x32 and 4x16 layers) one row alone would leave most
+// accumulators idle and the FMAs waiting on each other (37 % of peak at 8x32 with one vector per block).
+struct GroupedSpan {
+  int64_t oh = 0, ow = 0;  // the block's first output
+  int vpr = 1;             // vectors per output row in this block (rows = NV / vpr)
+};
+
 template <class V, int OCB, int NV>
 void grouped_block(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* scratch,
-                   const float* const* wrow, const float* bias, bool relu, float* const* out, int64_t oh,
-                   int64_t ow, int64_t left) {
+                   const float* const* wrow, const float* bias, bool relu, float* const* out, GroupedSpan span) {
   using R = typename V::reg;
   constexpr int64_t W = V::width;
-  const int64_t cin_g = g.in_per_group(), taps = g.kernel_area();
+  const int64_t cin_g = g.in_per_group(), taps = g.kernel_area(), wo = g.out_w();
+  int64_t in_off[NV], out_off[NV], live[NV];  // vector v: row v / vpr, column (v % vpr) * W of the block
+  for (int v = 0; v < NV; ++v) {
+    const int64_t r = v / span.vpr, c = span.ow + (v % span.vpr) * W;
+    in_off[v] = r * g.stride_h * l.row_len() + c;
+    out_off[v] = r * wo + c;
+    live[v] = wo - c < W ? wo - c : W;  // no std:: templates in these headers (one copy per ISA)
+  }
   R acc[OCB][NV];
   for (int o = 0; o < OCB; ++o)
     for (int v = 0; v < NV; ++v) acc[o][v] = V::set1(bias ? bias[o] : 0.0f);
   for (int64_t ic = 0; ic < cin_g; ++ic) {
-    const float* base = scratch + ic * l.size() + oh * g.stride_h * l.row_len() + ow;
+    const float* base = scratch + ic * l.size() + span.oh * g.stride_h * l.row_len();
     for (int64_t t = 0; t < taps; ++t) {
       const float* p = base + tap_off[t];
       R xv[NV];
-      for (int v = 0; v < NV; ++v) xv[v] = V::loadu(p + v * W);
+      for (int v = 0; v < NV; ++v) xv[v] = V::loadu(p + in_off[v]);
       for (int o = 0; o < OCB; ++o) {
         const R wv = V::set1(wrow[o][ic * taps + t]);
         for (int v = 0; v < NV; ++v) acc[o][v] = V::fmadd(wv, xv[v], acc[o][v]);
@@ -45,12 +58,15 @@ void grouped_block(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
   for (int o = 0; o < OCB; ++o) {
     if (relu)
       for (int v = 0; v < NV; ++v) acc[o][v] = V::max(acc[o][v], vz);
-    if (NV * W <= left) {
-      for (int v = 0; v < NV; ++v) V::storeu(out[o] + ow + v * W, acc[o][v]);
-    } else {
-      alignas(64) float tail[NV * W];
-      for (int v = 0; v < NV; ++v) V::storeu(tail + v * W, acc[o][v]);
-      for (int64_t i = 0; i < left; ++i) out[o][ow + i] = tail[i];
+    for (int v = 0; v < NV; ++v) {
+      float* dst = out[o] + span.oh * wo + out_off[v];
+      if (live[v] == W) {
+        V::storeu(dst, acc[o][v]);
+      } else {
+        alignas(64) float tail[W];
+        V::storeu(tail, acc[o][v]);
+        for (int64_t i = 0; i < live[v]; ++i) dst[i] = tail[i];
+      }
     }
   }
 }
@@ -62,13 +78,23 @@ void grouped_rows(const ConvGeometry& g, const PaddedLayout& l, const int64_t* t
   constexpr int NV = V::grouped_vectors;
   const int64_t ho = g.out_h(), wo = g.out_w(), wsize = g.in_per_group() * g.kernel_area();
   const float* wrow[OCB];
-  float* out[OCB];
-  for (int64_t oh = 0; oh < ho; ++oh) {
-    for (int o = 0; o < OCB; ++o) wrow[o] = w_oc + o * wsize, out[o] = y_oc + (o * ho + oh) * wo;
+  float* out[OCB];  // output channel o's plane
+  for (int o = 0; o < OCB; ++o) wrow[o] = w_oc + o * wsize, out[o] = y_oc + o * ho * wo;
+  const int64_t vectors_per_row = (wo + W - 1) / W;
+  int64_t oh = 0;
+  // Narrow maps: blocks of NV / vpr whole rows (vpr = the vectors a row needs, when it divides NV).
+  if (vectors_per_row < NV && NV % vectors_per_row == 0) {
+    const int vpr = static_cast<int>(vectors_per_row);
+    const int64_t rows = NV / vpr;
+    for (; oh + rows <= ho; oh += rows)
+      grouped_block<V, OCB, NV>(g, l, tap_off, scratch, wrow, bias, relu, out, GroupedSpan{oh, 0, vpr});
+  }
+  for (; oh < ho; ++oh) {
     int64_t ow = 0;
     for (; ow + NV * W <= wo; ow += NV * W)
-      grouped_block<V, OCB, NV>(g, l, tap_off, scratch, wrow, bias, relu, out, oh, ow, wo - ow);
-    for (; ow < wo; ow += W) grouped_block<V, OCB, 1>(g, l, tap_off, scratch, wrow, bias, relu, out, oh, ow, wo - ow);
+      grouped_block<V, OCB, NV>(g, l, tap_off, scratch, wrow, bias, relu, out, GroupedSpan{oh, ow, NV});
+    for (; ow < wo; ow += W)
+      grouped_block<V, OCB, 1>(g, l, tap_off, scratch, wrow, bias, relu, out, GroupedSpan{oh, ow, 1});
   }
 }
 
