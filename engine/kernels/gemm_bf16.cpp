@@ -15,6 +15,7 @@
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/gemm_bf16.h"
 #include "engine/kernels/gemm_bf16_microkernel.h"
+#include "engine/kernels/scratch_buffer.h"
 #include "engine/threading.h"
 
 namespace omniloc::kernels {
@@ -62,27 +63,6 @@ int64_t k_block(int64_t k) {
   return std::max<int64_t>(2, round_up((k + blocks - 1) / blocks, 8));
 }
 constexpr int64_t kAblockBytes = 768 << 10, kNcMax = 1024;
-
-// Pairs of B (kp x NR uint32 per micro-panel) and the FP32 panels they come from, per thread, 64-byte aligned,
-// grown on demand and kept (one allocation per thread in steady state).
-template <class T>
-class Scratch {
- public:
-  ~Scratch() { std::free(data_); }
-  T* get(int64_t n) {
-    if (n > capacity_) {
-      std::free(data_);
-      data_ = static_cast<T*>(std::aligned_alloc(64, static_cast<size_t>(round_up(n * sizeof(T), 64))));
-      if (!data_) throw std::bad_alloc();
-      capacity_ = n;
-    }
-    return data_;
-  }
-
- private:
-  T* data_ = nullptr;
-  int64_t capacity_ = 0;
-};
 
 // The plain micro-kernel: the same sums in FP32, the high element of each pair added first as VDPBF16PS does.
 void plain_tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ldc, int mr, int nr,
@@ -158,8 +138,9 @@ struct Problem {
 
 // C[m0:m1, n0:n1] on the calling thread; m0 a multiple of MR.
 void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64_t n1) {
-  static thread_local Scratch<float> f_scratch;
-  static thread_local Scratch<uint32_t> b_scratch;
+  // Pairs of B (kp x NR uint32 per micro-panel) and the FP32 panels they come from, per thread.
+  static thread_local BasicScratchBuffer<float> f_scratch;
+  static thread_local BasicScratchBuffer<uint32_t> b_scratch;
   const int64_t kp_max = pr.kc / 2;
   const int64_t mc_max = std::max<int64_t>(kMr, kAblockBytes / 4 / kp_max / kMr * kMr);
   // As the FP32 driver: when every row fits one A block, a B block small enough to stay in L2 beside it.

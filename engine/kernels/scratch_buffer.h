@@ -9,29 +9,31 @@
 
 namespace omniloc::kernels {
 
-class ScratchBuffer {
+template <class T>
+class BasicScratchBuffer {
  public:
-  ScratchBuffer() = default;
-  ScratchBuffer(const ScratchBuffer&) = delete;
-  ScratchBuffer& operator=(const ScratchBuffer&) = delete;
-  ~ScratchBuffer() { std::free(data_); }
-  // At least `floats` floats; the contents are unspecified (whatever the last user left).
-  float* get(int64_t floats) {
-    if (floats > capacity_) {
+  BasicScratchBuffer() = default;
+  BasicScratchBuffer(const BasicScratchBuffer&) = delete;
+  BasicScratchBuffer& operator=(const BasicScratchBuffer&) = delete;
+  ~BasicScratchBuffer() { std::free(data_); }
+  // At least `n` elements; the contents are unspecified (whatever the last user left).
+  T* get(int64_t n) {
+    if (n > capacity_) {
       std::free(data_);
       data_ = nullptr;
       capacity_ = 0;
-      const size_t bytes = static_cast<size_t>((floats + 15) / 16 * 16) * sizeof(float);
-      data_ = static_cast<float*>(std::aligned_alloc(64, bytes));
+      const size_t bytes = (static_cast<size_t>(n) * sizeof(T) + 63) / 64 * 64;
+      data_ = static_cast<T*>(std::aligned_alloc(64, bytes));
       if (!data_) throw std::bad_alloc();
-      capacity_ = floats;
+      capacity_ = n;
     }
     return data_;
   }
 
  private:
-  float* data_ = nullptr;
+  T* data_ = nullptr;
   int64_t capacity_ = 0;
 };
+using ScratchBuffer = BasicScratchBuffer<float>;
 
 }  // namespace omniloc::kernels
