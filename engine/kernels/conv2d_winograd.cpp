@@ -19,9 +19,11 @@ namespace {
 // V and M of one block (16 x (Cin + Cout) x tiles floats) are kept near this size so they stay in L2 while
 // the 16 GEMMs stream the packed weights past them. Measured (one thread, CPU clock, ResNet-152, AlexNet and
 // EfficientNetV2-L 3x3 layers): 256 KiB to 2 MiB within noise of each other; at least 64 tiles per block (the
-// GEMMs' N) matters more: AlexNet's 7x31 maps at one 16-tile row per block ran 1.8x slower.
+// GEMMs' N, a micro-tile is 32 wide) matters more: AlexNet's 7x31 maps at one 16-tile row per block ran 1.8x
+// slower. 32 rather than 64: on two threads ResNet-152's layer3 (64 tiles) then splits into one block per thread
+// (wall time 507 -> 455 us, idle machine), on one thread within noise.
 constexpr int64_t kBlockBytes = 512 << 10;
-constexpr int64_t kMinTiles = 64;
+constexpr int64_t kMinTiles = 32;
 
 WinogradTransforms transforms_for_active_isa() {
   switch (active_isa()) {
@@ -133,8 +135,10 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
   const int64_t transform_floats = winograd_transform_scratch(widest);
   const int threads = omp_in_parallel() ? 1 : std::max(1, num_threads());
 
-  if (threads == 1 || jobs >= 2 * threads) {
-    // Enough blocks: each thread transforms, multiplies and writes back whole blocks on its own scratch.
+  if (threads == 1 || jobs >= 2 * threads || jobs % threads == 0) {
+    // Enough blocks, or as many as threads: each thread transforms, multiplies and writes back whole blocks on
+    // its own scratch (each streams all of U, but no barriers; idle machine, two threads, ResNet-152 layer3:
+    // 455 us against 507 for the shared scheme below).
 #pragma omp parallel num_threads(threads) if (threads > 1)
     {
       static thread_local ScratchBuffer vm_scratch, transform_scratch;
