@@ -157,16 +157,22 @@ void copy_out_padded(const ConvGeometry& g, const PaddedLayout& l, const float* 
   }
 }
 
-// Where tap (kh, kw) starts in the scratch, relative to the output row's first padded row.
+// Where tap (kh, kw) starts in the scratch, relative to the output row's first padded row: off[kh * Kw + kw].
 // (Kept as floats' worth of int64 in a Buffer: offsets are exact in int64 and the buffer is freed by RAII.)
 template <class V>
-void tap_offsets(const ConvGeometry& g, const PaddedLayout& l, int64_t* off) {
-  for (int64_t kh = 0; kh < g.kernel_h; ++kh)
-    for (int64_t kw = 0; kw < g.kernel_w; ++kw) {
-      const int64_t q = kw * g.dilation_w;
-      off[kh * g.kernel_w + kw] = kh * g.dilation_h * l.row_len() + (q % l.phases) * l.phase_len + q / l.phases;
-    }
-}
+struct TapOffsets {
+  Buffer<V> buf;
+  const int64_t* off;
+  TapOffsets(const ConvGeometry& g, const PaddedLayout& l) : buf(2 * g.kernel_area()) {
+    int64_t* o = reinterpret_cast<int64_t*>(buf.data);
+    for (int64_t kh = 0; kh < g.kernel_h; ++kh)
+      for (int64_t kw = 0; kw < g.kernel_w; ++kw) {
+        const int64_t q = kw * g.dilation_w;
+        o[kh * g.kernel_w + kw] = kh * g.dilation_h * l.row_len() + (q % l.phases) * l.phase_len + q / l.phases;
+      }
+    off = o;
+  }
+};
 
 // ROWS consecutive output rows (stride_h 1), NV vectors from column ow. The rows read the same input rows one
 // tap apart, so each loaded input vector feeds up to ROWS FMAs (the 7x7 kernels are bound by loads otherwise),
@@ -318,9 +324,8 @@ void forward(const ConvGeometry& g, const float* x, const float* w, const float*
   const PaddedLayout l = padded_layout<V>(g);
   const int64_t planes = g.batch * g.in_channels, c_n = g.in_channels;
   const int64_t in_plane = g.in_h * g.in_w, out_plane = g.out_h() * g.out_w(), taps = g.kernel_area();
-  Buffer<V> tap_buf(2 * taps);  // int64 offsets, two floats each
-  int64_t* tap_off = reinterpret_cast<int64_t*>(tap_buf.data);
-  tap_offsets<V>(g, l, tap_off);
+  const TapOffsets<V> taps_of(g, l);
+  const int64_t* tap_off = taps_of.off;
   // The common square kernels at stride_h 1 with the kernel size known to the compiler (row_block).
   void (*plane_fn)(const ConvGeometry&, const PaddedLayout&, const int64_t*, const float*, const float*, float, bool,
                    float*) = forward_plane<V>;

@@ -105,9 +105,8 @@ void grouped_forward(const ConvGeometry& g, const float* x, const float* w, cons
   const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), taps = g.kernel_area();
   const int64_t in_plane = g.in_h * g.in_w, out_plane = g.out_h() * g.out_w();
   const int64_t tasks = g.batch * g.groups;
-  Buffer<V> tap_buf(2 * taps);  // int64 offsets, two floats each
-  int64_t* tap_off = reinterpret_cast<int64_t*>(tap_buf.data);
-  tap_offsets<V>(g, l, tap_off);
+  const TapOffsets<V> taps_of(g, l);
+  const int64_t* tap_off = taps_of.off;
 #pragma omp parallel if (!omp_in_parallel() && tasks > 1)
   {
     Buffer<V> scratch(cin_g * l.size());
@@ -182,9 +181,8 @@ void grouped_backward_input(const ConvGeometry& g, const float* grad_y, const fl
   const int64_t ho = g.out_h(), wo = g.out_w(), wo_vec = (wo + W - 1) / W * W, row_vectors = wo_vec / W;
   const int64_t positions = ho * row_vectors, gy_plane = ho * wo_vec;
   const int64_t tasks = g.batch * g.groups;
-  Buffer<V> tap_buf(2 * taps);  // int64 offsets, two floats each
-  int64_t* tap_off = reinterpret_cast<int64_t*>(tap_buf.data);
-  tap_offsets<V>(g, l, tap_off);
+  const TapOffsets<V> taps_of(g, l);
+  const int64_t* tap_off = taps_of.off;
 #pragma omp parallel if (!omp_in_parallel() && tasks > 1)
   {
     Buffer<V> scratch(cin_g * l.size());
@@ -294,9 +292,8 @@ void grouped_backward_weight(const ConvGeometry& g, const float* x, const float*
   int64_t chunk = whole_images ? chunk_budget / image_bytes : 1;
   chunk = chunk < 1 ? 1 : chunk > g.batch ? g.batch : chunk;
   const int64_t band_rows = whole_images ? ho : band_budget / row_bytes;
-  Buffer<V> tap_buf(2 * taps);  // int64 offsets, two floats each
-  int64_t* tap_off = reinterpret_cast<int64_t*>(tap_buf.data);
-  tap_offsets<V>(g, l, tap_off);
+  const TapOffsets<V> taps_of(g, l);
+  const int64_t* tap_off = taps_of.off;
 #pragma omp parallel if (!omp_in_parallel() && g.groups > 1)
   {
     // Images of one chunk side by side: [chunk][x planes], then [chunk][grad_y planes]. Only fill_padded writes
