@@ -38,6 +38,28 @@ Tensor oracle(const SafetensorsFile& file, const std::string& name);
 // The index of the largest entry of row `row` of a [N, C] tensor (the first on ties, as torch.argmax).
 int64_t argmax_row(const Tensor& t, int64_t row);
 
+// Central differences of loss() in each of every `stride`-th entry of x (in double, x restored afterwards)
+// against analytic[i]: |analytic - numeric| <= abs_tol + rel_tol * |numeric|.
+struct CentralDifferences {
+  double eps = 1e-5;
+  double abs_tol = 0, rel_tol = 0;
+  size_t stride = 1;
+};
+template <class T, class Loss>
+void expect_central_differences(std::vector<double>& x, const std::vector<T>& analytic, Loss loss,
+                                const CentralDifferences& c, const std::string& what = "x") {
+  for (size_t i = 0; i < x.size(); i += c.stride) {
+    const double keep = x[i];
+    x[i] = keep + c.eps;
+    const double up = loss();
+    x[i] = keep - c.eps;
+    const double down = loss();
+    x[i] = keep;
+    const double numeric = (up - down) / (2 * c.eps);
+    EXPECT_NEAR(analytic[i], numeric, c.abs_tol + c.rel_tol * std::fabs(numeric)) << what << "[" << i << "]";
+  }
+}
+
 std::vector<uint8_t> read_file_bytes(const std::string& path);
 void write_file_bytes(const std::string& path, const std::vector<uint8_t>& bytes);
 

@@ -236,21 +236,9 @@ TEST(ConvKernels, GroupedGradientsMatchCentralDifferencesInDouble) {
     std::vector<float> gx(nx), gw(nw);
     kernels::conv2d_backward_input(g, rf.data(), wf.data(), gx.data(), ConvAlgorithm::Grouped);
     kernels::conv2d_backward_weight(g, xf.data(), rf.data(), gw.data(), ConvAlgorithm::Grouped);
-    const double eps = 1e-3;
-    auto check = [&](std::vector<double>& param, const std::vector<float>& analytic, const char* what) {
-      for (size_t i = 0; i < param.size(); i += 29) {
-        const double keep = param[i];
-        param[i] = keep + eps;
-        const double up = loss();
-        param[i] = keep - eps;
-        const double down = loss();
-        param[i] = keep;
-        const double numeric = (up - down) / (2 * eps);
-        EXPECT_NEAR(analytic[i], numeric, 1e-4 * (1 + std::fabs(numeric))) << what << "[" << i << "]";
-      }
-    };
-    check(x, gx, "grad_x");
-    check(w, gw, "grad_w");
+    const test::CentralDifferences every_29th{.eps = 1e-3, .abs_tol = 1e-4, .rel_tol = 1e-4, .stride = 29};
+    test::expect_central_differences(x, gx, loss, every_29th, "grad_x");
+    test::expect_central_differences(w, gw, loss, every_29th, "grad_w");
   }
 }
 
@@ -281,22 +269,10 @@ TEST(ConvKernels, ReferenceGradientsMatchCentralDifferencesInDouble) {
     kernels::conv2d_backward_input_reference<double>(g, r.data(), w.data(), gx.data());
     kernels::conv2d_backward_weight_reference<double>(g, x.data(), r.data(), gw.data());
     kernels::conv2d_backward_bias_reference<double>(g, r.data(), gb.data());
-    const double eps = 1e-4;
-    auto check = [&](std::vector<double>& param, const std::vector<double>& analytic, const char* what) {
-      for (size_t i = 0; i < param.size(); ++i) {
-        const double keep = param[i];
-        param[i] = keep + eps;
-        const double up = loss();
-        param[i] = keep - eps;
-        const double down = loss();
-        param[i] = keep;
-        const double numeric = (up - down) / (2 * eps);
-        EXPECT_NEAR(analytic[i], numeric, 1e-7 * (1 + std::fabs(numeric))) << what << "[" << i << "]";
-      }
-    };
-    check(x, gx, "grad_x");
-    check(w, gw, "grad_w");
-    check(b, gb, "grad_b");
+    const test::CentralDifferences every{.eps = 1e-4, .abs_tol = 1e-7, .rel_tol = 1e-7};
+    test::expect_central_differences(x, gx, loss, every, "grad_x");
+    test::expect_central_differences(w, gw, loss, every, "grad_w");
+    test::expect_central_differences(b, gb, loss, every, "grad_b");
   }
 }
 

@@ -77,21 +77,6 @@ TEST(AdaptiveAvgPool, AlexNetBinsFrom3x15) {
     }
 }
 
-template <class F>
-void check_central_differences(std::vector<double>& x, const std::vector<double>& analytic, F loss,
-                               double tol) {
-  const double eps = 1e-5;
-  for (size_t i = 0; i < x.size(); ++i) {
-    const double keep = x[i];
-    x[i] = keep + eps;
-    const double up = loss();
-    x[i] = keep - eps;
-    const double down = loss();
-    x[i] = keep;
-    EXPECT_NEAR(analytic[i], (up - down) / (2 * eps), tol) << "element " << i;
-  }
-}
-
 // In double, on inputs that are distinct by at least 0.01 (a shuffled ramp), so no window's maximum changes
 // within the +-1e-5 step: max-pool is then locally linear and the differences are exact up to rounding.
 TEST(PoolKernels, GradientsMatchCentralDifferencesInDouble) {
@@ -117,7 +102,7 @@ TEST(PoolKernels, GradientsMatchCentralDifferencesInDouble) {
   max_loss();
   std::vector<double> gx(nx);
   kernels::max_pool2d_backward<double>(g, r.data(), arg.data(), gx.data());
-  check_central_differences(x, gx, max_loss, 1e-8);
+  test::expect_central_differences(x, gx, max_loss, {.eps = 1e-5, .abs_tol = 1e-8});
 
   kernels::PoolGeometry a;
   a.planes = 2, a.in_h = 5, a.in_w = 11, a.out_h = 3, a.out_w = 4;
@@ -133,7 +118,7 @@ TEST(PoolKernels, GradientsMatchCentralDifferencesInDouble) {
     return s;
   };
   kernels::adaptive_avg_pool2d_backward<double>(a, ra.data(), ga.data());
-  check_central_differences(xa, ga, avg_loss, 1e-8);
+  test::expect_central_differences(xa, ga, avg_loss, {.eps = 1e-5, .abs_tol = 1e-8});
 }
 
 TEST(MaxPool, OutputSizesFollowPyTorchIncludingCeilMode) {
