@@ -11,17 +11,13 @@
 #include "layers/pooling.h"
 #include "layers/sequential.h"
 #include "layers/squeeze_excitation.h"
+#include "batch_norm_test_util.h"
 #include "test_util.h"
 
 namespace omniloc {
 namespace {
 
-void randomize_bn(BatchNorm2d& bn, Rng& rng) {
-  bn.weight.copy_(Tensor::uniform({bn.channels()}, rng, 0.5f, 1.5f));
-  bn.bias.copy_(Tensor::randn({bn.channels()}, rng, 0.0f, 0.2f));
-  bn.running_mean.copy_(Tensor::randn({bn.channels()}, rng, 0.0f, 0.3f));
-  bn.running_var.copy_(Tensor::uniform({bn.channels()}, rng, 0.3f, 2.0f));
-}
+using test::randomize_bn;
 
 TEST(Sequential, RegistersChildrenByIndexIncludingParameterFreeOnes) {
   Sequential s;

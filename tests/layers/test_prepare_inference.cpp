@@ -8,17 +8,13 @@
 #include "layers/cn_block.h"
 #include "layers/conv2d.h"
 #include "layers/conv_norm_act.h"
+#include "batch_norm_test_util.h"
 #include "test_util.h"
 
 namespace omniloc {
 namespace {
 
-void randomize_bn(BatchNorm2d& bn, Rng& rng) {
-  bn.weight.copy_(Tensor::uniform({bn.channels()}, rng, 0.5f, 1.5f));
-  bn.bias.copy_(Tensor::randn({bn.channels()}, rng, 0.0f, 0.2f));
-  bn.running_mean.copy_(Tensor::randn({bn.channels()}, rng, 0.0f, 0.3f));
-  bn.running_var.copy_(Tensor::uniform({bn.channels()}, rng, 0.3f, 2.0f));
-}
+using test::randomize_bn;
 
 Tensor eval_forward(Layer& layer, const Tensor& x) {
   NoGradGuard no_grad;
