@@ -1,5 +1,6 @@
-// Convolution dispatch: picks the algorithm for a shape and runs the GEMM-based paths (the direct depthwise
-// kernels are in conv2d_depthwise*.cpp). docs/convolution.md has the measurements behind the choices.
+// Convolution dispatch: picks the algorithm for a shape and runs it: the packed inference path here, the
+// training-path GEMM convolutions in conv2d_gemm.cpp, the direct depthwise and grouped kernels in
+// conv2d_depthwise*.cpp, Winograd in conv2d_winograd*.cpp. docs/convolution.md has the measurements behind the choices.
 #include "engine/kernels/conv2d.h"
 
 #include <omp.h>
@@ -11,6 +12,7 @@
 #include <stdexcept>
 
 #include "engine/kernels/conv2d_depthwise.h"
+#include "engine/kernels/conv2d_gemm.h"
 #include "engine/kernels/conv2d_im2col.h"
 #include "engine/kernels/conv2d_reference.h"
 #include "engine/kernels/conv2d_winograd.h"
@@ -128,68 +130,6 @@ void apply_activation(const ConvGeometry& g, ConvActivation act, float* y) {
   for (int64_t i = 0; i < n; ++i) y[i] = y[i] > 0.0f ? y[i] : 0.0f;
 }
 
-// ---- im2col + GEMM (Pointwise is the same with the input as the panel) -------------------------------------
-
-// Bias and activation ride in the GEMM's epilogue, applied while each output tile is still in registers.
-void gemm_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, ConvActivation act,
-                  float* y) {
-  const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
-  const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
-  const bool direct = needs_no_panel(g);
-  Storage col(direct ? 0 : static_cast<size_t>(k * hw_out));
-  for (int64_t n = 0; n < g.batch; ++n)
-    for (int64_t grp = 0; grp < g.groups; ++grp) {
-      const float* xg = x + (n * g.in_channels + grp * cin_g) * in_plane;
-      const float* panel = xg;
-      if (!direct) {
-        im2col(g, xg, col.data());
-        panel = col.data();
-      }
-      // Y_g [Cout_g, HoWo] = act(W_g [Cout_g, K] x panel [K, HoWo] + bias_g)
-      GemmEpilogue epilogue;
-      epilogue.row_bias = bias ? bias + grp * cout_g : nullptr;
-      epilogue.activation = act == ConvActivation::Relu ? GemmActivation::Relu : GemmActivation::None;
-      sgemm(GemmShape{cout_g, hw_out, k, false, false, k, hw_out, hw_out}, 1.0f, w + grp * cout_g * k, panel, 0.0f,
-            y + (n * g.out_channels + grp * cout_g) * hw_out, epilogue);
-    }
-}
-
-void gemm_backward_input(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x) {
-  const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
-  const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
-  const bool direct = needs_no_panel(g);
-  Storage col(direct ? 0 : static_cast<size_t>(k * hw_out));
-  if (!direct) std::memset(grad_x, 0, sizeof(float) * g.batch * g.in_channels * in_plane);
-  for (int64_t n = 0; n < g.batch; ++n)
-    for (int64_t grp = 0; grp < g.groups; ++grp) {
-      float* gx = grad_x + (n * g.in_channels + grp * cin_g) * in_plane;
-      // panel [K, HoWo] = W_g^T x grad_Y_g   (W_g is stored [Cout_g, K], so op(A) = A^T with lda = K)
-      sgemm(GemmShape{k, hw_out, cout_g, true, false, k, hw_out, hw_out}, 1.0f, w + grp * cout_g * k,
-            grad_y + (n * g.out_channels + grp * cout_g) * hw_out, 0.0f, direct ? gx : col.data());
-      if (!direct) col2im_add(g, col.data(), gx);
-    }
-}
-
-void gemm_backward_weight(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w) {
-  const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
-  const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
-  const bool direct = needs_no_panel(g);
-  Storage col(direct ? 0 : static_cast<size_t>(k * hw_out));
-  for (int64_t n = 0; n < g.batch; ++n)
-    for (int64_t grp = 0; grp < g.groups; ++grp) {
-      const float* xg = x + (n * g.in_channels + grp * cin_g) * in_plane;
-      const float* panel = xg;
-      if (!direct) {
-        im2col(g, xg, col.data());
-        panel = col.data();
-      }
-      // grad_W_g [Cout_g, K] (+)= grad_Y_g [Cout_g, HoWo] x panel^T   (panel stored [K, HoWo]: ldb = HoWo)
-      sgemm(GemmShape{cout_g, k, hw_out, false, true, hw_out, hw_out, k}, 1.0f,
-            grad_y + (n * g.out_channels + grp * cout_g) * hw_out, panel, n == 0 ? 0.0f : 1.0f,
-            grad_w + grp * cout_g * k);
-    }
-}
-
 }  // namespace
 
 // ---- entry points -----------------------------------------------------------------------------------------
@@ -213,7 +153,7 @@ void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const
     case ConvAlgorithm::Pointwise:
     case ConvAlgorithm::Im2colGemm:
     case ConvAlgorithm::Auto:
-      gemm_forward(g, x, w, bias, act, y);
+      conv2d_gemm_forward(g, x, w, bias, act, y);
       return;
   }
 }
@@ -303,7 +243,7 @@ void conv2d_backward_input(const ConvGeometry& g, const float* grad_y, const flo
     case ConvAlgorithm::Pointwise:
     case ConvAlgorithm::Im2colGemm:
     case ConvAlgorithm::Winograd:  // a forward algorithm: the gradients are the same products either way
-    case ConvAlgorithm::Auto: gemm_backward_input(g, grad_y, w, grad_x); return;
+    case ConvAlgorithm::Auto: conv2d_gemm_backward_input(g, grad_y, w, grad_x); return;
   }
 }
 
@@ -318,21 +258,7 @@ void conv2d_backward_weight(const ConvGeometry& g, const float* x, const float* 
     case ConvAlgorithm::Pointwise:
     case ConvAlgorithm::Im2colGemm:
     case ConvAlgorithm::Winograd:
-    case ConvAlgorithm::Auto: gemm_backward_weight(g, x, grad_y, grad_w); return;
-  }
-}
-
-void conv2d_backward_bias(const ConvGeometry& g, const float* grad_y, float* grad_b) {
-  g.validate();
-  const int64_t hw = g.out_h() * g.out_w();
-#pragma omp parallel for schedule(static) if (!omp_in_parallel() && g.batch * g.out_channels * hw > (1 << 15))
-  for (int64_t oc = 0; oc < g.out_channels; ++oc) {
-    float acc = 0.0f;
-    for (int64_t n = 0; n < g.batch; ++n) {
-      const float* row = grad_y + (n * g.out_channels + oc) * hw;
-      for (int64_t i = 0; i < hw; ++i) acc += row[i];
-    }
-    grad_b[oc] = acc;
+    case ConvAlgorithm::Auto: conv2d_gemm_backward_weight(g, x, grad_y, grad_w); return;
   }
 }
 

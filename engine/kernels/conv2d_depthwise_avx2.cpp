@@ -42,6 +42,7 @@ struct VecAvx2 {
 }  // namespace omniloc::kernels
 
 #include "engine/kernels/conv2d_depthwise_impl.h"
+#include "engine/kernels/conv2d_depthwise_backward_impl.h"
 #include "engine/kernels/conv2d_grouped_impl.h"
 
 namespace omniloc::kernels {

@@ -36,6 +36,7 @@ struct VecAvx512 {
 }  // namespace omniloc::kernels
 
 #include "engine/kernels/conv2d_depthwise_impl.h"
+#include "engine/kernels/conv2d_depthwise_backward_impl.h"
 #include "engine/kernels/conv2d_grouped_impl.h"
 
 namespace omniloc::kernels {
