@@ -1,5 +1,7 @@
 #include "localization/visual_map.h"
 
+#include <omp.h>
+
 #include <cinttypes>
 #include <cmath>
 #include <cstdio>
@@ -61,30 +63,56 @@ void VisualMap::index_rooms() {
   }
 }
 
+namespace {
+// |q - d|^2 in double over 16 interleaved partial sums (element k goes to sum k % 16), added in a fixed tree at
+// the end. The order of every operation is fixed by this source, not by the compiler or the ISA (no -ffast-math,
+// no FMA in this translation unit), so a near-tie between two map images is decided the same way everywhere; the
+// 16 independent chains let the loop run at the adder's throughput instead of its latency (one chain took ~0.9
+// ms for AlexNet's 9216-float descriptors over a 112-image room).
+double squared_distance(const float* q, const float* d, int64_t n) {
+  constexpr int kLanes = 16;
+  double acc[kLanes] = {};
+  int64_t k = 0;
+  for (; k + kLanes <= n; k += kLanes)
+    for (int j = 0; j < kLanes; ++j) {
+      const double diff = static_cast<double>(q[k + j]) - d[k + j];
+      acc[j] += diff * diff;
+    }
+  for (int j = 0; k + j < n; ++j) {
+    const double diff = static_cast<double>(q[k + j]) - d[k + j];
+    acc[j] += diff * diff;
+  }
+  for (int width = kLanes / 2; width > 0; width /= 2)
+    for (int j = 0; j < width; ++j) acc[j] += acc[j + width];
+  return acc[0];
+}
+}  // namespace
+
 MapMatch VisualMap::nearest(const float* query, int room) const {
-  // Exact search (as FAISS IndexFlatL2): |q - d|^2 computed directly, in double, so that near-ties between
-  // map images are decided the same way on every machine and ISA.
-  MapMatch best;
-  double best_d2 = std::numeric_limits<double>::infinity();
-  auto consider = [&](int64_t i) {
-    const float* d = descriptor(static_cast<size_t>(i));
-    double d2 = 0;
-    for (int64_t k = 0; k < dim_; ++k) {
-      const double diff = static_cast<double>(query[k]) - d[k];
-      d2 += diff * diff;
-    }
-    if (d2 < best_d2) {
-      best_d2 = d2;
-      best.index = i;
-    }
-  };
-  if (room < 0) {
-    for (size_t i = 0; i < entries_.size(); ++i) consider(static_cast<int64_t>(i));
-  } else {
+  // Exact search (as FAISS IndexFlatL2): |q - d|^2 computed directly in double, not via |q|^2 - 2 q.d + |d|^2,
+  // whose cancellation could reorder near neighbours.
+  const std::vector<int64_t>* subset = nullptr;
+  if (room >= 0) {
     if (room >= static_cast<int>(by_room_.size()))
       throw std::out_of_range("VisualMap::nearest: room " + std::to_string(room) + " out of range");
-    for (int64_t i : by_room_[room]) consider(i);
+    subset = &by_room_[room];
   }
+  const int64_t count = subset ? static_cast<int64_t>(subset->size()) : static_cast<int64_t>(entries_.size());
+  thread_local std::vector<double> d2;
+  d2.resize(static_cast<size_t>(count));
+  // Each distance is independent, so threads change no result; below ~1 M floats the fork costs more than it saves.
+#pragma omp parallel for schedule(static) if (count * dim_ >= (int64_t(1) << 20) && !omp_in_parallel())
+  for (int64_t t = 0; t < count; ++t) {
+    const int64_t i = subset ? (*subset)[static_cast<size_t>(t)] : t;
+    d2[static_cast<size_t>(t)] = squared_distance(query, descriptor(static_cast<size_t>(i)), dim_);
+  }
+  MapMatch best;
+  double best_d2 = std::numeric_limits<double>::infinity();
+  for (int64_t t = 0; t < count; ++t)
+    if (d2[static_cast<size_t>(t)] < best_d2) {  // strict: the first of equal distances wins
+      best_d2 = d2[static_cast<size_t>(t)];
+      best.index = subset ? (*subset)[static_cast<size_t>(t)] : t;
+    }
   if (best.index >= 0) best.distance = static_cast<float>(std::sqrt(best_d2));
   return best;
 }
