@@ -20,6 +20,7 @@ peak = 2 x MACs / median / (232 GFLOP/s x threads), MACs from omniloc's JSON; ea
 over its own 1-thread median; each peer's peak RSS (VmHWM, MiB); omniloc's weights (params x 4 bytes, MiB).
 
   bench/compare [--archs a,b] [--threads 1,2] [--runs 3] [--warmup 1] [--markdown] [--json FILE]
+  bench/compare --train ...    a training step instead, omniloc vs PyTorch (bench/compare_train.py, --train --help)
 """
 import argparse
 import datetime
@@ -622,6 +623,9 @@ def print_notes(meta, rows, checks, markdown):
 
 
 def main():
+    if '--train' in sys.argv[1:]:  # the training-step comparison has its own script
+        script = os.path.join(HERE, 'compare_train.py')
+        os.execv(sys.executable, [sys.executable, script, *[s for s in sys.argv[1:] if s != '--train']])
     if len(sys.argv) > 1 and sys.argv[1] == '_export':
         return export_worker(sys.argv[2:])
     if len(sys.argv) > 1 and sys.argv[1] == '_time_pytorch':

@@ -1,5 +1,6 @@
 #include "engine/autograd.h"
 
+#include <chrono>
 #include <stdexcept>
 #include <unordered_set>
 
@@ -16,6 +17,7 @@ struct TapeEntry {
 
 thread_local bool t_grad_enabled = true;
 thread_local std::vector<TapeEntry> t_tape;
+thread_local std::vector<BackwardOpRecord>* t_profile = nullptr;
 
 }  // namespace
 
@@ -82,7 +84,16 @@ void backward(const Tensor& root, const Tensor& grad_root) {
   for (size_t i = tape.size(); i-- > 0;) {
     TapeEntry& e = tape[i];
     const Tensor g = e.output.grad();
-    if (g.defined()) e.backward(g);
+    if (g.defined()) {
+      if (t_profile) {
+        const auto t0 = std::chrono::steady_clock::now();
+        e.backward(g);
+        const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        t_profile->push_back(BackwardOpRecord{e.name, e.output.shape(), s});
+      } else {
+        e.backward(g);
+      }
+    }
     // Like PyTorch, non-leaf tensors do not keep their gradient: freeing it here bounds backward's memory.
     e.output.impl()->grad = Tensor();
     e = TapeEntry{};
@@ -90,6 +101,7 @@ void backward(const Tensor& root, const Tensor& grad_root) {
 }
 
 void clear_tape() { t_tape.clear(); }
+void set_backward_profile(std::vector<BackwardOpRecord>* sink) { t_profile = sink; }
 size_t tape_size() { return t_tape.size(); }
 
 }  // namespace omniloc

@@ -50,4 +50,14 @@ void backward(const Tensor& root, const Tensor& grad_root = Tensor());
 void clear_tape();
 size_t tape_size();
 
+// Per-op timing of backward(), for `omniloc bench train --profile`: while a sink is set (on this thread),
+// backward() appends one record per tape entry it runs: the op's name, its output's shape and the wall seconds
+// its closure took. Off (nullptr) by default: then backward() reads no clock.
+struct BackwardOpRecord {
+  const char* name = "";
+  Shape output_shape;
+  double seconds = 0;
+};
+void set_backward_profile(std::vector<BackwardOpRecord>* sink);
+
 }  // namespace omniloc
