@@ -247,11 +247,12 @@ void run_parallel(const Problem& pr) {
     run_tile_range(pr, 0, pr.m, 0, pr.n);
     return;
   }
-  // About three chunks per thread, but none narrower than 4 micro-tiles (128 columns / 56 rows with AVX-512)
-  // unless the whole extent is.
-  const int64_t chunk_units = std::max<int64_t>(std::min<int64_t>(4, (units + threads - 1) / threads),
-                                                (units + 3 * threads - 1) / (3 * threads));
-  const int64_t chunks = (units + chunk_units - 1) / chunk_units;
+  // Up to three chunks per thread, none narrower than 4 micro-tiles (128 columns / 56 rows with AVX-512) unless
+  // the whole extent is, and always a multiple of the thread count with sizes differing by at most one unit:
+  // equal threads then finish together. (Chunks of a fixed size left a short last chunk, so one thread did
+  // 18 of 32 units in ResNet-152's 512x1024x128 layer2 pointwise: 1.41x on two threads.)
+  const int64_t per_thread = std::clamp<int64_t>(units / (4 * threads), 1, 3);
+  const int64_t chunks = threads * per_thread;
 
   // The shared operand, packed in full: K blocks of kc, each with every panel of the whole extent.
   static thread_local ScratchBuffer shared_scratch;
@@ -280,7 +281,7 @@ void run_parallel(const Problem& pr) {
     }  // the implicit barrier of the omp for: the shared panels are complete
 #pragma omp for schedule(dynamic, 1)
     for (int64_t chunk = 0; chunk < chunks; ++chunk) {
-      const int64_t lo = chunk * chunk_units * unit, hi = std::min(extent, (chunk + 1) * chunk_units * unit);
+      const int64_t lo = chunk * units / chunks * unit, hi = std::min(extent, (chunk + 1) * units / chunks * unit);
       if (split_n) run_tile_range(run, 0, pr.m, lo, hi);
       else run_tile_range(run, lo, hi, 0, pr.n);
     }
