@@ -37,9 +37,11 @@ const GemvKernels& kernels_for(Isa isa) {
 // rows are independent, 256 is plenty; the axpy form re-reads its block of sums once per 4 matrix rows, so its
 // block is as wide as stays in L1 (8 KiB).
 constexpr int64_t kMaxDotBlock = 256, kMaxAxpyBlock = 2048;
-// Below this many matrix elements (1 MiB of floats, ~50 us at one core's share of memory bandwidth) one thread
-// streams the matrix faster than waking another costs; above it, each thread gets at least half of this.
-constexpr int64_t kParallelMinElements = int64_t(1) << 18;
+// Below this many matrix elements (256 KiB of floats, ~15 us at one core's share of memory bandwidth) one thread
+// streams the matrix faster than waking another costs; above it, each thread gets at least half of this. (At
+// 1 MiB, EfficientNetV2-L's squeeze-excitation 1x1 convs, 96x2304 and 56x1344, ran on one thread: their 2-thread
+// time 3.8-4.3 -> 3.1-3.7 ms with this threshold, two alternating runs under load.)
+constexpr int64_t kParallelMinElements = int64_t(1) << 16;
 
 // One vector problem in the dot or axpy form of gemv.h, with where its outputs go.
 struct VectorProblem {
