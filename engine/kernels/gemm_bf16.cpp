@@ -204,12 +204,13 @@ void run_parallel(const Problem& pr) {
   const int64_t units = (extent + unit - 1) / unit;
   threads = static_cast<int>(std::max<int64_t>(1, std::min<int64_t>(threads, units)));
   if (threads == 1) return run_tile_range(pr, 0, pr.m, 0, pr.n);
-  const int64_t chunk_units = std::max<int64_t>(std::min<int64_t>(4, (units + threads - 1) / threads),
-                                                (units + 3 * threads - 1) / (3 * threads));
-  const int64_t chunks = (units + chunk_units - 1) / chunk_units;
+  // As the FP32 driver: up to three chunks per thread of at least 4 micro-tiles, a multiple of the thread count,
+  // sizes within one unit of each other.
+  const int64_t per_thread = std::clamp<int64_t>(units / (4 * threads), 1, 3);
+  const int64_t chunks = threads * per_thread;
 #pragma omp parallel for num_threads(threads) schedule(dynamic, 1)
   for (int64_t chunk = 0; chunk < chunks; ++chunk) {
-    const int64_t lo = chunk * chunk_units * unit, hi = std::min(extent, (chunk + 1) * chunk_units * unit);
+    const int64_t lo = chunk * units / chunks * unit, hi = std::min(extent, (chunk + 1) * units / chunks * unit);
     if (split_n) run_tile_range(pr, 0, pr.m, lo, hi);
     else run_tile_range(pr, lo, hi, 0, pr.n);
   }
