@@ -234,11 +234,16 @@ constexpr int64_t kSerialBelowMacs = int64_t(1) << 23;
 // not hold the others up at the end). Along N when M <= N: A, which every chunk needs, is first packed once
 // for the whole problem (the threads share that work) and each chunk packs only its own columns of B. Along M
 // otherwise, with B packed once. Chunks are whole micro-tiles, so no tile straddles two threads.
+// A pre-packed A (conv weights) tips the choice to N whenever N gives every thread 4 micro-tiles: there is
+// then nothing to pack jointly and no barrier, each thread packing just its own B columns. (Two threads under
+// load, two alternating runs each: ResNet-152 81.1-83.6 -> 76.6-77.8 ms, ResNeXt-101 122-128 -> 116-122,
+// EfficientNetV2-L and ConvNeXt-L within noise; its 8x32 maps' 256->1024 and 768->3072 pointwise layers are the
+// ones that change side.)
 void run_parallel(const Problem& pr) {
   const MicroKernel& mk = *pr.kernel;
   int threads = 1;
   if (!omp_in_parallel() && pr.m * pr.n * pr.k >= kSerialBelowMacs) threads = num_threads();
-  const bool split_n = pr.m <= pr.n;
+  const bool split_n = pr.m <= pr.n || (pr.a_packed && (pr.n + mk.nr - 1) / mk.nr >= 4 * threads);
   const int64_t unit = split_n ? mk.nr : mk.mr;
   const int64_t extent = split_n ? pr.n : pr.m;
   const int64_t units = (extent + unit - 1) / unit;

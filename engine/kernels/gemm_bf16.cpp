@@ -199,7 +199,9 @@ constexpr int64_t kSerialBelowMacs = int64_t(1) << 24;
 void run_parallel(const Problem& pr) {
   int threads = 1;
   if (!omp_in_parallel() && pr.m * pr.n * pr.k >= kSerialBelowMacs) threads = num_threads();
-  const bool split_n = pr.m <= pr.n;
+  // As the FP32 driver with its pre-packed A: along N too whenever N gives every thread 4 micro-tiles (a chunk
+  // of rows would convert all of B again).
+  const bool split_n = pr.m <= pr.n || (pr.n + kNr - 1) / kNr >= 4 * threads;
   const int64_t unit = split_n ? kNr : kMr, extent = split_n ? pr.n : pr.m;
   const int64_t units = (extent + unit - 1) / unit;
   threads = static_cast<int>(std::max<int64_t>(1, std::min<int64_t>(threads, units)));
