@@ -15,6 +15,7 @@
 
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/gemm.h"
+#include "engine/kernels/gemm_avx512_choice.h"
 #include "engine/random.h"
 #include "engine/threading.h"
 
@@ -57,6 +58,29 @@ void omniloc_sgemm(benchmark::State& state) {
     benchmark::DoNotOptimize(o.c.data());
     benchmark::ClobberMemory();
   }
+  set_rate(state, m, n, k);
+}
+
+// args: m, n, k, threads; the AVX-512 micro-kernel variant (gemm_avx512_choice.h) is bound at registration,
+// so a variant's row and its intrinsics twin differ only in the name's variant part.
+using omniloc::kernels::gemm_detail::Avx512SgemmKernel;
+void omniloc_sgemm_variant(benchmark::State& state, Avx512SgemmKernel variant) {
+  const int64_t m = state.range(0), n = state.range(1), k = state.range(2);
+  if (omniloc::kernels::best_supported_isa() != Isa::Avx512) {
+    state.SkipWithError("this CPU cannot run AVX-512");
+    return;
+  }
+  omniloc::ScopedNumThreads threads(static_cast<int>(state.range(3)));
+  omniloc::kernels::ScopedIsa scoped(Isa::Avx512);
+  const Avx512SgemmKernel previous = omniloc::kernels::gemm_detail::avx512_sgemm_kernel();
+  omniloc::kernels::gemm_detail::set_avx512_sgemm_kernel(variant);
+  Operands o(m, n, k);
+  for (auto _ : state) {
+    omniloc::kernels::sgemm(m, n, k, o.a.data(), o.b.data(), o.c.data());
+    benchmark::DoNotOptimize(o.c.data());
+    benchmark::ClobberMemory();
+  }
+  omniloc::kernels::gemm_detail::set_avx512_sgemm_kernel(previous);
   set_rate(state, m, n, k);
 }
 
@@ -120,6 +144,7 @@ class RatioReporter : public benchmark::ConsoleReporter {
     }
   }
   void Finalize() override {
+    print_kernel_ratios();
     bool header = false;
     for (const std::string& name : order_) {
       for (const char* variant : {"/omniloc/", "/omniloc_packed_a/"}) {
@@ -142,6 +167,25 @@ class RatioReporter : public benchmark::ConsoleReporter {
   }
 
  private:
+  // "Kernel/<variant>/<shape>" rows against "Kernel/intrinsics/<shape>": CPU time per call, intrinsics over
+  // the variant (> 1: the variant is faster).
+  void print_kernel_ratios() {
+    bool header = false;
+    for (const std::string& name : order_) {
+      if (name.rfind("Kernel/", 0) != 0 || name.rfind("Kernel/intrinsics/", 0) == 0) continue;
+      const auto slash = name.find('/', 7);
+      if (slash == std::string::npos) continue;
+      const std::string twin = "Kernel/intrinsics" + name.substr(slash);
+      if (!cpu_time_.count(twin) || cpu_time_[name] <= 0) continue;
+      if (!header) {
+        std::printf("\nAVX-512 micro-kernel variant / intrinsics kernel: wall GFLOP/s ratio, CPU-time ratio\n");
+        header = true;
+      }
+      std::printf("  %-62s %7.1f / %7.1f GFLOP/s = %5.2fx   cpu %5.2fx\n", name.c_str(), gflops_[name],
+                  gflops_[twin], gflops_[name] / gflops_[twin], cpu_time_[twin] / cpu_time_[name]);
+    }
+  }
+
   std::vector<std::string> order_;
   std::map<std::string, double> gflops_, cpu_time_;
   std::map<std::string, bool> medians_;
@@ -199,6 +243,20 @@ void register_all() {
     }
 }
 
+// The asm / asm-embedded / intrinsics AVX-512 kernels on the 1024^3 and 2048^3 squares and the layer shapes,
+// one thread, registered side by side (run with --benchmark_enable_random_interleaving=true for an A/B).
+void register_kernel_variants() {
+  std::vector<Shape> shapes = {{"square_1024", 1024, 1024, 1024}, {"square_2048", 2048, 2048, 2048}};
+  for (const Shape& s : kLayerShapes) shapes.push_back(s);
+  for (const Shape& s : shapes)
+    for (Avx512SgemmKernel v : {Avx512SgemmKernel::Asm, Avx512SgemmKernel::AsmEmbedded, Avx512SgemmKernel::Intrinsics}) {
+      const std::string name =
+          std::string("Kernel/") + omniloc::kernels::gemm_detail::avx512_sgemm_kernel_name(v) + "/" + s.name;
+      benchmark::RegisterBenchmark(name.c_str(), omniloc_sgemm_variant, v)
+          ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({s.m, s.n, s.k, 1});
+    }
+}
+
 // --benchmark_format=json/csv keeps Google Benchmark's own reporter (machine-readable output, no ratio table).
 bool console_output(int argc, char** argv) {
   for (int i = 1; i < argc; ++i)
@@ -211,6 +269,7 @@ bool console_output(int argc, char** argv) {
 
 int main(int argc, char** argv) {
   register_all();
+  register_kernel_variants();
   const bool console = console_output(argc, argv);
   benchmark::Initialize(&argc, argv);
   if (console) {
