@@ -65,6 +65,18 @@ void accumulate_grad(const Tensor& t, const Tensor& g) {
   for (int64_t i = 0; i < n; ++i) dst[i] += s[i];
 }
 
+void accumulate_grad_owned(const Tensor& t, Tensor&& g) {
+  if (!t.defined() || !t.requires_grad() || !g.defined()) return;
+  const bool sole_owner = g.has_storage() && g.storage().use_count() == 1 && g.is_contiguous() && g.offset() == 0 &&
+                          !g.requires_grad();
+  if (t.grad().defined() || !sole_owner || t.shape() != g.shape()) {
+    accumulate_grad(t, g);
+    return;
+  }
+  const_cast<Tensor&>(t).set_grad(g);
+  g = Tensor();
+}
+
 void backward(const Tensor& root, const Tensor& grad_root) {
   if (!root.defined()) throw std::invalid_argument("backward: undefined root tensor");
   if (!root.requires_grad())

@@ -43,6 +43,11 @@ void record_op(const char* name, std::vector<Tensor> inputs, const Tensor& outpu
 // g must have t's shape.
 void accumulate_grad(const Tensor& t, const Tensor& g);
 
+// accumulate_grad for a gradient the caller has just computed and gives up (std::move): on t's first gradient
+// g's buffer becomes t.grad with no copy. Falls back to the copy when g is a view (its storage is shared).
+// The caller must hold no other handle to g: t.grad is later updated in place.
+void accumulate_grad_owned(const Tensor& t, Tensor&& g);
+
 // Runs the tape backwards from `root`. With no `grad_root`, root must hold one element and is seeded with 1.
 void backward(const Tensor& root, const Tensor& grad_root = Tensor());
 

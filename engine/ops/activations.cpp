@@ -24,7 +24,7 @@ Tensor unary_op(Unary op, const Tensor& input) {
       const Tensor gy = grad_output.contiguous();
       Tensor gx = Tensor::empty(x.shape());
       kernels::unary_backward(op, x.data(), gy.data(), gx.data(), x.numel());
-      accumulate_grad(x, gx);
+      accumulate_grad_owned(x, std::move(gx));
     });
   }
   return y;

@@ -7,7 +7,9 @@
 //             y = (x - mean) / sqrt(var + eps) * weight + bias      (one per-channel affine map x * s + t)
 //   backward  gb = sum gy,  gw = sum gy * xhat,  gx = w invstd (gy - gb/n - xhat gw/n) in training (the batch
 //             statistics depend on x), gx = gy * w * invstd in eval.
-// The math is in engine/kernels/norm_reference.h (accumulating in double here); channels run in parallel.
+// The math is in engine/kernels/norm_reference.h, the plain oracle. The op runs the same math through the
+// blocked sums below (float within blocks, vectorised; the block sums in double), channels in parallel.
+#include <algorithm>
 #include <cmath>
 #include <memory>
 #include <stdexcept>
@@ -35,6 +37,80 @@ void check_channel_vector(const Tensor& t, int64_t channels, const char* what, c
 struct SavedStats {
   std::vector<double> mean, invstd;
 };
+
+// Per-channel sums, as fast as the memory allows and nearly as exact as double: terms are summed in float
+// within blocks of kSumBlock elements (`omp simd` may reassociate them, so they vectorise), the block sums in
+// double. The rounding error is that of a kSumBlock-term float sum (~kSumBlock x 2^-24 relative at worst),
+// not of a count-term one; the tests hold the op to the double reference with the tolerances they always had.
+constexpr int64_t kSumBlock = 256;
+
+template <class Term>
+void channel_sums(const kernels::NormShape& s, int64_t c, double* sum_a, double* sum_b, Term term) {
+  double a = 0, b = 0;
+  for (int64_t o = 0; o < s.outer; ++o) {
+    const int64_t base = (o * s.channels + c) * s.inner;
+    for (int64_t i0 = 0; i0 < s.inner; i0 += kSumBlock) {
+      const int64_t i1 = std::min(s.inner, i0 + kSumBlock);
+      float ba = 0.0f, bb = 0.0f;
+#pragma omp simd reduction(+ : ba, bb)
+      for (int64_t i = base + i0; i < base + i1; ++i) term(i, ba, bb);
+      a += ba;
+      b += bb;
+    }
+  }
+  *sum_a = a;
+  *sum_b = b;
+}
+
+// Mean and biased variance of channel c: two passes, each about a value near the mean so that float terms stay
+// small when the mean is far from 0: the first about the channel's first element x0, the second about the
+// float-rounded mean mf, corrected for mean - mf: E[(x - m)^2] = E[(x - mf)^2] - (m - mf)^2.
+void channel_stats_fast(const kernels::NormShape& s, const float* x, int64_t c, double* mean, double* var_biased) {
+  const double count = static_cast<double>(s.outer * s.inner);
+  const float x0 = x[c * s.inner];
+  double sum, unused;
+  channel_sums(s, c, &sum, &unused, [x, x0](int64_t i, float& a, float&) { a += x[i] - x0; });
+  const double m = static_cast<double>(x0) + sum / count;
+  const float mf = static_cast<float>(m);
+  double sq;
+  channel_sums(s, c, &sq, &unused, [x, mf](int64_t i, float& a, float&) {
+    const float d = x[i] - mf;
+    a += d * d;
+  });
+  const double shift = m - static_cast<double>(mf);
+  *mean = m;
+  *var_biased = std::max(0.0, sq / count - shift * shift);
+}
+
+// kernels::batch_norm_channel_backward's math: gw = sum gy xhat, gb = sum gy, and
+// gx = k (gy - [mean gy] - xhat [mean gy xhat]) with k = w invstd (brackets only through the statistics),
+// here as gx = k gy + B (x - mf) + C in float, with sum gy (x - mean) = sum gy (x - mf) - (mean - mf) sum gy.
+void channel_backward_fast(const kernels::NormShape& s, const float* x, const float* gy, int64_t c, double mean,
+                           double invstd, double w, bool through_stats, float* gx, double* gw, double* gb) {
+  const float mf = static_cast<float>(mean);
+  const double shift = mean - static_cast<double>(mf);
+  double sum_gy, sum_gy_xc;
+  channel_sums(s, c, &sum_gy, &sum_gy_xc, [x, gy, mf](int64_t i, float& a, float& b) {
+    a += gy[i];
+    b += gy[i] * (x[i] - mf);
+  });
+  const double sum_gy_xhat = (sum_gy_xc - shift * sum_gy) * invstd;
+  *gw = sum_gy_xhat;
+  *gb = sum_gy;
+  if (!gx) return;
+  const double n = static_cast<double>(s.outer * s.inner);
+  const double k = w * invstd;
+  const double mean_gy = through_stats ? sum_gy / n : 0.0;
+  const double mean_gy_xhat = through_stats ? sum_gy_xhat / n : 0.0;
+  const double bd = -k * invstd * mean_gy_xhat;
+  const float kf = static_cast<float>(k), bf = static_cast<float>(bd);
+  const float cf = static_cast<float>(-k * mean_gy - bd * shift);
+  for (int64_t o = 0; o < s.outer; ++o) {
+    const int64_t base = (o * s.channels + c) * s.inner;
+#pragma omp simd
+    for (int64_t i = base; i < base + s.inner; ++i) gx[i] = kf * gy[i] + bf * (x[i] - mf) + cf;
+  }
+}
 
 }  // namespace
 
@@ -72,7 +148,7 @@ Tensor batch_norm(const Tensor& x_in, const Tensor& weight, const Tensor& bias, 
     const float* px = x.data();
 #pragma omp parallel for schedule(static) num_threads(num_threads()) if (x.numel() > (1 << 15))
     for (int64_t c = 0; c < C; ++c)
-      kernels::batch_norm_channel_stats<float, double>(s, px, c, &saved->mean[c], &var_biased[c]);
+      channel_stats_fast(s, px, c, &saved->mean[c], &var_biased[c]);
     if (running_mean.defined()) {
       float* rm = running_mean.data();
       float* rv = running_var.data();
@@ -117,18 +193,18 @@ Tensor batch_norm(const Tensor& x_in, const Tensor& weight, const Tensor& bias, 
       const float* w = weight.defined() ? weight.data() : nullptr;
 #pragma omp parallel for schedule(static) num_threads(num_threads()) if (x.numel() > (1 << 15))
       for (int64_t c = 0; c < C; ++c)
-        kernels::batch_norm_channel_backward<float, double>(s, px, pg, c, saved->mean[c], saved->invstd[c],
-                                                            w ? w[c] : 1.0, through_stats, pgx, &gw[c], &gb[c]);
-      if (gx.defined()) accumulate_grad(x, gx);
+        channel_backward_fast(s, px, pg, c, saved->mean[c], saved->invstd[c], w ? w[c] : 1.0, through_stats, pgx,
+                              &gw[c], &gb[c]);
+      if (gx.defined()) accumulate_grad_owned(x, std::move(gx));
       if (weight.defined() && weight.requires_grad()) {
         Tensor t = Tensor::empty({C});
         for (int64_t c = 0; c < C; ++c) t.data()[c] = static_cast<float>(gw[c]);
-        accumulate_grad(weight, t);
+        accumulate_grad_owned(weight, std::move(t));
       }
       if (bias.defined() && bias.requires_grad()) {
         Tensor t = Tensor::empty({C});
         for (int64_t c = 0; c < C; ++c) t.data()[c] = static_cast<float>(gb[c]);
-        accumulate_grad(bias, t);
+        accumulate_grad_owned(bias, std::move(t));
       }
     });
   }

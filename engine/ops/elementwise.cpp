@@ -211,7 +211,7 @@ Tensor scale(const Tensor& x_in, float factor) {
       Tensor gx = Tensor::empty(x.shape());
       const kernels::ChannelAffineShape s{1, 1, x.numel(), false};
       kernels::channel_affine(s, gy.data(), &factor, nullptr, gx.data());
-      accumulate_grad(x, gx);
+      accumulate_grad_owned(x, std::move(gx));
     });
   }
   return y;

@@ -50,14 +50,14 @@ Tensor linear(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in
         Tensor gx = Tensor::zeros(x.shape());
         if (in > 0) kernels::sgemm(kernels::GemmShape{m, in, out, false, false, out, in, in}, 1.0f, gy.data(),
                                    weight.data(), 0.0f, gx.data());
-        accumulate_grad(x, gx);
+        accumulate_grad_owned(x, std::move(gx));
       }
       if (weight.requires_grad()) {
         // grad_W [out, in] = grad_y^T [out, M] x x [M, in]   (grad_y stored [M, out]: lda = out)
         Tensor gw = Tensor::zeros(weight.shape());
         if (in > 0) kernels::sgemm(kernels::GemmShape{out, in, m, true, false, out, in, in}, 1.0f, gy.data(),
                                    x.data(), 0.0f, gw.data());
-        accumulate_grad(weight, gw);
+        accumulate_grad_owned(weight, std::move(gw));
       }
       if (bias.defined() && bias.requires_grad()) {
         Tensor gb = Tensor::zeros({out});
@@ -65,7 +65,7 @@ Tensor linear(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in
         const float* g = gy.data();
         for (int64_t i = 0; i < m; ++i)
           for (int64_t j = 0; j < out; ++j) b[j] += g[i * out + j];
-        accumulate_grad(bias, gb);
+        accumulate_grad_owned(bias, std::move(gb));
       }
     });
   }
@@ -91,14 +91,14 @@ Tensor matmul(const Tensor& a_in, const Tensor& b_in) {
         Tensor ga = Tensor::zeros({m, k});
         if (n > 0) kernels::sgemm(kernels::GemmShape{m, k, n, false, true, n, n, k}, 1.0f, gy.data(), b.data(), 0.0f,
                                   ga.data());
-        accumulate_grad(a, ga);
+        accumulate_grad_owned(a, std::move(ga));
       }
       if (b.requires_grad()) {
         // grad_b [K, N] = a^T x grad_y   (a stored [M, K]: lda = K)
         Tensor gb = Tensor::zeros({k, n});
         if (m > 0) kernels::sgemm(kernels::GemmShape{k, n, m, true, false, k, n, n}, 1.0f, a.data(), gy.data(), 0.0f,
                                   gb.data());
-        accumulate_grad(b, gb);
+        accumulate_grad_owned(b, std::move(gb));
       }
     });
   }

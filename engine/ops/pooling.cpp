@@ -48,7 +48,7 @@ Tensor max_pool2d(const Tensor& x_in, const MaxPool2dOptions& o) {
     const Tensor gy = grad_out.contiguous();
     Tensor gx = Tensor::empty(x.shape());
     kernels::max_pool2d_backward<float>(g, gy.data(), argmax->data(), gx.data());
-    accumulate_grad(x, gx);
+    accumulate_grad_owned(x, std::move(gx));
   });
   return y;
 }
@@ -77,7 +77,7 @@ Tensor adaptive_avg_pool2d(const Tensor& x_in, int64_t out_h, int64_t out_w) {
       const Tensor gy = grad_out.contiguous();
       Tensor gx = Tensor::empty(x.shape());
       kernels::adaptive_avg_pool2d_backward<float>(g, gy.data(), gx.data());
-      accumulate_grad(x, gx);
+      accumulate_grad_owned(x, std::move(gx));
     });
   }
   return y;

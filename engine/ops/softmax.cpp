@@ -47,7 +47,7 @@ Tensor row_op(RowOp op, const Tensor& x_in) {
         if (op == RowOp::Softmax) kernels::softmax_row_backward<float, double>(ps + r * n, pg + r * n, n, pgx + r * n);
         else kernels::log_softmax_row_backward<float, double>(ps + r * n, pg + r * n, n, pgx + r * n);
       }
-      accumulate_grad(x, gx);
+      accumulate_grad_owned(x, std::move(gx));
     });
   }
   return y;
@@ -82,7 +82,7 @@ Tensor cross_entropy(const Tensor& logits_in, const std::vector<int64_t>& target
     record_op("cross_entropy", {logits}, y, [logits, prob, targets, rows, n](const Tensor& g) {
       Tensor gx = Tensor::empty(logits.shape());
       kernels::cross_entropy_backward_reference<float>(prob->data(), targets.data(), rows, n, g.item(), gx.data());
-      accumulate_grad(logits, gx);
+      accumulate_grad_owned(logits, std::move(gx));
     });
   }
   return y;

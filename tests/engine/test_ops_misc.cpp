@@ -283,5 +283,57 @@ TEST(FastPath, LayerNormChannelsFloatMatchesDoubleReference) {
   }
 }
 
+// BatchNorm in training mode through the op (blocked float sums, block sums in double; engine/ops/batch_norm.cpp)
+// against the double reference, forward and backward, on x = 5 + 2 N(0, 1) (a mean far from 0, as after a conv
+// with a bias; an unshifted float sum would show) and planes shorter than, equal to and longer than a block of
+// 256. Each float block sum of <= 256 terms errs by ~sqrt(256) 2^-24 of its scale (1e-6), so: mean / invstd
+// (seen through y) and y 1e-5 of max(1, max |y|); gw, gb 1e-5 of max(1, max |.|) (sums of up to 16 x 300
+// O(1) terms); gx 1e-5 of its scale (the three-term cancellation, as the torch test's 2e-5 absolute).
+TEST(FastPath, BatchNormTrainingMatchesDoubleReference) {
+  Rng rng(43);
+  struct Shape3 {
+    int64_t outer, channels, inner;
+  };
+  for (const Shape3 sh : {Shape3{2, 5, 21}, Shape3{4, 3, 256}, Shape3{3, 7, 300}, Shape3{16, 2, 1}, Shape3{2, 40, 64}}) {
+    const kernels::NormShape s{sh.outer, sh.channels, sh.inner};
+    const int64_t n = sh.outer * sh.channels * sh.inner;
+    std::vector<float> x(n), gy(n), w(sh.channels), b(sh.channels);
+    for (float& v : x) v = 5.0f + 2.0f * rng.normal();
+    for (float& v : gy) v = rng.normal();
+    for (float& v : w) v = rng.uniform(0.5f, 1.5f);
+    for (float& v : b) v = rng.uniform(-1.0f, 1.0f);
+    std::vector<double> xd(x.begin(), x.end()), gyd(gy.begin(), gy.end()), wd(w.begin(), w.end()),
+        bd(b.begin(), b.end());
+    const auto ref = kernels::batch_norm_reference<double>(s, xd.data(), wd.data(), bd.data(), 1e-5);
+    std::vector<double> gxd(n), gwd(sh.channels), gbd(sh.channels);
+    kernels::batch_norm_backward_reference<double>(s, xd.data(), wd.data(), ref.mean.data(), ref.invstd.data(), true,
+                                                   gyd.data(), gxd.data(), gwd.data(), gbd.data());
+    const Shape shape{sh.outer, sh.channels, 1, sh.inner};
+    Tensor xt = Tensor::from_vector(shape, x).set_requires_grad(true);
+    Tensor wt = Tensor::from_vector({sh.channels}, w).set_requires_grad(true);
+    Tensor bt = Tensor::from_vector({sh.channels}, b).set_requires_grad(true);
+    Tensor rm = Tensor::zeros({sh.channels}), rv = Tensor::ones({sh.channels});
+    const Tensor y = ops::batch_norm(xt, wt, bt, rm, rv, {.training = true});
+    backward(y, Tensor::from_vector(shape, gy));
+    const std::string where = std::to_string(sh.outer) + "x" + std::to_string(sh.channels) + "x" + std::to_string(sh.inner);
+    auto check = [&](const std::vector<float>& got, const std::vector<double>& want, const char* what) {
+      double scale = 1.0;
+      for (double v : want) scale = std::max(scale, std::fabs(v));
+      ASSERT_EQ(got.size(), want.size()) << where << " " << what;
+      for (size_t i = 0; i < got.size(); ++i)
+        ASSERT_LE(std::fabs(got[i] - want[i]), 1e-5 * scale) << where << " " << what << " " << i;
+    };
+    check(y.to_vector(), ref.y, "y");
+    check(xt.grad().to_vector(), gxd, "gx");
+    check(wt.grad().to_vector(), gwd, "gw");
+    check(bt.grad().to_vector(), gbd, "gb");
+    check(rm.to_vector(), [&] {  // momentum 0.1 from 0: a tenth of the batch mean
+      std::vector<double> m(ref.mean);
+      for (double& v : m) v *= 0.1;
+      return m;
+    }(), "running_mean");
+  }
+}
+
 }  // namespace
 }  // namespace omniloc
