@@ -22,7 +22,9 @@
 #include <vector>
 
 #include "engine/kernels/conv2d.h"
+#include "engine/kernels/conv2d_pointwise.h"
 #include "engine/kernels/conv2d_winograd.h"
+#include "engine/kernels/gemm_bf16.h"
 #include "engine/kernels/cpu_features.h"
 #include "engine/random.h"
 #include "engine/tensor.h"
@@ -72,6 +74,7 @@ const std::vector<Layer>& layers() {
       {"resnext101/layer3.1.conv2 3x3 1024 g64", conv(1024, 8, 32, 1024, 3, 1, 64)},
       {"resnext101/layer4.0.conv2 3x3s2 2048 g64", conv(2048, 8, 32, 2048, 3, 2, 64)},
       {"resnext101/layer4.1.conv2 3x3 2048 g64", conv(2048, 4, 16, 2048, 3, 1, 64)},
+      {"mobilenet_v3_large/features.0 3x3s2 3->16", conv(3, 128, 512, 16, 3, 2)},
       {"mobilenet_v3_large/features.1 depthwise 3x3 16", dw(16, 64, 256, 3, 1)},
       {"mobilenet_v3_large/features.2 depthwise 3x3s2 64", dw(64, 64, 256, 3, 2)},
       {"mobilenet_v3_large/features.3 depthwise 3x3 72", dw(72, 32, 128, 3, 1)},
@@ -79,7 +82,21 @@ const std::vector<Layer>& layers() {
       {"mobilenet_v3_large/features.5 depthwise 5x5 120", dw(120, 16, 64, 5, 1)},
       {"mobilenet_v3_large/features.11 depthwise 3x3 480", dw(480, 8, 32, 3, 1)},
       {"mobilenet_v3_large/features.14 depthwise 5x5 960", dw(960, 4, 16, 5, 1)},
+      {"mobilenet_v3_large/features.1 1x1 16->16", conv(16, 64, 256, 16, 1, 1)},
+      {"mobilenet_v3_large/features.2 1x1 16->64", conv(16, 64, 256, 64, 1, 1)},
+      {"mobilenet_v3_large/features.2 1x1 64->24", conv(64, 32, 128, 24, 1, 1)},
+      {"mobilenet_v3_large/features.3 1x1 24->72", conv(24, 32, 128, 72, 1, 1)},
+      {"mobilenet_v3_large/features.3 1x1 72->24", conv(72, 32, 128, 24, 1, 1)},
+      {"mobilenet_v3_large/features.4 1x1 72->40", conv(72, 16, 64, 40, 1, 1)},
+      {"mobilenet_v3_large/features.5 1x1 40->120", conv(40, 16, 64, 120, 1, 1)},
+      {"mobilenet_v3_large/features.5 1x1 120->40", conv(120, 16, 64, 40, 1, 1)},
+      {"mobilenet_v3_large/features.7 1x1 40->240", conv(40, 16, 64, 240, 1, 1)},
+      {"mobilenet_v3_large/features.7 1x1 240->80", conv(240, 8, 32, 80, 1, 1)},
+      {"mobilenet_v3_large/features.8 1x1 80->200", conv(80, 8, 32, 200, 1, 1)},
+      {"mobilenet_v3_large/features.11 1x1 112->672", conv(112, 8, 32, 672, 1, 1)},
+      {"mobilenet_v3_large/features.14 1x1 160->960", conv(160, 4, 16, 960, 1, 1)},
       {"mobilenet_v3_large/features.16 1x1 160->960", conv(160, 4, 16, 960, 1, 1)},
+      {"efficientnet_v2_l/features.0 3x3s2 3->32", conv(3, 128, 512, 32, 3, 2)},
       {"efficientnet_v2_l/features.1.0 3x3 32", conv(32, 64, 256, 32, 3, 1)},
       {"efficientnet_v2_l/features.2.1 3x3 64->256", conv(64, 32, 128, 256, 3, 1)},
       {"efficientnet_v2_l/features.3.1 3x3 96->384", conv(96, 16, 64, 384, 3, 1)},
@@ -110,8 +127,20 @@ double clock_seconds(bool cpu_clock) {
   return (ts.tv_sec + 1e-9 * ts.tv_nsec) / omniloc::num_threads();
 }
 
+// The packed GEMM panels for a 1x1 layer, where pack_conv_weights would keep the plain weights for the direct
+// pointwise kernel (its in-run reference).
+omniloc::kernels::PackedConvWeights pack_for_gemm(const ConvGeometry& g, const float* w) {
+  omniloc::kernels::PackedConvWeights p;
+  p.algorithm = ConvAlgorithm::Pointwise;
+  p.out_channels = g.out_channels, p.in_per_group = g.in_channels, p.kernel_h = p.kernel_w = 1;
+  p.groups.push_back(omniloc::kernels::pack_a({.m = g.out_channels, .k = g.in_channels, .lda = g.in_channels}, w,
+                                              omniloc::kernels::packing_precision()));
+  return p;
+}
+
 // packed: the inference path (weights packed once before timing, conv2d_forward_packed); winograd = false packs
-// a Winograd-eligible layer for the im2col GEMM instead (the in-run reference for Winograd).
+// a Winograd-eligible layer for the im2col GEMM instead (the in-run reference for Winograd), and a 1x1 layer with
+// few input channels for the GEMM instead of the direct pointwise kernel.
 void run_layer(benchmark::State& state, const Layer& layer, ConvAlgorithm algo, bool packed = false,
                bool winograd = true) {
   const ConvGeometry& g = layer.g;
@@ -123,7 +152,9 @@ void run_layer(benchmark::State& state, const Layer& layer, ConvAlgorithm algo, 
   const bool winograd_was = omniloc::kernels::conv_winograd_enabled();
   omniloc::kernels::set_conv_winograd(winograd_was && winograd);
   const omniloc::kernels::PackedConvWeights pw =
-      packed ? omniloc::kernels::pack_conv_weights(g, w.data()) : omniloc::kernels::PackedConvWeights{};
+      !packed                                                              ? omniloc::kernels::PackedConvWeights{}
+      : !winograd && omniloc::kernels::pointwise_direct_pays(g) ? pack_for_gemm(g, w.data())
+                                                                           : omniloc::kernels::pack_conv_weights(g, w.data());
   omniloc::kernels::set_conv_winograd(winograd_was);
   auto forward = [&] {
     if (packed) omniloc::kernels::conv2d_forward_packed(g, x.data(), pw, w.data(), b.data(), y.data());
@@ -147,7 +178,9 @@ void run_layer(benchmark::State& state, const Layer& layer, ConvAlgorithm algo, 
     state.counters["GB/s"] = bytes / per_iter / 1e9;
     state.counters["roofline_x"] = per_iter / roofline;
   }
+  const bool direct = packed && !pw.pointwise_direct.empty();
   state.SetLabel(std::string(cpu_clock ? "cpu-clock " : "wall-clock ") + (packed ? "packed " : "") +
+                 (direct ? "direct " : "") +
                  omniloc::kernels::conv_algorithm_name(packed                        ? pw.algorithm
                                                        : algo == ConvAlgorithm::Auto ? omniloc::kernels::choose_conv_algorithm(g)
                                                                                      : algo) +
@@ -203,10 +236,20 @@ const int kRegistered = [] {
                                    [&layer](benchmark::State& s) { run_layer(s, layer, ConvAlgorithm::Auto, true); })
           ->Unit(benchmark::kMicrosecond)
           ->UseRealTime();
-    if (omniloc::kernels::winograd_supports(layer.g))
-      benchmark::RegisterBenchmark((layer.name + "/packed_im2col").c_str(), [&layer](benchmark::State& s) {
+    if (omniloc::kernels::winograd_supports(layer.g) || omniloc::kernels::pointwise_direct_pays(layer.g))
+      benchmark::RegisterBenchmark((layer.name + (omniloc::kernels::pointwise_direct_pays(layer.g) ? "/packed_gemm"
+                                                                                                 : "/packed_im2col"))
+                                       .c_str(),
+                                   [&layer](benchmark::State& s) {
         run_layer(s, layer, ConvAlgorithm::Auto, true, false);
       })->Unit(benchmark::kMicrosecond)->UseRealTime();
+    // The direct grouped kernel on the stems' few input channels (groups 1).
+    if (chosen == ConvAlgorithm::Im2colGemm && layer.g.groups == 1 && layer.g.in_channels <= 4 &&
+        layer.g.out_channels <= 32)
+      benchmark::RegisterBenchmark((layer.name + "/grouped").c_str(),
+                                   [&layer](benchmark::State& s) { run_layer(s, layer, ConvAlgorithm::Grouped); })
+          ->Unit(benchmark::kMicrosecond)
+          ->UseRealTime();
     if (chosen != ConvAlgorithm::Im2colGemm)
       benchmark::RegisterBenchmark((layer.name + "/im2col_gemm").c_str(),
                                    [&layer](benchmark::State& s) { run_layer(s, layer, ConvAlgorithm::Im2colGemm); })

@@ -17,6 +17,7 @@ class Rng;
 }
 namespace omniloc::kernels {
 struct PackedConvWeights;
+enum class ConvActivation : int;
 }
 
 namespace omniloc::ops {
@@ -42,6 +43,10 @@ kernels::PackedConvWeights pack_conv2d_weight(const Tensor& weight, const Conv2d
 Tensor conv2d_inference(const Tensor& x, const Tensor& weight, const kernels::PackedConvWeights& packed,
                         const Tensor& bias, const Conv2dOptions& options, bool relu = false,
                         const Tensor& residual = Tensor());
+// The same with any of the kernels' fused activations (kernels::ConvActivation: none, relu, hardswish).
+Tensor conv2d_inference(const Tensor& x, const Tensor& weight, const kernels::PackedConvWeights& packed,
+                        const Tensor& bias, const Conv2dOptions& options, kernels::ConvActivation activation,
+                        const Tensor& residual);
 
 // x [..., in], weight [out, in], bias [out] or undefined -> [..., out]   (y = x W^T + b, as nn.Linear)
 Tensor linear(const Tensor& x, const Tensor& weight, const Tensor& bias);

@@ -38,6 +38,12 @@ Tensor Conv2d::forward(const Tensor& x) { return forward_with(x, weight, bias, i
 
 Tensor Conv2d::forward_with(const Tensor& x, const Tensor& w, const Tensor& b, PackedConvCache* packed,
                             bool relu, const Tensor& residual) const {
+  return forward_with(x, w, b, packed, relu ? kernels::ConvActivation::Relu : kernels::ConvActivation::None,
+                      residual);
+}
+
+Tensor Conv2d::forward_with(const Tensor& x, const Tensor& w, const Tensor& b, PackedConvCache* packed,
+                            kernels::ConvActivation activation, const Tensor& residual) const {
   if (x.dim() != 4 || x.size(1) != config_.in_channels)
     throw std::invalid_argument("Conv2d(" + std::to_string(config_.in_channels) + " -> " +
                                 std::to_string(config_.out_channels) + "): input of shape " +
@@ -51,9 +57,10 @@ Tensor Conv2d::forward_with(const Tensor& x, const Tensor& w, const Tensor& b, P
     return y;
   }
   const bool inference = packed != nullptr && !any_requires_grad({&x, &w, &b, &residual});
-  if ((relu || residual.defined()) && !inference)
-    throw std::logic_error("Conv2d: a fused ReLU or residual needs the inference path");
-  Tensor y = inference ? ops::conv2d_inference(x, w, packed->get(w, o), b, o, relu, residual) : ops::conv2d(x, w, b, o);
+  if ((activation != kernels::ConvActivation::None || residual.defined()) && !inference)
+    throw std::logic_error("Conv2d: a fused activation or residual needs the inference path");
+  Tensor y = inference ? ops::conv2d_inference(x, w, packed->get(w, o), b, o, activation, residual)
+                       : ops::conv2d(x, w, b, o);
   layer_trace::record_conv(*this, x, y, weight, o.groups, config_.bias);
   return y;
 }

@@ -28,6 +28,9 @@ class Conv2d : public Layer {
   // `residual` (inference path only) is added before the ReLU.
   Tensor forward_with(const Tensor& x, const Tensor& weight, const Tensor& bias, PackedConvCache* packed = nullptr,
                       bool relu = false, const Tensor& residual = Tensor()) const;
+  // The same with any of the inference kernels' fused activations (ReLU, Hardswish; None with a residual).
+  Tensor forward_with(const Tensor& x, const Tensor& weight, const Tensor& bias, PackedConvCache* packed,
+                      kernels::ConvActivation activation, const Tensor& residual) const;
   void reset_default(Rng& rng);  // nn.Conv2d.reset_parameters
 
   const Conv2dConfig& config() const { return config_; }

@@ -84,4 +84,26 @@ Tensor ConvBnFold::forward_add_relu(const Tensor& x, const Conv2d& conv, BatchNo
   return y;
 }
 
+bool ConvBnFold::fusable(Activation activation) {
+  return activation == Activation::None || activation == Activation::ReLU || activation == Activation::Hardswish;
+}
+
+Tensor ConvBnFold::forward_fused(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn, Activation activation,
+                                 const Tensor& identity, const Module& owner) {
+  const bool with_identity = identity.defined();
+  if (!fusable(activation) || !can_fold(x, conv, bn) || (with_identity && any_requires_grad({&identity}))) {
+    Tensor y = forward(x, conv, bn);
+    if (with_identity) y = ops::add(y, identity);
+    return apply_activation(activation, y, owner);
+  }
+  if (!valid_) compute(conv, bn);
+  const kernels::ConvActivation act = activation == Activation::ReLU        ? kernels::ConvActivation::Relu
+                                      : activation == Activation::Hardswish ? kernels::ConvActivation::Hardswish
+                                                                            : kernels::ConvActivation::None;
+  Tensor y = conv.forward_with(x, weight_, bias_, &packed_, act, identity);
+  release_if_packed();
+  if (activation != Activation::None) layer_trace::record_layer(owner, activation_type_name(activation), y, y);
+  return y;
+}
+
 }  // namespace omniloc

@@ -7,6 +7,7 @@
 // requires grad under grad mode); otherwise the two ops run as written, so gradients stay exact.
 #pragma once
 
+#include "layers/activation.h"
 #include "layers/batch_norm.h"
 #include "layers/conv2d.h"
 
@@ -23,6 +24,13 @@ class ConvBnFold {
   // to the trace, as ops::add is not; the ReLU is, as `owner`'s).
   Tensor forward_add_relu(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn, const Tensor& identity,
                           const Module& owner);
+  // act(bn(conv(x)) + identity) for act ReLU, Hardswish or None and identity optional (undefined: none): in the
+  // convolution's store when folded (a MobileNetV3 block's expansion with its Hardswish, its projection with
+  // the block's sum), else as separate ops. The activation is reported to the trace as `owner`'s.
+  Tensor forward_fused(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn, Activation activation,
+                       const Tensor& identity, const Module& owner);
+  // Whether forward_fused can put `activation` in the convolution's store.
+  static bool fusable(Activation activation);
   // The folded weight [Cout, Cin/G, kh, kw] and bias [Cout] (computes them if needed).
   const Tensor& folded_weight(const Conv2d& conv, const BatchNorm2d& bn);
   const Tensor& folded_bias(const Conv2d& conv, const BatchNorm2d& bn);

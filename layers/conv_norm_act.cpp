@@ -1,5 +1,7 @@
 #include "layers/conv_norm_act.h"
 
+#include "engine/ops.h"
+
 namespace omniloc {
 
 namespace {
@@ -20,9 +22,18 @@ Conv2dNormActivation::Conv2dNormActivation(const ConvNormActConfig& config)
 }
 
 Tensor Conv2dNormActivation::forward(const Tensor& x) {
-  if (bn_ && config_.activation == Activation::ReLU) return fold_.forward_relu(x, conv_, *bn_, *this);
+  // ReLU and Hardswish run in the folded convolution's store (ConvBnFold::forward_fused).
+  if (bn_ && ConvBnFold::fusable(config_.activation))
+    return fold_.forward_fused(x, conv_, *bn_, config_.activation, Tensor(), *this);
   Tensor y = bn_ ? fold_.forward(x, conv_, *bn_) : conv_.forward(x);
   return apply_activation(config_.activation, y, *this);
+}
+
+Tensor Conv2dNormActivation::forward_add(const Tensor& x, const Tensor& identity) {
+  if (bn_ && ConvBnFold::fusable(config_.activation))
+    return fold_.forward_fused(x, conv_, *bn_, config_.activation, identity, *this);
+  Tensor y = bn_ ? fold_.forward(x, conv_, *bn_) : conv_.forward(x);
+  return apply_activation(config_.activation, ops::add(y, identity), *this);
 }
 
 }  // namespace omniloc

@@ -27,6 +27,9 @@ class Conv2dNormActivation : public Layer {
  public:
   explicit Conv2dNormActivation(const ConvNormActConfig& config);
   Tensor forward(const Tensor& x) override;
+  // act(bn(conv(x)) + identity), the sum in the convolution's store when folded (an inverted-residual block's
+  // projection and shortcut in one pass).
+  Tensor forward_add(const Tensor& x, const Tensor& identity);
 
   Conv2d& conv() { return conv_; }
   BatchNorm2d* bn() { return bn_.get(); }  // null without norm

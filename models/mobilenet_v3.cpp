@@ -48,8 +48,11 @@ InvertedResidual::InvertedResidual(const InvertedResidualConfig& c)
 }
 
 Tensor InvertedResidual::forward(const Tensor& x) {
-  Tensor y = block.forward(x);
-  return use_residual_ ? ops::add(y, x) : y;
+  if (!use_residual_) return block.forward(x);
+  // The shortcut's sum in the projection's store (Conv2dNormActivation::forward_add) instead of a pass of its own.
+  Tensor y = x;
+  for (size_t i = 0; i + 1 < block.size(); ++i) y = block[i].forward(y);
+  return block.get<Conv2dNormActivation>(block.size() - 1).forward_add(y, x);
 }
 
 // ---- spec ------------------------------------------------------------------------------------------------------

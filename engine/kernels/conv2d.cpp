@@ -14,6 +14,8 @@
 #include "engine/kernels/conv2d_depthwise.h"
 #include "engine/kernels/conv2d_gemm.h"
 #include "engine/kernels/conv2d_im2col.h"
+#include "engine/kernels/conv2d_pointwise.h"
+#include "engine/kernels/conv2d_pointwise_activation.h"
 #include "engine/kernels/conv2d_reference.h"
 #include "engine/kernels/conv2d_winograd.h"
 #include "engine/kernels/cpu_features.h"
@@ -59,6 +61,15 @@ const char* conv_algorithm_name(ConvAlgorithm a) {
   return "?";
 }
 
+const char* conv_activation_name(ConvActivation a) {
+  switch (a) {
+    case ConvActivation::None: return "none";
+    case ConvActivation::Relu: return "relu";
+    case ConvActivation::Hardswish: return "hardswish";
+  }
+  return "?";
+}
+
 ConvAlgorithm choose_conv_algorithm(const ConvGeometry& g) {
   if (g.is_depthwise()) return ConvAlgorithm::Depthwise;
   if (g.is_pointwise()) return ConvAlgorithm::Pointwise;
@@ -95,6 +106,17 @@ bool winograd_pays(const ConvGeometry& g) {
 }
 }  // namespace
 
+// A stem like MobileNetV3's (3 -> 16, 3x3 stride 2): with K = 27 and M = 16 the packed im2col GEMM spends its
+// time gathering the panel; the direct grouped kernel (groups 1 is one group of 3 -> Cout) reads the input in
+// place: bench_conv's features.0 rows, 1.5x (docs/convolution.md). EfficientNetV2's 3 -> 32 stem was not
+// measured against the packed GEMM, so it stays there. Inference only (pack_conv_weights): training keeps
+// choose_conv_algorithm's GEMM.
+namespace {
+bool stem_direct_pays(const ConvGeometry& g) {
+  return g.groups == 1 && g.in_channels <= 3 && g.out_channels <= 16 && !g.is_pointwise();
+}
+}  // namespace
+
 bool conv_winograd_enabled() { return winograd_enabled.load(); }
 void set_conv_winograd(bool enabled) { winograd_enabled.store(enabled); }
 
@@ -123,12 +145,20 @@ bool needs_no_panel(const ConvGeometry& g) {
   return g.kernel_h == 1 && g.kernel_w == 1 && g.stride_h == 1 && g.stride_w == 1 && g.pad_h == 0 && g.pad_w == 0;
 }
 
-// The reference's activation (plain, like the reference itself).
-void apply_activation(const ConvGeometry& g, ConvActivation act, float* y) {
+// The activation as a pass over n outputs (the reference's, and the algorithms without it in their store).
+void apply_activation(ConvActivation act, float* y, int64_t n) {
   if (act == ConvActivation::None) return;
-  const int64_t n = g.batch * g.out_channels * g.out_h() * g.out_w();
-  for (int64_t i = 0; i < n; ++i) y[i] = y[i] > 0.0f ? y[i] : 0.0f;
+  for (int64_t i = 0; i < n; ++i) y[i] = conv_activation_detail::apply_one(act, y[i]);
 }
+void apply_activation(const ConvGeometry& g, ConvActivation act, float* y) {
+  apply_activation(act, y, g.batch * g.out_channels * g.out_h() * g.out_w());
+}
+
+// What the GEMM's epilogue and the Winograd and grouped kernels apply themselves: ReLU; the rest runs after.
+GemmActivation gemm_activation(ConvActivation act) {
+  return act == ConvActivation::Relu ? GemmActivation::Relu : GemmActivation::None;
+}
+bool activation_after(ConvActivation act) { return act != ConvActivation::None && act != ConvActivation::Relu; }
 
 }  // namespace
 
@@ -142,20 +172,22 @@ void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const
       apply_activation(g, act, y);
       return;
     case ConvAlgorithm::Depthwise:
-      depthwise_for_active_isa().forward(g, x, w, bias, y, act == ConvActivation::Relu);
+      depthwise_for_active_isa().forward(g, x, w, bias, y, act);
       return;
     case ConvAlgorithm::Grouped:
       depthwise_for_active_isa().grouped_forward(g, x, w, bias, y, act == ConvActivation::Relu);
-      return;
+      break;
     case ConvAlgorithm::Winograd:
       winograd_forward(g, x, winograd_pack_weights(g, w), bias, y, act == ConvActivation::Relu, nullptr);
-      return;
+      break;
     case ConvAlgorithm::Pointwise:
     case ConvAlgorithm::Im2colGemm:
     case ConvAlgorithm::Auto:
-      conv2d_gemm_forward(g, x, w, bias, act, y);
-      return;
+      // conv2d_gemm_forward (the training path's) knows ReLU only.
+      conv2d_gemm_forward(g, x, w, bias, activation_after(act) ? ConvActivation::None : act, y);
+      break;
   }
+  if (activation_after(act)) apply_activation(g, act, y);
 }
 
 PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
@@ -166,12 +198,21 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
   p.in_per_group = g.in_per_group();
   p.kernel_h = g.kernel_h;
   p.kernel_w = g.kernel_w;
+  if (p.algorithm == ConvAlgorithm::Im2colGemm && stem_direct_pays(g)) {
+    p.algorithm = ConvAlgorithm::Grouped;  // nothing to pack: the kernel reads the plain weights
+    return p;
+  }
   if (p.algorithm == ConvAlgorithm::Im2colGemm && winograd_pays(g) && conv_winograd_enabled()) {
     p.algorithm = ConvAlgorithm::Winograd;
     p.winograd = winograd_pack_weights(g, w, packing_precision());
     return p;
   }
   if (p.algorithm != ConvAlgorithm::Pointwise && p.algorithm != ConvAlgorithm::Im2colGemm) return p;
+  // (In BF16 the GEMM's halved operand traffic wins, and its rounding is what that precision promises.)
+  if (p.algorithm == ConvAlgorithm::Pointwise && pointwise_direct_pays(g) && packing_precision() == Precision::Fp32) {
+    p.pointwise_direct.assign(w, w + g.out_channels * g.in_channels);
+    return p;
+  }
   const int64_t cout_g = g.out_per_group(), k = g.in_per_group() * g.kernel_area();
   for (int64_t grp = 0; grp < g.groups; ++grp)
     p.groups.push_back(
@@ -182,11 +223,27 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
 void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedConvWeights& packed, const float* w,
                            const float* bias, float* y, ConvActivation act, const float* residual) {
   g.validate();
-  const ConvAlgorithm algo = choose_conv_algorithm(g);
+  const ConvAlgorithm algo =
+      packed.algorithm == ConvAlgorithm::Grouped && stem_direct_pays(g) ? ConvAlgorithm::Grouped
+                                                                        : choose_conv_algorithm(g);
   const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
   if (packed.algorithm == ConvAlgorithm::Winograd && winograd_supports(g) && !packed.winograd.empty() &&
       (hw_out > 1 || w == nullptr)) {
     winograd_forward(g, x, packed.winograd, bias, y, act == ConvActivation::Relu, residual);
+    if (activation_after(act)) apply_activation(g, act, y);
+    return;
+  }
+  if (algo == ConvAlgorithm::Pointwise && !packed.pointwise_direct.empty() &&
+      static_cast<int64_t>(packed.pointwise_direct.size()) == g.out_channels * g.in_channels) {
+    if (hw_out == 1 && residual == nullptr) {
+      // The SE blocks' 1x1 convs on pooled vectors: the GEMV on the plain copy, as below.
+      conv2d_forward(g, x, packed.pointwise_direct.data(), bias, y, algo, act);
+      return;
+    }
+    pointwise_direct_forward(PointwiseDirectArgs{.batch = g.batch, .in_channels = g.in_channels,
+                                                 .out_channels = g.out_channels, .pixels = hw_out, .x = x,
+                                                 .w = packed.pointwise_direct.data(), .bias = bias,
+                                                 .residual = residual, .y = y, .activation = act});
     return;
   }
   // A single output pixel (the SE blocks' 1x1 convs on pooled vectors) is a matrix-vector product: sgemm's
@@ -201,10 +258,7 @@ void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedCo
     conv2d_forward(g, x, w, bias, y, algo, residual ? ConvActivation::None : act);
     if (residual) {
       const int64_t n = g.batch * g.out_channels * hw_out;
-      for (int64_t i = 0; i < n; ++i) {
-        const float v = y[i] + residual[i];
-        y[i] = act == ConvActivation::Relu && v < 0.0f ? 0.0f : v;
-      }
+      for (int64_t i = 0; i < n; ++i) y[i] = conv_activation_detail::apply_one(act, y[i] + residual[i]);
     }
     return;
   }
@@ -219,7 +273,7 @@ void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedCo
       float* yg = y + (n * g.out_channels + grp * cout_g) * hw_out;
       GemmEpilogue epilogue;
       epilogue.row_bias = bias ? bias + grp * cout_g : nullptr;
-      epilogue.activation = act == ConvActivation::Relu ? GemmActivation::Relu : GemmActivation::None;
+      epilogue.activation = gemm_activation(act);
       if (residual) {
         epilogue.residual = residual + (n * g.out_channels + grp * cout_g) * hw_out;
         epilogue.ldr = hw_out;
@@ -231,6 +285,7 @@ void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedCo
         const Im2colPanels panels(g, xg);
         sgemm_packed_a(packed.groups[grp], hw_out, panels, 1.0f, 0.0f, yg, hw_out, epilogue);
       }
+      if (activation_after(act)) apply_activation(act, yg, cout_g * hw_out);
     }
 }
 

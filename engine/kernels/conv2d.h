@@ -68,8 +68,12 @@ void set_conv_winograd(bool enabled);
 // True if `a` can run this shape (Reference, Im2colGemm and Auto run any shape).
 bool conv_algorithm_supports(ConvAlgorithm a, const ConvGeometry& g);
 
-// Activation applied after the bias while the output is in cache (inference).
-enum class ConvActivation { None, Relu };
+// Activation applied after the bias (and residual) while the output is in cache (inference). Relu = max(0, v),
+// Hardswish = v * relu6(v + 3) / 6, both in the element-wise ops' operation order (bit for bit the same).
+// The direct kernels (depthwise, pointwise) and the GEMM's epilogue apply Relu in registers; the direct kernels
+// Hardswish too, the other algorithms in a pass over each image's output right after it is written.
+enum class ConvActivation : int { None, Relu, Hardswish };
+const char* conv_activation_name(ConvActivation a);
 
 void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
                     ConvAlgorithm algo = ConvAlgorithm::Auto, ConvActivation act = ConvActivation::None);
@@ -78,15 +82,19 @@ void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const
 // straight into the GEMM's B panels; for Winograd (3x3 stride 1, at least 16 channels in and out) the 16
 // transformed weight matrices. Depthwise and Grouped run their direct kernels on the plain weights, so
 // they pack nothing. The packing depends only on the kernel, stride, padding, groups and channels, not on
-// the input's size.
+// the input's size. Pointwise convolutions with few input channels keep a plain copy of the weights for the
+// direct kernel (conv2d_pointwise.h) instead.
 struct PackedConvWeights {
   ConvAlgorithm algorithm = ConvAlgorithm::Auto;  // what pack_conv_weights chose; Auto = nothing packed yet
   std::vector<PackedA> groups;                   // GEMM-based algorithms only
   std::vector<PackedA> winograd;                 // Winograd only: U_xi [Cout, Cin], xi = 0..15
+  // Pointwise with few input channels (pointwise_direct_pays, conv2d_pointwise.h): the plain [Cout, Cin]
+  // weights for the direct kernel, which reads them in place (no panels).
+  std::vector<float> pointwise_direct;
   int64_t out_channels = 0, in_per_group = 0, kernel_h = 0, kernel_w = 0;  // the weights' [Cout, Cin/G, Kh, Kw]
   bool empty() const { return algorithm == ConvAlgorithm::Auto; }
   // True when the packed panels are all the forward pass needs: the plain weights may then be released.
-  bool holds_weights() const { return !groups.empty() || !winograd.empty(); }
+  bool holds_weights() const { return !groups.empty() || !winograd.empty() || !pointwise_direct.empty(); }
 };
 PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w);
 // As conv2d_forward with Auto. `w`, the plain weights, is needed by the direct kernels; when

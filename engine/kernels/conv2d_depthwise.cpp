@@ -13,6 +13,9 @@ struct VecScalar {
   static void storeu(float* p, reg v) { *p = v; }
   static reg fmadd(reg a, reg b, reg c) { return a * b + c; }
   static reg add(reg a, reg b) { return a + b; }
+  static reg mul(reg a, reg b) { return a * b; }
+  static reg div(reg a, reg b) { return a / b; }
+  static reg min(reg a, reg b) { return a < b ? a : b; }
   static reg max(reg a, reg b) { return a > b ? a : b; }
   static float hsum(reg a) { return a; }
   static void deinterleave2(const float* src, float* even, float* odd) {

@@ -10,7 +10,8 @@
 namespace omniloc::kernels {
 
 struct DepthwiseKernels {
-  void (*forward)(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y, bool relu);
+  void (*forward)(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
+                  ConvActivation act);
   void (*backward_input)(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x);
   void (*backward_weight)(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w);
   // Any groups; meant for small Cin/G and Cout/G.

@@ -5,7 +5,8 @@
 // std::vector<float> instantiated here could be the copy the linker keeps for everyone): buffers are Buffer<V>.
 // Include only from those three files. The backward kernels are in conv2d_depthwise_backward_impl.h.
 //
-// V provides: width, reg, zero(), set1(f), loadu(p), storeu(p, r), fmadd(a, b, c) = a * b + c, add, max,
+// V provides: width, reg, zero(), set1(f), loadu(p), storeu(p, r), fmadd(a, b, c) = a * b + c, add, mul, div,
+// max, min (the activations, conv2d_pointwise_activation.h),
 // hsum(r), deinterleave2(src, even, odd) (2 * width floats -> width even-indexed and width odd-indexed ones),
 // interleave2(even, odd, dst) (its inverse),
 // and grouped_vectors (how many vectors of columns the grouped kernels of conv2d_grouped_impl.h keep per
@@ -28,6 +29,7 @@
 #include <type_traits>
 
 #include "engine/kernels/conv2d.h"
+#include "engine/kernels/conv2d_pointwise_activation.h"
 
 namespace omniloc::kernels::depthwise_detail {
 
@@ -183,7 +185,8 @@ struct TapOffsets {
 // which kernel row is decided by the compiler; 0: read from g.
 template <class V, int ROWS, int NV, int KH = 0, int KW = 0>
 void row_block(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* base,
-               const float* w, typename V::reg vb, bool relu, float* out, int64_t wo, int64_t ow, int64_t left) {
+               const float* w, typename V::reg vb, ConvActivation act, float* out, int64_t wo, int64_t ow,
+               int64_t left) {
   using R = typename V::reg;
   constexpr int64_t W = V::width;
   constexpr bool fixed = KH > 0 && KW > 0;
@@ -228,13 +231,12 @@ void row_block(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_
       }
     }
   }
-  const R vz = V::zero();
   for (int r = 0; r < ROWS; ++r) {
     R res[NV];
     for (int v = 0; v < NV; ++v) {
       res[v] = acc[0][r][v];
       if constexpr (SETS == 2) res[v] = V::add(res[v], acc[SETS - 1][r][v]);
-      if (relu) res[v] = V::max(res[v], vz);
+      res[v] = conv_activation_detail::apply<V>(act, res[v]);
     }
     float* o = out + r * wo;
     if (NV * W <= left) {
@@ -250,11 +252,11 @@ void row_block(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_
 // Forward of one plane from its padded scratch s.
 template <class V, int KH = 0, int KW = 0>
 void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* s,
-                   const float* w, float bias, bool relu, float* y) {
+                   const float* w, float bias, ConvActivation act, float* y) {
   using R = typename V::reg;
   constexpr int64_t W = V::width;
   const int64_t ho = g.out_h(), wo = g.out_w(), taps = g.kernel_area();
-  const R vb = V::set1(bias), vz = V::zero();
+  const R vb = V::set1(bias);
   alignas(64) float tail[V::width];
   int64_t oh = 0;
   if (g.stride_h == 1) {
@@ -268,12 +270,12 @@ void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
       int64_t ow = 0;
       for (; ow + 4 * W <= wo; ow += 4 * W)
         for (int r = 0; r < ROWS; r += WIDE_ROWS)
-          row_block<V, WIDE_ROWS, 4, KH, KW>(g, l, tap_off, base + r * l.row_len(), w, vb, relu, out + r * wo + ow, wo,
+          row_block<V, WIDE_ROWS, 4, KH, KW>(g, l, tap_off, base + r * l.row_len(), w, vb, act, out + r * wo + ow, wo,
                                      ow, wo - ow);
       for (; ow + 2 * W <= wo; ow += 2 * W)
-        row_block<V, ROWS, 2, KH, KW>(g, l, tap_off, base, w, vb, relu, out + ow, wo, ow, wo - ow);
+        row_block<V, ROWS, 2, KH, KW>(g, l, tap_off, base, w, vb, act, out + ow, wo, ow, wo - ow);
       for (; ow < wo; ow += W)
-        row_block<V, ROWS, 1, KH, KW>(g, l, tap_off, base, w, vb, relu, out + ow, wo, ow, wo - ow);
+        row_block<V, ROWS, 1, KH, KW>(g, l, tap_off, base, w, vb, act, out + ow, wo, ow, wo - ow);
       oh += ROWS;
     };
     while (oh + 4 <= ho) row_pass(std::integral_constant<int, 4>{});
@@ -293,9 +295,8 @@ void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
         a2 = V::fmadd(wv, V::loadu(p + 2 * W), a2);
         a3 = V::fmadd(wv, V::loadu(p + 3 * W), a3);
       }
-      if (relu) {
-        a0 = V::max(a0, vz), a1 = V::max(a1, vz), a2 = V::max(a2, vz), a3 = V::max(a3, vz);
-      }
+      a0 = conv_activation_detail::apply<V>(act, a0), a1 = conv_activation_detail::apply<V>(act, a1);
+      a2 = conv_activation_detail::apply<V>(act, a2), a3 = conv_activation_detail::apply<V>(act, a3);
       V::storeu(out + ow, a0);
       V::storeu(out + ow + W, a1);
       V::storeu(out + ow + 2 * W, a2);
@@ -304,7 +305,7 @@ void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
     for (; ow < wo; ow += W) {
       R a = vb;
       for (int64_t t = 0; t < taps; ++t) a = V::fmadd(V::set1(w[t]), V::loadu(base + tap_off[t] + ow), a);
-      if (relu) a = V::max(a, vz);
+      a = conv_activation_detail::apply<V>(act, a);
       if (ow + W <= wo) {
         V::storeu(out + ow, a);
       } else {
@@ -320,15 +321,16 @@ void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
 constexpr int64_t kParallelMinMacs = int64_t(1) << 18;
 
 template <class V>
-void forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y, bool relu) {
+void forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
+             ConvActivation act) {
   const PaddedLayout l = padded_layout<V>(g);
   const int64_t planes = g.batch * g.in_channels, c_n = g.in_channels;
   const int64_t in_plane = g.in_h * g.in_w, out_plane = g.out_h() * g.out_w(), taps = g.kernel_area();
   const TapOffsets<V> taps_of(g, l);
   const int64_t* tap_off = taps_of.off;
   // The common square kernels at stride_h 1 with the kernel size known to the compiler (row_block).
-  void (*plane_fn)(const ConvGeometry&, const PaddedLayout&, const int64_t*, const float*, const float*, float, bool,
-                   float*) = forward_plane<V>;
+  void (*plane_fn)(const ConvGeometry&, const PaddedLayout&, const int64_t*, const float*, const float*, float,
+                   ConvActivation, float*) = forward_plane<V>;
   if (g.stride_h == 1 && g.dilation_h == 1 && g.kernel_h == g.kernel_w) {
     if (g.kernel_h == 3) plane_fn = forward_plane<V, 3, 3>;
     if (g.kernel_h == 5) plane_fn = forward_plane<V, 5, 5>;
@@ -337,7 +339,7 @@ void forward(const ConvGeometry& g, const float* x, const float* w, const float*
   auto run = [&](int64_t p, float* scratch) {
     const int64_t c = p % c_n;
     fill_padded<V>(g, l, x + p * in_plane, scratch);
-    plane_fn(g, l, tap_off, scratch, w + c * taps, bias ? bias[c] : 0.0f, relu, y + p * out_plane);
+    plane_fn(g, l, tap_off, scratch, w + c * taps, bias ? bias[c] : 0.0f, act, y + p * out_plane);
   };
   // Small layers run here without entering an OpenMP region at all (even a one-thread region costs about a
   // microsecond, a tenth of MobileNetV3-L's 4x16 depthwise layers).

@@ -91,8 +91,14 @@ kernels::PackedConvWeights pack_conv2d_weight(const Tensor& weight_in, const Con
   return kernels::pack_conv_weights(conv_geometry(probe, weight, Tensor(), o), weight.data());
 }
 
+Tensor conv2d_inference(const Tensor& x, const Tensor& weight, const kernels::PackedConvWeights& packed,
+                        const Tensor& bias, const Conv2dOptions& options, bool relu, const Tensor& residual) {
+  return conv2d_inference(x, weight, packed, bias, options,
+                          relu ? kernels::ConvActivation::Relu : kernels::ConvActivation::None, residual);
+}
+
 Tensor conv2d_inference(const Tensor& x_in, const Tensor& weight_in, const kernels::PackedConvWeights& packed,
-                        const Tensor& bias_in, const Conv2dOptions& options, bool relu,
+                        const Tensor& bias_in, const Conv2dOptions& options, kernels::ConvActivation activation,
                         const Tensor& residual_in) {
   if (any_requires_grad({&x_in, &weight_in, &bias_in, &residual_in}))
     throw std::logic_error("conv2d_inference: an input requires grad under grad mode; use conv2d");
@@ -116,8 +122,7 @@ Tensor conv2d_inference(const Tensor& x_in, const Tensor& weight_in, const kerne
     residual = residual_in.contiguous();
   }
   kernels::conv2d_forward_packed(g, x.data(), packed, weight.defined() ? weight.data() : nullptr, bias.defined() ? bias.data() : nullptr, y.data(),
-                                 relu ? kernels::ConvActivation::Relu : kernels::ConvActivation::None,
-                                 residual.defined() ? residual.data() : nullptr);
+                                 activation, residual.defined() ? residual.data() : nullptr);
   return y;
 }
 

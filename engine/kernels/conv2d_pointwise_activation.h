@@ -1,0 +1,44 @@
+// The inference activations of the direct convolution kernels (pointwise, conv2d_pointwise_impl.h, and
+// depthwise, conv2d_depthwise_impl.h), applied to a vector of outputs while it is still in a register.
+// Written against the kernels' thin vector type V (add, mul, div, max, min, zero, set1) and in the same
+// operation order as the element-wise ops' reference (kernels::unary_reference in pointwise.h):
+//   relu(v)      = max(v, 0)
+//   hardswish(v) = v * min(max(v + 3, 0), 6) / 6
+// so the fused result equals conv-then-op bit for bit (IEEE add, mul, div and the comparisons are exact
+// operations; max(NaN, 0) is 0 in both, as the reference's "x > 0 ? x : 0").
+#pragma once
+
+#include "engine/kernels/conv2d.h"
+
+namespace omniloc::kernels::conv_activation_detail {
+namespace {
+
+template <class V>
+inline typename V::reg apply(ConvActivation act, typename V::reg v) {
+  switch (act) {
+    case ConvActivation::None: return v;
+    case ConvActivation::Relu: return V::max(v, V::zero());
+    case ConvActivation::Hardswish: {
+      const typename V::reg r = V::min(V::max(V::add(v, V::set1(3.0f)), V::zero()), V::set1(6.0f));
+      return V::div(V::mul(v, r), V::set1(6.0f));
+    }
+  }
+  return v;
+}
+
+// The same on one float (the kernels' partial last vector, and the plain post-pass of the other algorithms).
+inline float apply_one(ConvActivation act, float v) {
+  switch (act) {
+    case ConvActivation::None: return v;
+    case ConvActivation::Relu: return v > 0.0f ? v : 0.0f;
+    case ConvActivation::Hardswish: {
+      const float x3 = v + 3.0f;
+      const float r = x3 > 0.0f ? (x3 < 6.0f ? x3 : 6.0f) : 0.0f;
+      return v * r / 6.0f;
+    }
+  }
+  return v;
+}
+
+}  // namespace
+}  // namespace omniloc::kernels::conv_activation_detail
