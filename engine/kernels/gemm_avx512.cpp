@@ -165,8 +165,19 @@ enum StoreMode : int64_t { kStoreC = 0, kAddToC = 1, kToStackTile = 2 };
                  "zmm26", "zmm27", "zmm28", "zmm29", "zmm30", "zmm31")
 
 static_assert(kMr == 14 && kNr == 32, "the asm K loop hard-codes a 14 x 32 tile (56- and 128-byte steps)");
-// asm_store_mode must know every epilogue field: a TileStore that grew one needs it checked there.
-static_assert(sizeof(TileStore) == 48, "TileStore changed: update asm_store_mode in gemm_avx512.cpp");
+// asm_store_mode must know every epilogue field, or a tile with a new epilogue term would be stored plain.
+// TileStore is an aggregate of 7 fields: if it accepts an 8th initializer, a field was added (even one that
+// fits its padding, which a sizeof check would miss) and asm_store_mode has to test it.
+struct AnyField {
+  template <typename T>
+  operator T() const;  // only named in unevaluated requires-expressions
+};
+template <typename T, typename... Fields>
+constexpr bool aggregate_takes = requires { T{Fields{}...}; };
+static_assert(aggregate_takes<TileStore, AnyField, AnyField, AnyField, AnyField, AnyField, AnyField, AnyField> &&
+                  !aggregate_takes<TileStore, AnyField, AnyField, AnyField, AnyField, AnyField, AnyField, AnyField,
+                                   AnyField>,
+              "TileStore no longer has exactly 7 fields: update asm_store_mode's plain test in gemm_avx512.cpp");
 
 // The asm stores a full tile itself when the store is C = acc or C = acc + C with no epilogue (bit for bit
 // what store_tile_avx512 computes then: 1 * acc is exact and 1 * C + acc rounds once, as C + acc).
