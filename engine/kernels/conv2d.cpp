@@ -21,6 +21,7 @@
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/gemm.h"
 #include "engine/kernels/gemm_bf16.h"
+#include "engine/kernels/pointwise.h"
 #include "engine/tensor.h"
 
 namespace omniloc::kernels {
@@ -145,10 +146,14 @@ bool needs_no_panel(const ConvGeometry& g) {
   return g.kernel_h == 1 && g.kernel_w == 1 && g.stride_h == 1 && g.stride_w == 1 && g.pad_h == 0 && g.pad_w == 0;
 }
 
-// The activation as a pass over n outputs (the reference's, and the algorithms without it in their store).
+// The activation as a pass over n outputs (the reference's, and the algorithms without it in their store): the
+// element-wise ops' vector kernel, in place (the same results bit for bit as the fused stores).
 void apply_activation(ConvActivation act, float* y, int64_t n) {
-  if (act == ConvActivation::None) return;
-  for (int64_t i = 0; i < n; ++i) y[i] = conv_activation_detail::apply_one(act, y[i]);
+  switch (act) {
+    case ConvActivation::None: return;
+    case ConvActivation::Relu: unary_forward(Unary::Relu, y, y, n); return;
+    case ConvActivation::Hardswish: unary_forward(Unary::Hardswish, y, y, n); return;
+  }
 }
 void apply_activation(const ConvGeometry& g, ConvActivation act, float* y) {
   apply_activation(act, y, g.batch * g.out_channels * g.out_h() * g.out_w());
