@@ -1,6 +1,7 @@
 // The GEMM-based convolutions of the training path (Pointwise, Im2colGemm; Winograd's gradients too): per image
-// and group, an im2col panel (none for 1x1 stride 1) and one sgemm. Inference with packed weights is
-// conv2d_forward_packed in conv2d.cpp.
+// and group, an im2col panel (none for 1x1 stride 1) and one sgemm. The gradients of layers with few output
+// pixels per image instead run one sgemm per group over the whole batch (gathered, see below). Inference with
+// packed weights is conv2d_forward_packed in conv2d.cpp.
 #include "engine/kernels/conv2d_gemm.h"
 
 #include <omp.h>
@@ -17,6 +18,65 @@ namespace {
 // A 1x1, stride-1, unpadded kernel reads the input planes as they are: no im2col panel needed.
 bool needs_no_panel(const ConvGeometry& g) {
   return g.kernel_h == 1 && g.kernel_w == 1 && g.stride_h == 1 && g.stride_w == 1 && g.pad_h == 0 && g.pad_w == 0;
+}
+
+// Below this many output pixels per image, a per-image gradient GEMM has a short side (HoWo: the reduction of
+// grad_W, the columns of grad_X's panel) that keeps it far from the kernel's peak (MobileNetV3's and ResNet's
+// late layers have 64 to 512). Their gradients then gather the batch side by side, [rows, N x HoWo], and run
+// one GEMM per group; the copies cost rows x N x HoWo floats against GEMMs of that times the other side.
+constexpr int64_t kGatherBelowPixels = 1024;
+
+bool gather_batch(const ConvGeometry& g) { return g.batch > 1 && g.out_h() * g.out_w() < kGatherBelowPixels; }
+
+// dst[r, n * hw + j] = grad_y[n, first + r, j] for r < rows: one group's output gradient, images side by side.
+void gather_grad_y(const ConvGeometry& g, const float* grad_y, int64_t first, int64_t rows, float* dst) {
+  const int64_t hw = g.out_h() * g.out_w(), cols = g.batch * hw;
+  for (int64_t n = 0; n < g.batch; ++n)
+    for (int64_t r = 0; r < rows; ++r)
+      std::memcpy(dst + r * cols + n * hw, grad_y + (n * g.out_channels + first + r) * hw, sizeof(float) * hw);
+}
+
+// grad_W_g [Cout_g, K] = sum_n grad_Y_n,g x panel_n^T as one GEMM with a reduction over N x HoWo.
+void backward_weight_gathered(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w) {
+  const int64_t hw = g.out_h() * g.out_w(), cols = g.batch * hw, in_plane = g.in_h * g.in_w;
+  const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
+  const bool direct = needs_no_panel(g);
+  Storage panels(static_cast<size_t>(k * cols)), grads(static_cast<size_t>(cout_g * cols));
+  Storage col(direct ? 0 : static_cast<size_t>(k * hw));
+  for (int64_t grp = 0; grp < g.groups; ++grp) {
+    for (int64_t n = 0; n < g.batch; ++n) {
+      const float* xg = x + (n * g.in_channels + grp * cin_g) * in_plane;
+      if (!direct) im2col(g, xg, col.data());
+      const float* panel = direct ? xg : col.data();  // [K, HoWo]
+      for (int64_t r = 0; r < k; ++r)
+        std::memcpy(panels.data() + r * cols + n * hw, panel + r * hw, sizeof(float) * hw);
+    }
+    gather_grad_y(g, grad_y, grp * cout_g, cout_g, grads.data());
+    sgemm(GemmShape{cout_g, k, cols, false, true, cols, cols, k}, 1.0f, grads.data(), panels.data(), 0.0f,
+          grad_w + grp * cout_g * k);
+  }
+}
+
+// The panels of every image at once, [K, N x HoWo] = W_g^T x grad_Y_g (gathered), then scattered per image.
+void backward_input_gathered(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x) {
+  const int64_t hw = g.out_h() * g.out_w(), cols = g.batch * hw, in_plane = g.in_h * g.in_w;
+  const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
+  const bool direct = needs_no_panel(g);
+  Storage panels(static_cast<size_t>(k * cols)), grads(static_cast<size_t>(cout_g * cols));
+  Storage col(direct ? 0 : static_cast<size_t>(k * hw));
+  if (!direct) std::memset(grad_x, 0, sizeof(float) * g.batch * g.in_channels * in_plane);
+  for (int64_t grp = 0; grp < g.groups; ++grp) {
+    gather_grad_y(g, grad_y, grp * cout_g, cout_g, grads.data());
+    sgemm(GemmShape{k, cols, cout_g, true, false, k, cols, cols}, 1.0f, w + grp * cout_g * k, grads.data(), 0.0f,
+          panels.data());
+    for (int64_t n = 0; n < g.batch; ++n) {
+      float* gx = grad_x + (n * g.in_channels + grp * cin_g) * in_plane;
+      float* panel = direct ? gx : col.data();  // [K, HoWo]; direct: K = Cin_g rows of in_plane = HoWo
+      for (int64_t r = 0; r < k; ++r)
+        std::memcpy(panel + r * hw, panels.data() + r * cols + n * hw, sizeof(float) * hw);
+      if (!direct) col2im_add(g, col.data(), gx);
+    }
+  }
 }
 }  // namespace
 
@@ -45,6 +105,7 @@ void conv2d_gemm_forward(const ConvGeometry& g, const float* x, const float* w, 
 }
 
 void conv2d_gemm_backward_input(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x) {
+  if (gather_batch(g)) return backward_input_gathered(g, grad_y, w, grad_x);
   const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
   const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
   const bool direct = needs_no_panel(g);
@@ -61,6 +122,7 @@ void conv2d_gemm_backward_input(const ConvGeometry& g, const float* grad_y, cons
 }
 
 void conv2d_gemm_backward_weight(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w) {
+  if (gather_batch(g)) return backward_weight_gathered(g, x, grad_y, grad_w);
   const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
   const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
   const bool direct = needs_no_panel(g);

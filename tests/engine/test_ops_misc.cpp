@@ -294,7 +294,8 @@ TEST(FastPath, BatchNormTrainingMatchesDoubleReference) {
   struct Shape3 {
     int64_t outer, channels, inner;
   };
-  for (const Shape3 sh : {Shape3{2, 5, 21}, Shape3{4, 3, 256}, Shape3{3, 7, 300}, Shape3{16, 2, 1}, Shape3{2, 40, 64}}) {
+  for (const Shape3 sh :
+       {Shape3{2, 5, 21}, Shape3{4, 3, 256}, Shape3{3, 7, 300}, Shape3{16, 2, 1}, Shape3{2, 40, 64}}) {
     const kernels::NormShape s{sh.outer, sh.channels, sh.inner};
     const int64_t n = sh.outer * sh.channels * sh.inner;
     std::vector<float> x(n), gy(n), w(sh.channels), b(sh.channels);
@@ -315,7 +316,8 @@ TEST(FastPath, BatchNormTrainingMatchesDoubleReference) {
     Tensor rm = Tensor::zeros({sh.channels}), rv = Tensor::ones({sh.channels});
     const Tensor y = ops::batch_norm(xt, wt, bt, rm, rv, {.training = true});
     backward(y, Tensor::from_vector(shape, gy));
-    const std::string where = std::to_string(sh.outer) + "x" + std::to_string(sh.channels) + "x" + std::to_string(sh.inner);
+    const std::string where =
+        std::to_string(sh.outer) + "x" + std::to_string(sh.channels) + "x" + std::to_string(sh.inner);
     auto check = [&](const std::vector<float>& got, const std::vector<double>& want, const char* what) {
       double scale = 1.0;
       for (double v : want) scale = std::max(scale, std::fabs(v));
