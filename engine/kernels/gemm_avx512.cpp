@@ -72,9 +72,9 @@ void intrinsics_tile(int64_t kc, const float* a, const float* b, float* c, int64
 // their zeroing to the store, zmm28/zmm29 hold the B row of the step and zmm30/zmm31 the A broadcasts
 // (alternating, so consecutive rows do not wait on one register). Step s of an unrolled block reads A at
 // s*56 + 4i and B at s*128 (+64) bytes past the block's pointers (GAS evaluates those displacement
-// expressions). After the loop the common store, a full tile with C = acc or C += acc and no epilogue (every
-// K block but the last, and plain products), is done in asm from the registers; any other tile goes to a
-// 64-byte-aligned stack tile that the shared clipped/epilogue store (gemm_store_avx512.h) reads.
+// expressions). After the loop the common stores of a full tile (C = acc, C += acc, each optionally + row bias
+// and ReLU: see asm_store_mode) are done in asm from the registers; any other tile goes to a 64-byte-aligned
+// stack tile that the shared clipped/epilogue store (gemm_store_avx512.h) reads.
 
 // Prefetch distances in bytes ahead of the current step: both micro-panels stream from L2 with KC = 1024;
 // 8, 16, 24 and 32 steps measured the same at 1024^3 (docs/gemm.md), 16 kept as the intrinsics kernel has.
@@ -116,12 +116,40 @@ constexpr int kPrefetchA = 16 * kMr * 4, kPrefetchB = 16 * kNr * 4;
                              "vaddps 64(%[c]), %%zmm" #r1 ", %%zmm" #r1 "\n\t"  \
                              "vmovups %%zmm" #r1 ", 64(%[c])\n\t"               \
                              "add %[ldc_bytes], %[c]\n\t"
+// Row (r0, r1) = row r0/2 with its bias (4 bytes per row: r0*2): C = [relu](acc [+ C] + row_bias[i]), the
+// order of store_tile_avx512 (so the same bits); relu is max(0, v) with v as the second source, which keeps
+// NaN and -0.0 as torch.relu does. zmm30 holds zero, zmm31 the bias.
+#define OMNILOC_BIAS_ROW(r0, r1, ADD_C, RELU)                                  \
+  "vbroadcastss " #r0 "*2(%[rb]), %%zmm31\n\t"                                 \
+  ADD_C(r0, 0) ADD_C(r1, 64)                                                   \
+  "vaddps %%zmm31, %%zmm" #r0 ", %%zmm" #r0 "\n\t"                              \
+  "vaddps %%zmm31, %%zmm" #r1 ", %%zmm" #r1 "\n\t"                              \
+  RELU(r0) RELU(r1)                                                            \
+  "vmovups %%zmm" #r0 ", (%[c])\n\t"                                            \
+  "vmovups %%zmm" #r1 ", 64(%[c])\n\t"                                          \
+  "add %[ldc_bytes], %[c]\n\t"
+#define OMNILOC_WITH_C(r, off) "vaddps " #off "(%[c]), %%zmm" #r ", %%zmm" #r "\n\t"
+#define OMNILOC_NO_C(r, off)
+#define OMNILOC_WITH_RELU(r) "vmaxps %%zmm" #r ", %%zmm30, %%zmm" #r "\n\t"
+#define OMNILOC_NO_RELU(r)
+#define OMNILOC_BIAS(r0, r1) OMNILOC_BIAS_ROW(r0, r1, OMNILOC_NO_C, OMNILOC_NO_RELU)
+#define OMNILOC_BIAS_RELU(r0, r1) OMNILOC_BIAS_ROW(r0, r1, OMNILOC_NO_C, OMNILOC_WITH_RELU)
+#define OMNILOC_ADD_BIAS(r0, r1) OMNILOC_BIAS_ROW(r0, r1, OMNILOC_WITH_C, OMNILOC_NO_RELU)
+#define OMNILOC_ADD_BIAS_RELU(r0, r1) OMNILOC_BIAS_ROW(r0, r1, OMNILOC_WITH_C, OMNILOC_WITH_RELU)
 #define OMNILOC_FOR_ACC_PAIRS(M)                                                                  \
   M(0, 1) M(2, 3) M(4, 5) M(6, 7) M(8, 9) M(10, 11) M(12, 13) M(14, 15) M(16, 17) M(18, 19)       \
   M(20, 21) M(22, 23) M(24, 25) M(26, 27)
 
 // What the asm does with the finished tile.
-enum StoreMode : int64_t { kStoreC = 0, kAddToC = 1, kToStackTile = 2 };
+enum StoreMode : int64_t {
+  kStoreC = 0,          // C = acc
+  kAddToC = 1,          // C += acc
+  kToStackTile = 2,     // acc to the stack tile, for store_tile_avx512
+  kBias = 3,            // C = acc + row_bias
+  kBiasRelu = 4,        // C = relu(acc + row_bias)
+  kAddBias = 5,         // C = acc + C + row_bias
+  kAddBiasRelu = 6,     // C = relu(acc + C + row_bias)
+};
 
 // Zero the accumulators, kc / 4 unrolled blocks of 4 steps, kc % 4 single steps, then the store by mode.
 #define OMNILOC_K_LOOP_ASM(ROW)                                                                   \
@@ -145,20 +173,30 @@ enum StoreMode : int64_t { kStoreC = 0, kAddToC = 1, kToStackTile = 2 };
                "dec %[rest]\n\t"                                                                   \
                "jnz 3b\n"                                                                          \
                "4:\n\t"                                                                            \
+               "vpxord %%zmm30, %%zmm30, %%zmm30\n\t"                                              \
                "cmp $1, %[mode]\n\t"                                                               \
-               "je 6f\n\t"                                                                         \
-               "ja 7f\n\t"                                                                         \
-               OMNILOC_FOR_ACC_PAIRS(OMNILOC_STORE2)                                               \
-               "jmp 8f\n"                                                                          \
-               "6:\n\t"                                                                            \
-               OMNILOC_FOR_ACC_PAIRS(OMNILOC_ADD2)                                                 \
-               "jmp 8f\n"                                                                          \
-               "7:\n\t"                                                                            \
-               OMNILOC_FOR_ACC_PAIRS(OMNILOC_SAVE2)                                                \
-               "8:\n"                                                                              \
+               "je 11f\n\t"                                                                        \
+               "cmp $2, %[mode]\n\t"                                                               \
+               "je 12f\n\t"                                                                        \
+               "cmp $3, %[mode]\n\t"                                                               \
+               "je 13f\n\t"                                                                        \
+               "cmp $4, %[mode]\n\t"                                                               \
+               "je 14f\n\t"                                                                        \
+               "cmp $5, %[mode]\n\t"                                                               \
+               "je 15f\n\t"                                                                        \
+               "cmp $6, %[mode]\n\t"                                                               \
+               "je 16f\n\t"                                                                        \
+               OMNILOC_FOR_ACC_PAIRS(OMNILOC_STORE2) "jmp 19f\n"                                   \
+               "11:\n\t" OMNILOC_FOR_ACC_PAIRS(OMNILOC_ADD2) "jmp 19f\n"                            \
+               "12:\n\t" OMNILOC_FOR_ACC_PAIRS(OMNILOC_SAVE2) "jmp 19f\n"                           \
+               "13:\n\t" OMNILOC_FOR_ACC_PAIRS(OMNILOC_BIAS) "jmp 19f\n"                            \
+               "14:\n\t" OMNILOC_FOR_ACC_PAIRS(OMNILOC_BIAS_RELU) "jmp 19f\n"                       \
+               "15:\n\t" OMNILOC_FOR_ACC_PAIRS(OMNILOC_ADD_BIAS) "jmp 19f\n"                        \
+               "16:\n\t" OMNILOC_FOR_ACC_PAIRS(OMNILOC_ADD_BIAS_RELU)                              \
+               "19:\n"                                                                             \
                : [a] "+r"(a), [b] "+r"(b), [blocks] "+r"(blocks), [rest] "+r"(rest), [c] "+r"(c)   \
-               : [acc] "r"(acc), [ldc_bytes] "r"(ldc_bytes), [mode] "r"(mode), [pa] "n"(kPrefetchA), \
-                 [pb] "n"(kPrefetchB)                                                              \
+               : [acc] "r"(acc), [ldc_bytes] "r"(ldc_bytes), [mode] "r"(mode), [rb] "r"(row_bias), \
+                 [pa] "n"(kPrefetchA), [pb] "n"(kPrefetchB)                                        \
                : "cc", "memory", "zmm0", "zmm1", "zmm2", "zmm3", "zmm4", "zmm5", "zmm6", "zmm7",   \
                  "zmm8", "zmm9", "zmm10", "zmm11", "zmm12", "zmm13", "zmm14", "zmm15", "zmm16",    \
                  "zmm17", "zmm18", "zmm19", "zmm20", "zmm21", "zmm22", "zmm23", "zmm24", "zmm25",  \
@@ -179,20 +217,26 @@ static_assert(aggregate_takes<TileStore, AnyField, AnyField, AnyField, AnyField,
                                    AnyField>,
               "TileStore no longer has exactly 7 fields: update asm_store_mode's plain test in gemm_avx512.cpp");
 
-// The asm stores a full tile itself when the store is C = acc or C = acc + C with no epilogue (bit for bit
-// what store_tile_avx512 computes then: 1 * acc is exact and 1 * C + acc rounds once, as C + acc).
+// The asm stores a full tile itself when the store is C = [relu]((acc [+ C]) [+ row_bias]) with alpha 1 and
+// beta 0 or 1, bit for bit what store_tile_avx512 computes then (1 * acc is exact, 1 * C + acc rounds once,
+// as C + acc, then the bias, then relu): every K block but the last, plain products, and the last block of a
+// conv with a folded-BN bias and ReLU. Column bias, residual, other alpha / beta and clipped tiles go through
+// the stack tile. (relu without a bias also does: max(0, acc) alone is rare and keeps the modes few.)
 inline StoreMode asm_store_mode(const TileStore& s, int mr, int nr) {
-  const bool plain = mr == kMr && nr == kNr && s.alpha == 1.0f && (s.beta == 0.0f || s.beta == 1.0f) &&
-                     !s.row_bias && !s.col_bias && !s.residual && !s.relu;
-  if (!plain) return kToStackTile;
-  return s.beta == 0.0f ? kStoreC : kAddToC;
+  if (mr != kMr || nr != kNr || s.alpha != 1.0f || (s.beta != 0.0f && s.beta != 1.0f) || s.col_bias ||
+      s.residual)
+    return kToStackTile;
+  const bool add = s.beta != 0.0f;
+  if (!s.row_bias) return s.relu ? kToStackTile : add ? kAddToC : kStoreC;
+  if (add) return s.relu ? kAddBiasRelu : kAddBias;
+  return s.relu ? kBiasRelu : kBias;
 }
 
 // The 14 x 32 product of kc steps of the packed A (kc x 14) and B (kc x 32, 64-byte aligned) panels, stored
 // by mode: into c (rows ldc apart) or into acc (row-major, 64-byte aligned).
 template <bool kEmbeddedBroadcast>
 void asm_k_loop(int64_t kc, const float* a, const float* b, float* c, int64_t ldc, StoreMode mode,
-                __m512 (&acc)[kMr][kNv]) {
+                const float* row_bias, __m512 (&acc)[kMr][kNv]) {
   int64_t blocks = kc / 4, rest = kc % 4;
   const int64_t ldc_bytes = ldc * static_cast<int64_t>(sizeof(float));
   if constexpr (kEmbeddedBroadcast) OMNILOC_K_LOOP_ASM(OMNILOC_ROW_EMBED);
@@ -201,6 +245,15 @@ void asm_k_loop(int64_t kc, const float* a, const float* b, float* c, int64_t ld
 
 #undef OMNILOC_K_LOOP_ASM
 #undef OMNILOC_FOR_ACC_PAIRS
+#undef OMNILOC_ADD_BIAS_RELU
+#undef OMNILOC_ADD_BIAS
+#undef OMNILOC_BIAS_RELU
+#undef OMNILOC_BIAS
+#undef OMNILOC_NO_RELU
+#undef OMNILOC_WITH_RELU
+#undef OMNILOC_NO_C
+#undef OMNILOC_WITH_C
+#undef OMNILOC_BIAS_ROW
 #undef OMNILOC_ADD2
 #undef OMNILOC_STORE2
 #undef OMNILOC_SAVE2
@@ -215,7 +268,7 @@ void asm_tile(int64_t kc, const float* a, const float* b, float* c, int64_t ldc,
   prefetch_c_tile(c, ldc);
   alignas(64) __m512 acc[kMr][kNv];
   const StoreMode mode = asm_store_mode(s, mr, nr);
-  asm_k_loop<kEmbeddedBroadcast>(kc, a, b, c, ldc, mode, acc);
+  asm_k_loop<kEmbeddedBroadcast>(kc, a, b, c, ldc, mode, s.row_bias, acc);
   if (mode == kToStackTile) store_tile_avx512<kMr, kNv>(acc, c, ldc, mr, nr, s);
 }
 

@@ -3,8 +3,8 @@
 // epilogue written out here. Inputs are small integers (-4..4), so every product and partial sum is exact in
 // float and any summation order must EQUAL the reference: tolerance zero. Every kc from 1 to 40 and some
 // long odd ones (so the asm's 4-step blocks and its 1..3-step remainder are all run), every live size
-// mr 1..14 x nr 1..32, beta 0 (on a NaN-filled C, which must not leak) and 1, with and without each epilogue
-// term; C's elements outside the live mr x nr block and past each row must keep their sentinel.
+// mr 1..14 x nr 1..32 (at some depths; a sample of them at the rest), alpha 1 / beta 0 (on a NaN-filled C,
+// which must not leak), alpha 1 / beta 1 and alpha -2 / beta 1, with and without each epilogue term; C's elements outside the live mr x nr block and past each row must keep their sentinel.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -40,7 +40,14 @@ AlignedFloats aligned_floats(size_t n) {
 float small_int(Rng& rng) { return float(rng.uniform_int(9) - 4); }
 
 // The epilogue terms one call applies (bit 0 row bias, 1 column bias, 2 residual, 3 relu).
-constexpr int kEpilogueModes[] = {0, 1, 2, 4, 8, 15, 6 | 8};
+// Each of the asm's own stores (none, row bias, row bias + relu, with C = or C +=) and the stack-tile
+// fallbacks (relu alone, column bias, residual, all of them).
+constexpr int kEpilogueModes[] = {0, 1, 1 | 8, 8, 2, 4, 15, 6 | 8};
+// (alpha, beta): the asm stores need alpha 1 and beta 0 or 1; alpha -2 with beta 1 takes the fallback.
+constexpr float kAlphaBeta[][2] = {{1.0f, 0.0f}, {1.0f, 1.0f}, {-2.0f, 1.0f}};
+// Every live size mr x nr for these depths (each kc % 4 and the long ones); for the others the full tile
+// and a few clipped ones, which is enough for the K loop and keeps the test ~1 s per variant.
+bool every_live_size(int64_t kc) { return kc <= 5 || kc == 7 || kc == 38 || kc > 40; }
 
 std::vector<Avx512SgemmKernel> variants_this_cpu_runs() {
   if (best_supported_isa() != Isa::Avx512) return {};
@@ -78,10 +85,11 @@ TEST_P(Avx512MicroKernel, EveryDepthAndLiveSizeMatchesReferenceExactly) {
     for (float& v : residual) v = small_int(rng);
     for (float& v : c_old) v = small_int(rng);
 
-    for (float beta : {0.0f, 1.0f})
+    for (const auto& alpha_beta : kAlphaBeta)
       for (int mode : kEpilogueModes) {
+        const float beta = alpha_beta[1];
         TileStore s;
-        s.alpha = beta == 0.0f ? 1.0f : -2.0f;
+        s.alpha = alpha_beta[0];
         s.beta = beta;
         if (mode & 1) s.row_bias = row_bias.data();
         if (mode & 2) s.col_bias = col_bias.data();
@@ -92,6 +100,8 @@ TEST_P(Avx512MicroKernel, EveryDepthAndLiveSizeMatchesReferenceExactly) {
         s.relu = (mode & 8) != 0;
         for (int mr = 1; mr <= kMr; ++mr)
           for (int nr = 1; nr <= kNr; ++nr) {
+            const bool sampled = (mr == kMr || mr == 1 || mr == 13) && (nr == kNr || nr == 1 || nr == 17 || nr == 31);
+            if (!every_live_size(kc) && !sampled) continue;
             std::vector<float> c(kMr * kLdc, kSentinel);
             for (int i = 0; i < mr; ++i)
               for (int j = 0; j < nr; ++j)
