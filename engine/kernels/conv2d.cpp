@@ -204,7 +204,8 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
   p.kernel_h = g.kernel_h;
   p.kernel_w = g.kernel_w;
   if (p.algorithm == ConvAlgorithm::Im2colGemm && stem_direct_pays(g)) {
-    p.algorithm = ConvAlgorithm::Grouped;  // nothing to pack: the kernel reads the plain weights
+    p.algorithm = ConvAlgorithm::Grouped;  // the kernel reads the plain weights: keep a copy, nothing to pack
+    p.stem_direct.assign(w, w + g.out_channels * g.in_channels * g.kernel_area());
     return p;
   }
   if (p.algorithm == ConvAlgorithm::Im2colGemm && winograd_pays(g) && conv_winograd_enabled()) {
@@ -228,9 +229,11 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
 void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedConvWeights& packed, const float* w,
                            const float* bias, float* y, ConvActivation act, const float* residual) {
   g.validate();
-  const ConvAlgorithm algo =
-      packed.algorithm == ConvAlgorithm::Grouped && stem_direct_pays(g) ? ConvAlgorithm::Grouped
-                                                                        : choose_conv_algorithm(g);
+  const bool stem = packed.algorithm == ConvAlgorithm::Grouped && stem_direct_pays(g) &&
+                    static_cast<int64_t>(packed.stem_direct.size()) ==
+                        g.out_channels * g.in_channels * g.kernel_area();
+  if (stem) w = packed.stem_direct.data();  // the direct kernel below, on the packing's copy
+  const ConvAlgorithm algo = stem ? ConvAlgorithm::Grouped : choose_conv_algorithm(g);
   const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
   if (packed.algorithm == ConvAlgorithm::Winograd && winograd_supports(g) && !packed.winograd.empty() &&
       (hw_out > 1 || w == nullptr)) {

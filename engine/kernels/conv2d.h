@@ -91,10 +91,14 @@ struct PackedConvWeights {
   // Pointwise with few input channels (pointwise_direct_pays, conv2d_pointwise.h): the plain [Cout, Cin]
   // weights for the direct kernel, which reads them in place (no panels).
   std::vector<float> pointwise_direct;
+  // A 3-channel stem on the direct grouped kernel (inference): its plain weights, so the layer may release its own.
+  std::vector<float> stem_direct;
   int64_t out_channels = 0, in_per_group = 0, kernel_h = 0, kernel_w = 0;  // the weights' [Cout, Cin/G, Kh, Kw]
   bool empty() const { return algorithm == ConvAlgorithm::Auto; }
   // True when the packed panels are all the forward pass needs: the plain weights may then be released.
-  bool holds_weights() const { return !groups.empty() || !winograd.empty() || !pointwise_direct.empty(); }
+  bool holds_weights() const {
+    return !groups.empty() || !winograd.empty() || !pointwise_direct.empty() || !stem_direct.empty();
+  }
 };
 PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w);
 // As conv2d_forward with Auto. `w`, the plain weights, is needed by the direct kernels; when
