@@ -144,11 +144,16 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
       static thread_local ScratchBuffer vm_scratch, transform_scratch;
       float* vm = vm_scratch.get(block_floats);
       float* tmp = transform_scratch.get(transform_floats);
+      // Each thread starts its 16 GEMMs at its own share of U (thread t of T at matrix 16t/T): the threads then
+      // pull different parts of U from memory at the same time and find the rest in the shared cache, instead
+      // of all waiting on the same lines. Idle machine, two threads, ResNet-152's layer3 3x3s (64 tiles, one
+      // block per thread): 23.5 -> 21.0 ms in all, the whole network 80.1 -> 77.6 ms (three alternating runs).
+      const int first_xi = 16 * omp_get_thread_num() / omp_get_num_threads();
 #pragma omp for schedule(dynamic, 1)
       for (int64_t job = 0; job < jobs; ++job) {
         const WinogradBlock b = plan.block(job);
         for (int64_t c = 0; c < g.in_channels; ++c) plan.input(job, b, c, vm, tmp);
-        for (int xi = 0; xi < 16; ++xi) plan.gemm(b, xi, vm, vm + vm_offset);
+        for (int i = 0; i < 16; ++i) plan.gemm(b, (first_xi + i) % 16, vm, vm + vm_offset);
         for (int64_t co = 0; co < g.out_channels; ++co) plan.output(job, b, co, vm + vm_offset, tmp);
       }
     }
