@@ -1,22 +1,11 @@
 // Scalar instantiation of the depthwise kernels (conv2d_depthwise_impl.h): one float per "vector".
 #include "engine/kernels/conv2d_depthwise.h"
+#include "engine/kernels/simd_vec.h"
 
 namespace omniloc::kernels {
 namespace {
-struct VecScalar {
-  using reg = float;
+struct VecScalar : VecOpsScalar {
   static constexpr int grouped_vectors = 4;
-  static constexpr int64_t width = 1;
-  static reg zero() { return 0.0f; }
-  static reg set1(float v) { return v; }
-  static reg loadu(const float* p) { return *p; }
-  static void storeu(float* p, reg v) { *p = v; }
-  static reg fmadd(reg a, reg b, reg c) { return a * b + c; }
-  static reg add(reg a, reg b) { return a + b; }
-  static reg mul(reg a, reg b) { return a * b; }
-  static reg div(reg a, reg b) { return a / b; }
-  static reg min(reg a, reg b) { return a < b ? a : b; }
-  static reg max(reg a, reg b) { return a > b ? a : b; }
   static float hsum(reg a) { return a; }
   static void deinterleave2(const float* src, float* even, float* odd) {
     *even = src[0];

@@ -1,24 +1,11 @@
 // AVX2 + FMA instantiation of the depthwise kernels (conv2d_depthwise_impl.h): 8 floats per vector.
-#include <immintrin.h>
-
 #include "engine/kernels/conv2d_depthwise.h"
+#include "engine/kernels/simd_vec.h"
 
 namespace omniloc::kernels {
 namespace {
-struct VecAvx2 {
-  using reg = __m256;
+struct VecAvx2 : VecOpsAvx2 {
   static constexpr int grouped_vectors = 2;
-  static constexpr int64_t width = 8;
-  static reg zero() { return _mm256_setzero_ps(); }
-  static reg set1(float v) { return _mm256_set1_ps(v); }
-  static reg loadu(const float* p) { return _mm256_loadu_ps(p); }
-  static void storeu(float* p, reg v) { _mm256_storeu_ps(p, v); }
-  static reg fmadd(reg a, reg b, reg c) { return _mm256_fmadd_ps(a, b, c); }
-  static reg add(reg a, reg b) { return _mm256_add_ps(a, b); }
-  static reg mul(reg a, reg b) { return _mm256_mul_ps(a, b); }
-  static reg div(reg a, reg b) { return _mm256_div_ps(a, b); }
-  static reg min(reg a, reg b) { return _mm256_min_ps(a, b); }
-  static reg max(reg a, reg b) { return _mm256_max_ps(a, b); }
   static void deinterleave2(const float* src, float* even, float* odd) {
     const __m256 a = _mm256_loadu_ps(src), b = _mm256_loadu_ps(src + 8);
     // Within each 128-bit lane: [a0 a2 b0 b2] / [a1 a3 b1 b3]; then put the lanes' 64-bit halves in order.

@@ -1,24 +1,11 @@
 // AVX-512 instantiation of the depthwise kernels (conv2d_depthwise_impl.h): 16 floats per vector.
-#include <immintrin.h>
-
 #include "engine/kernels/conv2d_depthwise.h"
+#include "engine/kernels/simd_vec.h"
 
 namespace omniloc::kernels {
 namespace {
-struct VecAvx512 {
-  using reg = __m512;
+struct VecAvx512 : VecOpsAvx512 {
   static constexpr int grouped_vectors = 4;
-  static constexpr int64_t width = 16;
-  static reg zero() { return _mm512_setzero_ps(); }
-  static reg set1(float v) { return _mm512_set1_ps(v); }
-  static reg loadu(const float* p) { return _mm512_loadu_ps(p); }
-  static void storeu(float* p, reg v) { _mm512_storeu_ps(p, v); }
-  static reg fmadd(reg a, reg b, reg c) { return _mm512_fmadd_ps(a, b, c); }
-  static reg add(reg a, reg b) { return _mm512_add_ps(a, b); }
-  static reg mul(reg a, reg b) { return _mm512_mul_ps(a, b); }
-  static reg div(reg a, reg b) { return _mm512_div_ps(a, b); }
-  static reg min(reg a, reg b) { return _mm512_min_ps(a, b); }
-  static reg max(reg a, reg b) { return _mm512_max_ps(a, b); }
   static float hsum(reg a) { return _mm512_reduce_add_ps(a); }
   static void deinterleave2(const float* src, float* even, float* odd) {
     const __m512 a = _mm512_loadu_ps(src), b = _mm512_loadu_ps(src + 16);
