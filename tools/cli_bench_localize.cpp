@@ -15,6 +15,7 @@
 #include "localization/localizer.h"
 #include "tools/bench_modes.h"
 #include "tools/cli.h"
+#include "tools/cli_bench_measure.h"
 
 namespace omniloc::cli {
 
@@ -25,13 +26,6 @@ const char* const kBenchLocalizeUsage =
     "  Times Localizer::localize_tensor (network + search among the predicted room's map images, batch 1) with\n"
     "  random weights and a map of --map-size random descriptors spread evenly over --rooms rooms. Prints the\n"
     "  median network, search and total milliseconds per query.";
-
-namespace {
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
-}
-}  // namespace
 
 int run_bench_localize(const std::vector<std::string>& args) {
   ArgParser p(args, {"arch", "map-size", "rooms", "height", "width", "threads", "warmup", "runs", "seed", "precision", "winograd"}, {"json"});
@@ -89,9 +83,9 @@ int run_bench_localize(const std::vector<std::string>& args) {
     j["rooms"] = rooms;
     j["descriptor_size"] = dim;
     j["runs"] = runs;
-    j["network_median_ms"] = median(net_ms);
-    j["search_median_ms"] = median(search_ms);
-    j["median_ms"] = median(total_ms);
+    j["network_median_ms"] = median_of(net_ms);
+    j["search_median_ms"] = median_of(search_ms);
+    j["median_ms"] = median_of(total_ms);
     j["min_ms"] = *std::min_element(total_ms.begin(), total_ms.end());
     std::printf("%s\n", j.dump().c_str());
   } else {
@@ -99,8 +93,8 @@ int run_bench_localize(const std::vector<std::string>& args) {
                 arch.c_str(), height, width, num_threads(), kernels::precision_name(kernels::packing_precision()),
                 static_cast<long long>(map_size), rooms,
                 static_cast<long long>(per_room), static_cast<long long>(dim));
-    std::printf("  per query, median of %d: network %.3f ms + search %.3f ms = %.3f ms\n", runs, median(net_ms),
-                median(search_ms), median(total_ms));
+    std::printf("  per query, median of %d: network %.3f ms + search %.3f ms = %.3f ms\n", runs, median_of(net_ms),
+                median_of(search_ms), median_of(total_ms));
   }
   return 0;
 }

@@ -20,6 +20,7 @@
 #include "engine/kernels/conv2d.h"
 #include "tools/bench_modes.h"
 #include "tools/cli.h"
+#include "tools/cli_bench_measure.h"
 
 namespace omniloc::cli {
 
@@ -38,19 +39,6 @@ const char* const kBenchModelUsage =
     "  other layer types) with GFLOP/s and % of the FP32 peak (--peak-gflops, default 232 per core x threads),\n"
     "  then the --top slowest layers (0: all); with --json, every layer as JSON. --cpu-time: process CPU time\n"
     "  instead of wall time (robust to other load for one-thread runs).";
-
-namespace {
-
-// Peak resident set size of this process in MiB, from /proc/self/status (VmHWM, in kB); -1 if unreadable.
-double peak_rss_mib() {
-  std::ifstream f("/proc/self/status");
-  std::string line;
-  while (std::getline(f, line))
-    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
-  return -1.0;
-}
-
-}  // namespace
 
 int run_bench_model(const std::vector<std::string>& args) {
   ArgParser p(args, {"arch", "height", "width", "batch", "threads", "classes", "warmup", "runs", "seed", "top", "peak-gflops",
@@ -105,10 +93,8 @@ int run_bench_model(const std::vector<std::string>& args) {
     ms.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
     if (!out.logits.defined()) throw std::runtime_error("bench: " + arch + " returned no logits");
   }
-  std::vector<double> sorted = ms;
-  std::sort(sorted.begin(), sorted.end());
-  const double median = sorted.size() % 2 ? sorted[sorted.size() / 2]
-                                          : 0.5 * (sorted[sorted.size() / 2 - 1] + sorted[sorted.size() / 2]);
+  const double median = median_of(ms);
+  const auto [fastest, slowest] = std::minmax_element(ms.begin(), ms.end());
   double mean = 0;
   for (double v : ms) mean += v / static_cast<double>(ms.size());
   const double gflops = 2.0 * static_cast<double>(flops.macs) / (median * 1e-3) / 1e9;
@@ -127,10 +113,10 @@ int run_bench_model(const std::vector<std::string>& args) {
     j["winograd"] = kernels::conv_winograd_enabled();
     j["warmup"] = warmup;
     j["runs"] = runs;
-    j["min_ms"] = sorted.front();
+    j["min_ms"] = *fastest;
     j["median_ms"] = median;
     j["mean_ms"] = mean;
-    j["max_ms"] = sorted.back();
+    j["max_ms"] = *slowest;
     j["times_ms"] = ms;
     j["macs"] = flops.macs;
     j["gflops"] = gflops;
@@ -146,7 +132,7 @@ int run_bench_model(const std::vector<std::string>& args) {
                 kernels::precision_name(kernels::packing_precision()),
                 kernels::conv_winograd_enabled() ? "" : " (winograd off)");
     std::printf("  %d warm-up, %d timed runs: min %.2f ms  median %.2f ms  max %.2f ms  (mean %.2f)\n", warmup,
-                runs, sorted.front(), median, sorted.back(), mean);
+                runs, *fastest, median, *slowest, mean);
     std::printf("  %.2f GFLOP/s  (FLOPs = 2 x %.3f G conv+linear MACs, at the median)\n", gflops,
                 static_cast<double>(flops.macs) / 1e9);
     std::printf("  peak RSS %.1f MiB, engine storage peak %.1f MiB (live + cached buffers), weights %.1f MiB%s\n",
