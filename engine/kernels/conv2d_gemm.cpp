@@ -20,6 +20,15 @@ bool needs_no_panel(const ConvGeometry& g) {
   return g.kernel_h == 1 && g.kernel_w == 1 && g.stride_h == 1 && g.stride_w == 1 && g.pad_h == 0 && g.pad_w == 0;
 }
 
+// Image n's group grp of the input as the GEMM's [K, HoWo] operand: its planes as they are when the kernel needs no
+// panel, else their im2col panel written to col.
+const float* input_panel(const ConvGeometry& g, const float* x, int64_t n, int64_t grp, bool direct, float* col) {
+  const float* xg = x + (n * g.in_channels + grp * g.in_per_group()) * g.in_h * g.in_w;
+  if (direct) return xg;
+  im2col(g, xg, col);
+  return col;
+}
+
 // Below this many output pixels per image, a per-image gradient GEMM has a short side (HoWo: the reduction of
 // grad_W, the columns of grad_X's panel) that keeps it far from the kernel's peak (MobileNetV3's and ResNet's
 // late layers have 64 to 512). Their gradients then gather the batch side by side, [rows, N x HoWo], and run
@@ -38,16 +47,14 @@ void gather_grad_y(const ConvGeometry& g, const float* grad_y, int64_t first, in
 
 // grad_W_g [Cout_g, K] = sum_n grad_Y_n,g x panel_n^T as one GEMM with a reduction over N x HoWo.
 void backward_weight_gathered(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w) {
-  const int64_t hw = g.out_h() * g.out_w(), cols = g.batch * hw, in_plane = g.in_h * g.in_w;
+  const int64_t hw = g.out_h() * g.out_w(), cols = g.batch * hw;
   const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
   const bool direct = needs_no_panel(g);
   Storage panels(static_cast<size_t>(k * cols)), grads(static_cast<size_t>(cout_g * cols));
   Storage col(direct ? 0 : static_cast<size_t>(k * hw));
   for (int64_t grp = 0; grp < g.groups; ++grp) {
     for (int64_t n = 0; n < g.batch; ++n) {
-      const float* xg = x + (n * g.in_channels + grp * cin_g) * in_plane;
-      if (!direct) im2col(g, xg, col.data());
-      const float* panel = direct ? xg : col.data();  // [K, HoWo]
+      const float* panel = input_panel(g, x, n, grp, direct, col.data());  // [K, HoWo]
       for (int64_t r = 0; r < k; ++r)
         std::memcpy(panels.data() + r * cols + n * hw, panel + r * hw, sizeof(float) * hw);
     }
@@ -83,18 +90,13 @@ void backward_input_gathered(const ConvGeometry& g, const float* grad_y, const f
 // Bias and activation ride in the GEMM's epilogue, applied while each output tile is still in registers.
 void conv2d_gemm_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, ConvActivation act,
                          float* y) {
-  const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
+  const int64_t hw_out = g.out_h() * g.out_w();
   const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
   const bool direct = needs_no_panel(g);
   Storage col(direct ? 0 : static_cast<size_t>(k * hw_out));
   for (int64_t n = 0; n < g.batch; ++n)
     for (int64_t grp = 0; grp < g.groups; ++grp) {
-      const float* xg = x + (n * g.in_channels + grp * cin_g) * in_plane;
-      const float* panel = xg;
-      if (!direct) {
-        im2col(g, xg, col.data());
-        panel = col.data();
-      }
+      const float* panel = input_panel(g, x, n, grp, direct, col.data());
       // Y_g [Cout_g, HoWo] = act(W_g [Cout_g, K] x panel [K, HoWo] + bias_g)
       GemmEpilogue epilogue;
       epilogue.row_bias = bias ? bias + grp * cout_g : nullptr;
@@ -123,18 +125,13 @@ void conv2d_gemm_backward_input(const ConvGeometry& g, const float* grad_y, cons
 
 void conv2d_gemm_backward_weight(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w) {
   if (gather_batch(g)) return backward_weight_gathered(g, x, grad_y, grad_w);
-  const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
+  const int64_t hw_out = g.out_h() * g.out_w();
   const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
   const bool direct = needs_no_panel(g);
   Storage col(direct ? 0 : static_cast<size_t>(k * hw_out));
   for (int64_t n = 0; n < g.batch; ++n)
     for (int64_t grp = 0; grp < g.groups; ++grp) {
-      const float* xg = x + (n * g.in_channels + grp * cin_g) * in_plane;
-      const float* panel = xg;
-      if (!direct) {
-        im2col(g, xg, col.data());
-        panel = col.data();
-      }
+      const float* panel = input_panel(g, x, n, grp, direct, col.data());
       // grad_W_g [Cout_g, K] (+)= grad_Y_g [Cout_g, HoWo] x panel^T   (panel stored [K, HoWo]: ldb = HoWo)
       sgemm(GemmShape{cout_g, k, hw_out, false, true, hw_out, hw_out, k}, 1.0f,
             grad_y + (n * g.out_channels + grp * cout_g) * hw_out, panel, n == 0 ? 0.0f : 1.0f,
