@@ -19,6 +19,7 @@
 #include "engine/kernels/gemm_microkernel.h"
 #include "engine/kernels/gemv.h"
 #include "engine/kernels/scratch_buffer.h"
+#include "engine/page_memory.h"
 #include "engine/threading.h"
 
 namespace omniloc::kernels {
@@ -349,10 +350,11 @@ PackedA pack_a(const PackAShape& shape, const float* a) {
   const MicroKernel& mk = micro_kernel_for(isa);
   const int64_t m_padded = round_up(shape.m, mk.mr);
   const int64_t floats = std::max<int64_t>(1, m_padded * shape.k);
-  float* data = static_cast<float*>(std::aligned_alloc(64, static_cast<size_t>(round_up(floats, 16)) * 4));
-  if (!data) throw std::bad_alloc();
+  // Whole pages from the kernel (huge ones from 2 MiB up, page_memory.h): weights are the biggest buffers.
+  const size_t bytes = static_cast<size_t>(round_up(floats, 16)) * 4;
+  float* data = static_cast<float*>(map_pages(bytes));
   PackedA out;
-  out.panels_ = std::shared_ptr<const float>(data, [](const float* p) { std::free(const_cast<float*>(p)); });
+  out.panels_ = std::shared_ptr<const float>(data, [bytes](const float* p) { unmap_pages(const_cast<float*>(p), bytes); });
   out.m_ = shape.m;
   out.k_ = shape.k;
   out.kc_ = k_block(mk, shape.k);
