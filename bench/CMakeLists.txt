@@ -22,3 +22,16 @@ endforeach()
 if(TARGET omniloc_bench_eigen_ref)
   target_link_libraries(bench_gemm PRIVATE omniloc_bench_eigen_ref)
 endif()
+# OpenBLAS, when installed (Debian's libopenblas-dev; not a dependency of omniloc itself): bench_gemm then times
+# its SGEMM beside omniloc's and Eigen's in the same process.
+find_path(OMNILOC_OPENBLAS_INCLUDE cblas.h openblas_config.h
+          PATHS /usr/include/x86_64-linux-gnu/openblas-pthread /usr/include/openblas NO_DEFAULT_PATH)
+find_library(OMNILOC_OPENBLAS_LIBRARY openblas PATHS /usr/lib/x86_64-linux-gnu/openblas-pthread)
+if(OMNILOC_OPENBLAS_INCLUDE AND OMNILOC_OPENBLAS_LIBRARY)
+  message(STATUS "bench_gemm: OpenBLAS reference from ${OMNILOC_OPENBLAS_LIBRARY}")
+  target_include_directories(bench_gemm PRIVATE ${OMNILOC_OPENBLAS_INCLUDE})
+  target_link_libraries(bench_gemm PRIVATE ${OMNILOC_OPENBLAS_LIBRARY})
+  target_compile_definitions(bench_gemm PRIVATE OMNILOC_HAVE_OPENBLAS=1)
+else()
+  message(STATUS "bench_gemm: no OpenBLAS (libopenblas-dev) found: Eigen is the only reference")
+endif()

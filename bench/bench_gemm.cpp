@@ -1,10 +1,13 @@
-// SGEMM throughput, omniloc against Eigen in the same run: square sizes 256..2048 on 1 and 2 threads, and the
-// real GEMM shapes of the backbones' 1x1 convolutions at a 128x512 input (8x32 pixels at stride 16/32).
+// SGEMM throughput, omniloc against Eigen and (when libopenblas-dev is installed) OpenBLAS in the same run:
+// square sizes 256..2048 on 1 and 2 threads, and the real GEMM shapes of the backbones' 1x1 convolutions at a
+// 128x512 input (8x32 pixels at stride 16/32).
 // Each benchmark reports GFLOP/s (2*M*N*K per iteration over wall time) as the counter "GFLOP/s".
 // Eigen runs the variant compiled for the best ISA this CPU has (bench/eigen_sgemm_ref.h: AVX-512, AVX2+FMA or
 // the SSE2 baseline; the Isa/eigen_* rows time each one), so the ratio is against Eigen's best here, not
-// against an SSE2 build. On the console a table of omniloc / Eigen GFLOP/s ratios follows the rows.
-//   build-<you>/bin/bench_gemm --benchmark_filter='Square/.*/1024/'
+// against an SSE2 build. On the console tables of omniloc / Eigen and omniloc / OpenBLAS ratios follow the rows.
+// This host's speed drifts by 10-30 % over seconds (other tenants), so compare with repetitions interleaved:
+//   build/bin/bench_gemm --benchmark_filter='Square/.*/(1024|2048)/' --benchmark_repetitions=5
+//                        --benchmark_enable_random_interleaving=true   (one command line)
 #include <benchmark/benchmark.h>
 
 #include <cstdio>
@@ -21,6 +24,12 @@
 
 #ifdef OMNILOC_HAVE_EIGEN
 #include "bench/eigen_sgemm_ref.h"
+#endif
+#ifdef OMNILOC_HAVE_OPENBLAS
+#include <cblas.h>
+#include <unistd.h>
+
+#include <cstdlib>
 #endif
 
 namespace {
@@ -119,6 +128,41 @@ void eigen_sgemm(benchmark::State& state) {
 }
 #endif
 
+#ifdef OMNILOC_HAVE_OPENBLAS
+// args: m, n, k, threads, (isa: unused, OpenBLAS picks its own kernel for the CPU)
+void openblas_sgemm(benchmark::State& state) {
+  const int64_t m = state.range(0), n = state.range(1), k = state.range(2);
+  openblas_set_num_threads(static_cast<int>(state.range(3)));
+  Operands o(m, n, k);
+  for (auto _ : state) {
+    cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, static_cast<int>(m), static_cast<int>(n),
+                static_cast<int>(k), 1.0f, o.a.data(), static_cast<int>(k), o.b.data(), static_cast<int>(n), 0.0f,
+                o.c.data(), static_cast<int>(n));
+    benchmark::DoNotOptimize(o.c.data());
+    benchmark::ClobberMemory();
+  }
+  set_rate(state, m, n, k);
+}
+
+// OpenBLAS reads its settings from the environment when the library loads, so they are fixed here by running
+// this program again with them changed, once: its idle workers then sleep at once instead of spinning for
+// 2^28 cycles (~75 ms) into the next benchmark, and it runs its best kernel for this CPU (this machine's
+// environment sets OPENBLAS_CORETYPE=Haswell and OPENBLAS_L2_SIZE=512, which halve its AVX-512 speed).
+// OMNILOC_BENCH_KEEP_OPENBLAS_ENV=1 keeps the environment as it is.
+void reexec_with_openblas_settings(char** argv) {
+  if (std::getenv("OMNILOC_BENCH_OPENBLAS_ENV_SET") || std::getenv("OMNILOC_BENCH_KEEP_OPENBLAS_ENV")) return;
+  setenv("OMNILOC_BENCH_OPENBLAS_ENV_SET", "1", 1);
+  setenv("OPENBLAS_THREAD_TIMEOUT", "4", 0);
+  for (const char* name : {"OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE"})
+    if (const char* v = std::getenv(name)) {
+      std::fprintf(stderr, "bench_gemm: unsetting %s=%s for OpenBLAS's own choice of kernel\n", name, v);
+      unsetenv(name);
+    }
+  execv("/proc/self/exe", argv);
+  std::perror("bench_gemm: re-running with OpenBLAS settings failed; going on as started");
+}
+#endif
+
 // The console table, then "omniloc / Eigen" for every omniloc row whose Eigen twin (the same name with
 // "eigen" for the omniloc variant) ran: the ratio of wall-clock GFLOP/s, and the ratio of CPU time per call
 // (Eigen's over omniloc's), which is the A/B figure on a loaded machine for one thread (with two, it also
@@ -145,28 +189,41 @@ class RatioReporter : public benchmark::ConsoleReporter {
   }
   void Finalize() override {
     print_kernel_ratios();
+    char eigen_title[160];
+    std::snprintf(eigen_title, sizeof eigen_title, "omniloc / Eigen (Eigen built for %s)",
+                  omniloc::kernels::isa_name(omniloc::kernels::best_supported_isa()));
+    print_reference_ratios("eigen", eigen_title);
+#ifdef OMNILOC_HAVE_OPENBLAS
+    char openblas_title[320];
+    std::snprintf(openblas_title, sizeof openblas_title, "omniloc / OpenBLAS (%s, core %s)", openblas_get_config(),
+                  openblas_get_corename());
+    print_reference_ratios("openblas", openblas_title);
+#endif
+    ConsoleReporter::Finalize();
+  }
+
+ private:
+  // Every omniloc row whose twin (the same name with `reference` for the omniloc variant) ran.
+  void print_reference_ratios(const std::string& reference, const char* title) {
     bool header = false;
     for (const std::string& name : order_) {
       for (const char* variant : {"/omniloc/", "/omniloc_packed_a/"}) {
         const auto at = name.find(variant);
         if (at == std::string::npos) continue;
-        const std::string twin = name.substr(0, at) + "/eigen/" + name.substr(at + std::strlen(variant));
-        const auto eigen = gflops_.find(twin);
-        if (eigen == gflops_.end() || eigen->second <= 0) continue;
+        const std::string twin = name.substr(0, at) + "/" + reference + "/" + name.substr(at + std::strlen(variant));
+        const auto ref = gflops_.find(twin);
+        if (ref == gflops_.end() || ref->second <= 0) continue;
         if (!header) {
-          std::printf("\nomniloc / Eigen (Eigen built for %s): wall GFLOP/s ratio, CPU-time ratio\n",
-                      omniloc::kernels::isa_name(omniloc::kernels::best_supported_isa()));
+          std::printf("\n%s: wall GFLOP/s ratio, CPU-time ratio\n", title);
           header = true;
         }
         const double cpu = cpu_time_[name] > 0 ? cpu_time_[twin] / cpu_time_[name] : 0.0;
         std::printf("  %-62s %7.1f / %7.1f GFLOP/s = %5.2fx   cpu %5.2fx\n", name.c_str(), gflops_[name],
-                    eigen->second, gflops_[name] / eigen->second, cpu);
+                    ref->second, gflops_[name] / ref->second, cpu);
       }
     }
-    ConsoleReporter::Finalize();
   }
 
- private:
   // "Kernel/<variant>/<shape>" rows against "Kernel/intrinsics/<shape>": CPU time per call, intrinsics over
   // the variant (> 1: the variant is faster).
   void print_kernel_ratios() {
@@ -216,6 +273,10 @@ void register_all() {
       benchmark::RegisterBenchmark("Square/eigen", eigen_sgemm)
           ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({size, size, size, threads, best});
 #endif
+#ifdef OMNILOC_HAVE_OPENBLAS
+      benchmark::RegisterBenchmark("Square/openblas", openblas_sgemm)
+          ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({size, size, size, threads, best});
+#endif
     }
   // Each ISA's kernel (and each Eigen build) on one mid size, one thread.
   for (int isa : kIsas)
@@ -238,6 +299,10 @@ void register_all() {
           ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({s.m, s.n, s.k, threads, best});
 #ifdef OMNILOC_HAVE_EIGEN
       benchmark::RegisterBenchmark((std::string("Layer/eigen/") + s.name).c_str(), eigen_sgemm)
+          ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({s.m, s.n, s.k, threads, best});
+#endif
+#ifdef OMNILOC_HAVE_OPENBLAS
+      benchmark::RegisterBenchmark((std::string("Layer/openblas/") + s.name).c_str(), openblas_sgemm)
           ->UseRealTime()->Unit(benchmark::kMicrosecond)->Args({s.m, s.n, s.k, threads, best});
 #endif
     }
@@ -268,6 +333,9 @@ bool console_output(int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
+#ifdef OMNILOC_HAVE_OPENBLAS
+  reexec_with_openblas_settings(argv);
+#endif
   register_all();
   register_kernel_variants();
   const bool console = console_output(argc, argv);
