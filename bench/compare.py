@@ -19,7 +19,7 @@ Columns: median ms per peer; omniloc/ORT and omniloc/PyTorch (below 1 = omniloc 
 peak = 2 x MACs / median / (232 GFLOP/s x threads), MACs from omniloc's JSON; each peer's speed-up at T threads
 over its own 1-thread median; each peer's peak RSS (VmHWM, MiB); omniloc's weights (params x 4 bytes, MiB).
 
-  bench/compare [--archs a,b] [--threads 1,2] [--runs 3] [--warmup 1] [--markdown] [--json FILE]
+  bench/compare [--archs a,b] [--threads 1,2] [--runs 3] [--warmup 1] [--rounds 1] [--markdown] [--json FILE]
   bench/compare --train ...    a training step instead, omniloc vs PyTorch (bench/compare_train.py, --train --help)
 """
 import argparse
@@ -441,6 +441,9 @@ def main_args(argv):
     ap.add_argument('--batch', type=int, default=1)
     ap.add_argument('--warmup', type=int, default=1, help='untimed runs before timing, every peer (default 1)')
     ap.add_argument('--runs', type=int, default=3, help='timed runs, every peer; the median is reported (default 3)')
+    ap.add_argument('--rounds', type=int, default=1,
+                    help='times every peer runs, alternating the order (A B, B A, ...); the median of the rounds\' '
+                         'medians is reported (default 1)')
     ap.add_argument('--seed', type=int, default=0, help='torch.manual_seed for the weights (input: seed + 1)')
     ap.add_argument('--cache', default=os.path.join(REPO, '.cache', 'compare'), help='exported models')
     ap.add_argument('--ort-prefix', default=os.path.join(REPO, '.cache', 'peers', 'ort'),
@@ -456,8 +459,8 @@ def main_args(argv):
     except ValueError:
         raise SystemExit(f'compare: --threads must be integers, got {a.threads}')
     if any(t < 1 for t in a.threads) or a.height <= 0 or a.width <= 0 or a.batch <= 0 or a.runs < 1 \
-            or a.warmup < 0 or a.seed < 0:
-        raise SystemExit('compare: --threads, --height, --width, --batch, --runs must be positive, '
+            or a.rounds < 1 or a.warmup < 0 or a.seed < 0:
+        raise SystemExit('compare: --threads, --height, --width, --batch, --runs, --rounds must be positive, '
                          '--warmup and --seed >= 0')
     return a
 
@@ -479,6 +482,19 @@ def time_peer(peer, a, bb, threads, ort_logits_out):
     return run_json([a.omniloc, 'bench', '--arch', bb.arch, '--height', str(a.height), '--width', str(a.width),
                      '--batch', str(a.batch), '--classes', str(NUM_CLASSES), *common, '--json'],
                     f'omniloc bench on {bb.arch}')
+
+
+def combine_rounds(results):
+    """One peer's rounds as one result: the median of the rounds' medians, the extremes, the highest peak RSS."""
+    if len(results) == 1:
+        return results[0]
+    out = dict(results[0])
+    out['median_ms'] = statistics.median(r['median_ms'] for r in results)
+    out['rounds_median_ms'] = [r['median_ms'] for r in results]
+    for key, pick in (('min_ms', min), ('max_ms', max), ('peak_rss_mb', max)):
+        if all(key in r for r in results):
+            out[key] = pick(r[key] for r in results)
+    return out
 
 
 def measure(a, peers, skipped):
@@ -514,14 +530,27 @@ def measure(a, peers, skipped):
             os.remove(ort_logits)  # a stale one from an earlier run must not pass for this run's output
         for i, threads in enumerate(a.threads):
             row = {'arch': arch, 'threads': threads}
-            for peer in arch_peers:
-                try:
-                    row[peer] = time_peer(peer, a, bb, threads, ort_logits if i == 0 else None)
-                    log(f'{arch} threads={threads}: {peer} {row[peer]["median_ms"]:.1f} ms, '
-                        f'peak RSS {row[peer]["peak_rss_mb"]:.0f} MiB')
-                except (RuntimeError, json.JSONDecodeError, OSError) as e:
-                    row[peer] = {'error': str(e)}
-                    log(f'{arch} threads={threads}: {peer} FAILED: {e}')
+            rounds = {peer: [] for peer in arch_peers}
+            # This host's speed drifts by 10-30 % over seconds (other tenants of the machine): with --rounds R
+            # every peer runs R times, in the order A B, B A, A B, ... so that each sees the slow and the fast
+            # spells alike, and the figure is the median of its rounds' medians.
+            for rnd in range(a.rounds):
+                order = arch_peers if rnd % 2 == 0 else arch_peers[::-1]
+                for peer in order:
+                    if rounds[peer] is None:
+                        continue
+                    try:
+                        res = time_peer(peer, a, bb, threads, ort_logits if i == 0 and rnd == 0 else None)
+                        rounds[peer].append(res)
+                        log(f'{arch} threads={threads}: {peer} {res["median_ms"]:.1f} ms, '
+                            f'peak RSS {res["peak_rss_mb"]:.0f} MiB' + (f' (round {rnd + 1})' if a.rounds > 1 else ''))
+                    except (RuntimeError, json.JSONDecodeError, OSError) as e:
+                        row[peer] = {'error': str(e)}
+                        rounds[peer] = None
+                        log(f'{arch} threads={threads}: {peer} FAILED: {e}')
+            for peer, results in rounds.items():
+                if results:
+                    row[peer] = combine_rounds(results)
             rows.append(row)
         if not a.no_check and arch not in checks:
             try:
@@ -602,7 +631,9 @@ def print_notes(meta, rows, checks, markdown):
     b = '- ' if markdown else '# '
     print(f'{b}{meta["date"]}, commit {meta["commit"]}, {meta["cpu"]}, load average {meta["load_before"]} before / '
           f'{meta["load_after"]} after; {meta["shape"]}, {meta["warmup"]} warm-up + {meta["runs"]} timed run(s) '
-          f'per peer (median); ORT {meta["ort_version"] or "-"}, PyTorch {meta["torch_version"] or "-"}, '
+          f'per peer (median)' + (f', {meta["rounds"]} alternating rounds (median of the rounds\' medians)'
+                                  if meta.get("rounds", 1) > 1 else '') + '; '
+          f'ORT {meta["ort_version"] or "-"}, PyTorch {meta["torch_version"] or "-"}, '
           f'omniloc kernels {meta["omniloc_isa"] or "-"} (binary built {meta["omniloc_built"]}); OMP_WAIT_POLICY={meta["omp_wait_policy"] or "unset"}')
     for peer, why in meta['skipped'].items():
         print(f'{b}{peer} skipped: {why}')
@@ -664,7 +695,7 @@ def main():
     meta = {'date': datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'),
             'commit': git_commit(), 'cpu': cpu_model(), 'nproc': os.cpu_count(),
             'load_before': load_before, 'load_after': load_average(),
-            'shape': f'{a.batch}x3x{a.height}x{a.width}', 'warmup': a.warmup, 'runs': a.runs, 'seed': a.seed,
+            'shape': f'{a.batch}x3x{a.height}x{a.width}', 'warmup': a.warmup, 'runs': a.runs, 'rounds': a.rounds, 'seed': a.seed,
             'peers': peers, 'skipped': skipped, 'ort_version': ort_version, 'torch_version': torch_version,
             'omniloc_isa': isa, 'omniloc_binary': a.omniloc,
             'omniloc_built': datetime.datetime.fromtimestamp(os.path.getmtime(a.omniloc), datetime.timezone.utc)
