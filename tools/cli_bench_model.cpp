@@ -27,8 +27,8 @@ namespace omniloc::cli {
 const char* const kBenchModelUsage =
     "usage: omniloc bench --arch A [--height 128 --width 512 --batch 1 --threads T --classes 9]\n"
     "                     [--warmup 2 --runs 5 --seed 1] [--precision fp32|bf16] [--winograd on|off]\n"
-    "                     [--json] [--keep-weights]\n"
-    "                     [--profile [--top 25] [--peak-gflops G] [--cpu-time]]\n"
+    "                     [--json] [--keep-weights] [--cpu-time]\n"
+    "                     [--profile [--top 25] [--peak-gflops G]]\n"
     "  Times eval-mode forward passes of backbone A with random weights (no model file). Prints min / median /\n"
     "  max ms, GFLOP/s (2 x conv+linear MACs / median) and peak memory (VmHWM and engine storage peak).\n"
     "  The network runs as omniloc infer runs it: prepared for inference only (weights packed once, the plain\n"
@@ -38,7 +38,8 @@ const char* const kBenchModelUsage =
     "  --profile: per-layer median times instead, summed by kind (pointwise, depthwise, ... conv, linear, the\n"
     "  other layer types) with GFLOP/s and % of the FP32 peak (--peak-gflops, default 232 per core x threads),\n"
     "  then the --top slowest layers (0: all); with --json, every layer as JSON. --cpu-time: process CPU time\n"
-    "  instead of wall time (robust to other load for one-thread runs).";
+    "  instead of wall time, for the passes and for --profile's layers (robust to other load for one-thread\n"
+    "  runs; with two threads it also counts the OpenMP workers' waiting).";
 
 int run_bench_model(const std::vector<std::string>& args) {
   ArgParser p(args, {"arch", "height", "width", "batch", "threads", "classes", "warmup", "runs", "seed", "top", "peak-gflops",
@@ -85,12 +86,15 @@ int run_bench_model(const std::vector<std::string>& args) {
   NoGradGuard no_grad;
   for (int i = 0; i < warmup; ++i) net->forward(x);
   reset_storage_peak();
+  // --cpu-time: the process's CPU time (all threads) per pass instead of wall time: the A/B figure for one
+  // thread on a loaded machine (with two it also counts the OpenMP workers' spinning).
+  const bool cpu_time = p.flag("cpu-time");
+  const auto now = [cpu_time] { return cpu_time ? cpu_seconds() : wall_seconds(); };
   std::vector<double> ms;
   for (int i = 0; i < runs; ++i) {
-    const auto t0 = std::chrono::steady_clock::now();
+    const double t0 = now();
     BackboneOutput out = net->forward(x);
-    const auto t1 = std::chrono::steady_clock::now();
-    ms.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
+    ms.push_back((now() - t0) * 1e3);
     if (!out.logits.defined()) throw std::runtime_error("bench: " + arch + " returned no logits");
   }
   const double median = median_of(ms);
@@ -113,6 +117,7 @@ int run_bench_model(const std::vector<std::string>& args) {
     j["winograd"] = kernels::conv_winograd_enabled();
     j["warmup"] = warmup;
     j["runs"] = runs;
+    j["clock"] = cpu_time ? "process_cpu" : "wall";
     j["min_ms"] = *fastest;
     j["median_ms"] = median;
     j["mean_ms"] = mean;
@@ -131,8 +136,8 @@ int run_bench_model(const std::vector<std::string>& args) {
                 num_threads(), kernels::isa_name(kernels::active_isa()),
                 kernels::precision_name(kernels::packing_precision()),
                 kernels::conv_winograd_enabled() ? "" : " (winograd off)");
-    std::printf("  %d warm-up, %d timed runs: min %.2f ms  median %.2f ms  max %.2f ms  (mean %.2f)\n", warmup,
-                runs, *fastest, median, *slowest, mean);
+    std::printf("  %d warm-up, %d timed runs%s: min %.2f ms  median %.2f ms  max %.2f ms  (mean %.2f)\n", warmup,
+                runs, cpu_time ? " (process CPU time)" : "", *fastest, median, *slowest, mean);
     std::printf("  %.2f GFLOP/s  (FLOPs = 2 x %.3f G conv+linear MACs, at the median)\n", gflops,
                 static_cast<double>(flops.macs) / 1e9);
     std::printf("  peak RSS %.1f MiB, engine storage peak %.1f MiB (live + cached buffers), weights %.1f MiB%s\n",

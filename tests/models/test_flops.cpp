@@ -127,8 +127,21 @@ TEST(BenchModel, JsonReportsTimesAndMemory) {
   EXPECT_NEAR(j["gflops"].get<double>(), 2.0 * j["macs"].get<double>() / (j["median_ms"].get<double>() * 1e6),
               1e-6 * j["gflops"].get<double>());
   EXPECT_GT(j["peak_rss_mb"].get<double>(), 0.0);
+  EXPECT_EQ(j["clock"], "wall");
   std::string err;
   EXPECT_NE(test::run_omniloc({"bench", "--arch", "alexnet", "--runs", "0"}, &err), 0);
+}
+
+// --cpu-time applies to the plain timing too, and says so.
+TEST(BenchModel, CpuTimeClocksThePlainPasses) {
+  std::string js;
+  ASSERT_EQ(test::run_omniloc({"bench", "--arch", "mobilenet_v3_small", "--height", "64", "--width", "96",
+                               "--threads", "1", "--warmup", "0", "--runs", "2", "--cpu-time", "--json"}, &js), 0)
+      << js;
+  const auto j = nlohmann::json::parse(js);
+  EXPECT_EQ(j["clock"], "process_cpu");
+  EXPECT_EQ(j["times_ms"].size(), 2u);
+  EXPECT_GT(j["min_ms"].get<double>(), 0.0);
 }
 
 // --profile --json: every conv and linear layer with its MACs (summing to the FLOP counter's total) and a time.
