@@ -109,6 +109,25 @@ void pack_transposed(const float* src, int64_t ld, int live, int64_t kc, int pan
       out[3] = r3[p];
     }
   }
+  // Two rows left (MR = 14 leaves 12 and 13): interleaved pairwise, two floats per store.
+  for (; i + 2 <= live; i += 2) {
+    const float* r0 = src + i * ld;
+    const float* r1 = r0 + ld;
+    int64_t p = 0;
+    for (; p + 4 <= kc; p += 4) {
+      const __m128 x0 = _mm_loadu_ps(r0 + p), x1 = _mm_loadu_ps(r1 + p);
+      const __m128 lo = _mm_unpacklo_ps(x0, x1), hi = _mm_unpackhi_ps(x0, x1);
+      float* out = dst + p * panel + i;
+      _mm_storel_pi(reinterpret_cast<__m64*>(out), lo);
+      _mm_storeh_pi(reinterpret_cast<__m64*>(out + panel), lo);
+      _mm_storel_pi(reinterpret_cast<__m64*>(out + 2 * panel), hi);
+      _mm_storeh_pi(reinterpret_cast<__m64*>(out + 3 * panel), hi);
+    }
+    for (; p < kc; ++p) {
+      dst[p * panel + i] = r0[p];
+      dst[p * panel + i + 1] = r1[p];
+    }
+  }
   for (; i < live; ++i) {
     const float* row = src + i * ld;
     for (int64_t p = 0; p < kc; ++p) dst[p * panel + i] = row[p];
@@ -143,6 +162,11 @@ void pack_b_panels(const float* b, bool trans_b, int64_t ldb, int64_t p0, int64_
     if (trans_b) {
       pack_transposed(b + (j0 + q) * ldb + p0, ldb, live, kc, nr, dst);
     } else {
+      if (live == 32 && nr == 32) {
+        // The full AVX-512 panel: a fixed-size copy the compiler inlines (no memcpy call per 128-byte row).
+        for (int64_t p = 0; p < kc; ++p) std::memcpy(dst + p * 32, b + (p0 + p) * ldb + j0 + q, 32 * sizeof(float));
+        continue;
+      }
       for (int64_t p = 0; p < kc; ++p) {
         const float* src = b + (p0 + p) * ldb + j0 + q;
         float* out = dst + p * nr;
