@@ -37,7 +37,8 @@ inline void prefetch_c_tile(const float* c, int64_t ldc) {
 // ---- intrinsics kernel -------------------------------------------------------------------------------------
 
 // An MR x (16*NV) tile: MR rows of NV zmm accumulators.
-template <int MR, int NV>
+// A_STRIDE: floats per k step of the packed A panel (MR, or kMr when a short tile reads a full-height panel).
+template <int MR, int NV, int A_STRIDE = MR>
 void intrinsics_tile(int64_t kc, const float* a, const float* b, float* c, int64_t ldc, int mr, int nr,
                      const TileStore& s) {
   constexpr int NR = 16 * NV;
@@ -50,7 +51,7 @@ void intrinsics_tile(int64_t kc, const float* a, const float* b, float* c, int64
 #pragma GCC unroll 2
   for (int64_t p = 0; p < kc; ++p) {
     _mm_prefetch(reinterpret_cast<const char*>(b + 16 * NR), _MM_HINT_T0);
-    _mm_prefetch(reinterpret_cast<const char*>(a + 16 * MR), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(a + 16 * A_STRIDE), _MM_HINT_T0);
     __m512 bv[NV];
 #pragma GCC unroll 4
     for (int v = 0; v < NV; ++v) bv[v] = _mm512_load_ps(b + 16 * v);
@@ -60,10 +61,24 @@ void intrinsics_tile(int64_t kc, const float* a, const float* b, float* c, int64
 #pragma GCC unroll 4
       for (int v = 0; v < NV; ++v) acc[i][v] = _mm512_fmadd_ps(av, bv[v], acc[i][v]);
     }
-    a += MR;
+    a += A_STRIDE;
     b += NR;
   }
   store_tile_avx512<MR, NV>(acc, c, ldc, mr, nr, s);
+}
+
+// A tile of at most 12 live rows (the last one of an M that is not a multiple of 14: 64 = 4 x 14 + 8, 128 =
+// 9 x 14 + 2) runs only its rows rounded up to even, instead of all 14 of the zero-padded panel: an 8-row
+// tile then costs 8/14 of a full one. The intrinsics loop is a few % slower per FMA than the asm one, which
+// the saved rows outweigh from 13 rows down. One thread, A pre-packed, N 4096, K 576, CPU clock, quiet host:
+// M = 64 1.08x, 128 1.05x, 256 1.03x, 24 1.06x, 40 (a 12-row tile) 1.01x.
+constexpr int kShortTileMaxRows = 12;
+using TileFn = void (*)(int64_t, const float*, const float*, float*, int64_t, int, int, const TileStore&);
+inline TileFn short_tile(int mr) {
+  static constexpr TileFn by_pairs[6] = {intrinsics_tile<2, kNv, kMr>, intrinsics_tile<4, kNv, kMr>,
+                                         intrinsics_tile<6, kNv, kMr>, intrinsics_tile<8, kNv, kMr>,
+                                         intrinsics_tile<10, kNv, kMr>, intrinsics_tile<12, kNv, kMr>};
+  return by_pairs[(mr + 1) / 2 - 1];
 }
 
 // ---- inline-asm kernel -------------------------------------------------------------------------------------
@@ -265,6 +280,7 @@ void asm_k_loop(int64_t kc, const float* a, const float* b, float* c, int64_t ld
 template <bool kEmbeddedBroadcast>
 void asm_tile(int64_t kc, const float* a, const float* b, float* c, int64_t ldc, int mr, int nr,
               const TileStore& s) {
+  if (mr <= kShortTileMaxRows) return short_tile(mr)(kc, a, b, c, ldc, mr, nr, s);
   prefetch_c_tile(c, ldc);
   alignas(64) __m512 acc[kMr][kNv];
   const StoreMode mode = asm_store_mode(s, mr, nr);
