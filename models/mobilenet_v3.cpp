@@ -1,12 +1,18 @@
 #include "models/mobilenet_v3.h"
 
 #include <algorithm>
+#include <cstdlib>
+#include <cstring>
 #include <stdexcept>
 
+#include "engine/autograd.h"
+#include "engine/kernels/conv2d_expand_depthwise.h"
+#include "engine/kernels/gemm_bf16.h"
 #include "engine/ops.h"
 #include "layers/conv_norm_act.h"
 #include "layers/dropout.h"
 #include "layers/init.h"
+#include "layers/layer_trace.h"
 #include "layers/linear.h"
 #include "layers/squeeze_excitation.h"
 #include "models/families.h"
@@ -31,7 +37,7 @@ int64_t make_divisible(double v, int64_t divisor) {
 // ---- InvertedResidual -----------------------------------------------------------------------------------------
 
 InvertedResidual::InvertedResidual(const InvertedResidualConfig& c)
-    : use_residual_(c.stride == 1 && c.in_channels == c.out_channels) {
+    : config_(c), use_residual_(c.stride == 1 && c.in_channels == c.out_channels) {
   if (c.stride != 1 && c.stride != 2) throw std::invalid_argument("InvertedResidual: stride must be 1 or 2");
   if (c.expanded_channels != c.in_channels)
     block.add<Conv2dNormActivation>(cna(c.in_channels, c.expanded_channels, 1, 1, 1, c.activation));
@@ -47,12 +53,124 @@ InvertedResidual::InvertedResidual(const InvertedResidualConfig& c)
   register_module("block", block);
 }
 
+namespace {
+kernels::ConvActivation conv_activation_of(Activation a) {
+  return a == Activation::ReLU        ? kernels::ConvActivation::Relu
+         : a == Activation::Hardswish ? kernels::ConvActivation::Hardswish
+                                      : kernels::ConvActivation::None;
+}
+// OMNILOC_EXPAND_DEPTHWISE=0 in the environment runs the two convolutions one after the other (the A/B switch).
+bool expand_depthwise_enabled() {
+  static const bool on = [] {
+    const char* e = std::getenv("OMNILOC_EXPAND_DEPTHWISE");
+    return !(e && std::strcmp(e, "0") == 0);
+  }();
+  return on;
+}
+
+// The block's depthwise convolution on input x [N, Cin, H, W].
+kernels::ConvGeometry depthwise_geometry(const InvertedResidualConfig& c, const Conv2d& depthwise, const Tensor& x) {
+  const auto& o = depthwise.options();
+  kernels::ConvGeometry g;
+  g.batch = x.size(0), g.in_channels = g.out_channels = g.groups = c.expanded_channels;
+  g.in_h = x.size(2), g.in_w = x.size(3);
+  g.kernel_h = g.kernel_w = c.kernel;
+  g.stride_h = o.stride_h, g.stride_w = o.stride_w, g.pad_h = o.pad_h, g.pad_w = o.pad_w;
+  g.dilation_h = o.dilation_h, g.dilation_w = o.dilation_w;
+  return g;
+}
+}  // namespace
+
+bool InvertedResidual::fuses_expand_depthwise(const Tensor& x) const {
+  if (config_.expanded_channels == config_.in_channels || is_training() || layer_trace::shape_only()) return false;
+  // In BF16 the expansion is the GEMM's (its rounding is what that precision promises); the fused kernel is FP32.
+  if (!expand_depthwise_enabled() || kernels::packing_precision() != kernels::Precision::Fp32) return false;
+  if (x.dim() != 4 || x.size(1) != config_.in_channels || !ConvBnFold::fusable(config_.activation)) return false;
+  auto& layers = const_cast<Sequential&>(block);
+  auto& expand = layers.get<Conv2dNormActivation>(0);
+  auto& depthwise = layers.get<Conv2dNormActivation>(1);
+  if (!kernels::expand_depthwise_pays(depthwise_geometry(config_, depthwise.conv(), x))) return false;
+  if (!expand.bn() || !depthwise.bn()) return false;
+  return ConvBnFold::can_fold(x, expand.conv(), *expand.bn()) &&
+         ConvBnFold::can_fold(x, depthwise.conv(), *depthwise.bn());
+}
+
+bool InvertedResidual::take_fused_weights() {
+  if (fused_.ready) return true;
+  auto& expand = block.get<Conv2dNormActivation>(0);
+  auto& depthwise = block.get<Conv2dNormActivation>(1);
+  // Prepared for inference by an older call without the copies: the plain weights are gone, stay unfused.
+  if (!expand.conv().weight.has_storage() || !depthwise.conv().weight.has_storage()) return false;
+  auto copy = [](const Tensor& t, std::vector<float>& out) {
+    const Tensor c = t.contiguous();
+    out.assign(c.data(), c.data() + c.numel());
+  };
+  copy(expand.fold().folded_weight(expand.conv(), *expand.bn()), fused_.expand_weight);
+  copy(expand.fold().folded_bias(expand.conv(), *expand.bn()), fused_.expand_bias);
+  copy(depthwise.fold().folded_weight(depthwise.conv(), *depthwise.bn()), fused_.depthwise_weight);
+  copy(depthwise.fold().folded_bias(depthwise.conv(), *depthwise.bn()), fused_.depthwise_bias);
+  fused_.ready = true;
+  return true;
+}
+
+void InvertedResidual::on_prepare_inference() {
+  // The input size is not known yet: every 3x3 block with an expansion keeps the copies (MobileNetV3-L: 0.5 MiB).
+  if (config_.expanded_channels != config_.in_channels && config_.kernel == 3 && expand_depthwise_enabled())
+    take_fused_weights();
+}
+
+Tensor InvertedResidual::forward_expand_depthwise(const Tensor& x) {
+  auto& expand = block.get<Conv2dNormActivation>(0);
+  auto& depthwise = block.get<Conv2dNormActivation>(1);
+  const Tensor xc = x.contiguous();
+  const kernels::ConvGeometry g = depthwise_geometry(config_, depthwise.conv(), xc);
+  g.validate();
+  Tensor y = Tensor::empty({g.batch, g.out_channels, g.out_h(), g.out_w()});
+  const kernels::ConvActivation act = conv_activation_of(config_.activation);
+  // The profile's view: both convolutions and their activations report, with their real shapes and MACs; the
+  // expansion's before the kernel runs, so the fused kernel's time goes to the depthwise conv.
+  layer_trace::Recorder* recorder = layer_trace::active_recorder();
+  const char* act_name = activation_type_name(config_.activation);
+  const Shape expanded = {g.batch, g.in_channels, g.in_h, g.in_w};
+  auto report = [&](const Module* m, const char* type, const Shape& in, const Shape& out, const Tensor* weight,
+                    int64_t groups, int64_t macs) {
+    layer_trace::LayerEvent e;
+    e.module = m, e.type = type, e.input_shape = in, e.output_shape = out, e.groups = groups, e.macs = macs;
+    if (weight) e.weight_shape = weight->shape();
+    recorder->on_layer(e);
+  };
+  if (recorder) {
+    report(&expand.conv(), "Conv2d", xc.shape(), expanded, &expand.conv().weight, 1,
+           g.batch * g.in_channels * g.in_h * g.in_w * config_.in_channels);
+    report(&expand, act_name, expanded, expanded, nullptr, 1, 0);
+  }
+  kernels::expand_depthwise_forward({.depthwise = g, .in_channels = config_.in_channels, .x = xc.data(),
+                                     .expand_weight = fused_.expand_weight.data(),
+                                     .expand_bias = fused_.expand_bias.data(), .expand_activation = act,
+                                     .depthwise_weight = fused_.depthwise_weight.data(),
+                                     .depthwise_bias = fused_.depthwise_bias.data(), .depthwise_activation = act,
+                                     .y = y.data()});
+  if (recorder) {
+    report(&depthwise.conv(), "Conv2d", expanded, y.shape(), &depthwise.conv().weight, g.groups,
+           y.numel() * g.kernel_area());
+    report(&depthwise, act_name, y.shape(), y.shape(), nullptr, 1, 0);
+  }
+  return y;
+}
+
 Tensor InvertedResidual::forward(const Tensor& x) {
-  if (!use_residual_) return block.forward(x);
-  // The shortcut's sum in the projection's store (Conv2dNormActivation::forward_add) instead of a pass of its own.
+  // The expansion and the depthwise conv as one kernel when it may run (inference), else layer by layer.
+  size_t first = 0;
   Tensor y = x;
-  for (size_t i = 0; i + 1 < block.size(); ++i) y = block[i].forward(y);
-  return block.get<Conv2dNormActivation>(block.size() - 1).forward_add(y, x);
+  if (fuses_expand_depthwise(x) && take_fused_weights()) {
+    y = forward_expand_depthwise(x);
+    first = 2;
+  }
+  const size_t last = block.size() - 1;
+  for (size_t i = first; i < last; ++i) y = block[i].forward(y);
+  // The shortcut's sum in the projection's store (Conv2dNormActivation::forward_add) instead of a pass of its own.
+  if (!use_residual_) return block[last].forward(y);
+  return block.get<Conv2dNormActivation>(last).forward_add(y, x);
 }
 
 // ---- spec ------------------------------------------------------------------------------------------------------

@@ -39,11 +39,30 @@ class InvertedResidual : public Layer {
   explicit InvertedResidual(const InvertedResidualConfig& config);
   Tensor forward(const Tensor& x) override;
   bool uses_residual() const { return use_residual_; }
+  // Whether an inference forward on x runs the expansion and the depthwise conv as one fused kernel
+  // (kernels::expand_depthwise_forward: the expanded map never goes to memory) instead of one after the other.
+  bool fuses_expand_depthwise(const Tensor& x) const;
 
   Sequential block;
 
+ protected:
+  void on_mode_change() override { fused_ = {}; }
+  // Parents before children: the BN-folded copies are taken before the convs release their weights.
+  void on_prepare_inference() override;
+
  private:
+  // The expansion's and the depthwise conv's BN-folded weights and biases, for the fused kernel; taken on the
+  // first fused forward (or by on_prepare_inference) and dropped by on_mode_change.
+  struct FusedWeights {
+    std::vector<float> expand_weight, expand_bias, depthwise_weight, depthwise_bias;
+    bool ready = false;
+  };
+  bool take_fused_weights();
+  Tensor forward_expand_depthwise(const Tensor& x);
+
+  InvertedResidualConfig config_;
   bool use_residual_;
+  FusedWeights fused_;
 };
 
 struct MobileNetV3Spec {

@@ -5,6 +5,8 @@
 namespace omniloc::kernels {
 namespace {
 struct VecScalar : VecOpsScalar {
+  // The fused expansion's register tile (channels x vectors of pixels) and channels per work item.
+  static constexpr int expand_channels = 4, expand_vectors = 4, expand_block = 16;
   static constexpr int grouped_vectors = 4;
   static float hsum(reg a) { return a; }
   static void deinterleave2(const float* src, float* even, float* odd) {
@@ -22,6 +24,7 @@ struct VecScalar : VecOpsScalar {
 #include "engine/kernels/conv2d_depthwise_impl.h"
 #include "engine/kernels/conv2d_depthwise_backward_impl.h"
 #include "engine/kernels/conv2d_grouped_impl.h"
+#include "engine/kernels/conv2d_expand_depthwise_impl.h"
 
 namespace omniloc::kernels {
 DepthwiseKernels depthwise_kernels_scalar() {
@@ -29,4 +32,5 @@ DepthwiseKernels depthwise_kernels_scalar() {
           depthwise_detail::backward_weight<VecScalar>, depthwise_detail::grouped_forward<VecScalar>,
           depthwise_detail::grouped_backward_input<VecScalar>, depthwise_detail::grouped_backward_weight<VecScalar>};
 }
+ExpandDepthwiseFn expand_depthwise_scalar() { return expand_depthwise_detail::forward<VecScalar>; }
 }  // namespace omniloc::kernels

@@ -5,6 +5,8 @@
 namespace omniloc::kernels {
 namespace {
 struct VecAvx2 : VecOpsAvx2 {
+  // The fused expansion's register tile (channels x vectors of pixels) and channels per work item.
+  static constexpr int expand_channels = 4, expand_vectors = 2, expand_block = 16;
   static constexpr int grouped_vectors = 2;
   static void deinterleave2(const float* src, float* even, float* odd) {
     const __m256 a = _mm256_loadu_ps(src), b = _mm256_loadu_ps(src + 8);
@@ -34,6 +36,7 @@ struct VecAvx2 : VecOpsAvx2 {
 #include "engine/kernels/conv2d_depthwise_impl.h"
 #include "engine/kernels/conv2d_depthwise_backward_impl.h"
 #include "engine/kernels/conv2d_grouped_impl.h"
+#include "engine/kernels/conv2d_expand_depthwise_impl.h"
 
 namespace omniloc::kernels {
 DepthwiseKernels depthwise_kernels_avx2() {
@@ -41,4 +44,5 @@ DepthwiseKernels depthwise_kernels_avx2() {
           depthwise_detail::backward_weight<VecAvx2>, depthwise_detail::grouped_forward<VecAvx2>,
           depthwise_detail::grouped_backward_input<VecAvx2>, depthwise_detail::grouped_backward_weight<VecAvx2>};
 }
+ExpandDepthwiseFn expand_depthwise_avx2() { return expand_depthwise_detail::forward<VecAvx2>; }
 }  // namespace omniloc::kernels

@@ -5,6 +5,8 @@
 namespace omniloc::kernels {
 namespace {
 struct VecAvx512 : VecOpsAvx512 {
+  // The fused expansion's register tile (channels x vectors of pixels) and channels per work item.
+  static constexpr int expand_channels = 6, expand_vectors = 4, expand_block = 24;
   static constexpr int grouped_vectors = 4;
   static float hsum(reg a) { return _mm512_reduce_add_ps(a); }
   static void deinterleave2(const float* src, float* even, float* odd) {
@@ -28,6 +30,7 @@ struct VecAvx512 : VecOpsAvx512 {
 #include "engine/kernels/conv2d_depthwise_impl.h"
 #include "engine/kernels/conv2d_depthwise_backward_impl.h"
 #include "engine/kernels/conv2d_grouped_impl.h"
+#include "engine/kernels/conv2d_expand_depthwise_impl.h"
 
 namespace omniloc::kernels {
 DepthwiseKernels depthwise_kernels_avx512() {
@@ -35,4 +38,5 @@ DepthwiseKernels depthwise_kernels_avx512() {
           depthwise_detail::backward_weight<VecAvx512>, depthwise_detail::grouped_forward<VecAvx512>,
           depthwise_detail::grouped_backward_input<VecAvx512>, depthwise_detail::grouped_backward_weight<VecAvx512>};
 }
+ExpandDepthwiseFn expand_depthwise_avx512() { return expand_depthwise_detail::forward<VecAvx512>; }
 }  // namespace omniloc::kernels

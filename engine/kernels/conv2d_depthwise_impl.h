@@ -95,44 +95,48 @@ PaddedLayout padded_layout(const ConvGeometry& g) {
   return l;
 }
 
+// Copies one input row src [W] into padded row `row` (its interior; the padding is never written). Also the
+// fused expansion + depthwise kernel's (conv2d_expand_depthwise_impl.h) way into its band of padded rows.
+template <class V>
+void fill_padded_row(const ConvGeometry& g, const PaddedLayout& l, const float* src, float* row) {
+  if (l.phases == 1) {
+    // Whole vectors, then the tail element by element (the padding right of the row must stay zero); on the
+    // small late maps a call to memcpy per 16-float row costs more than the copy.
+    float* dst = row + g.pad_w;
+    int64_t iw = 0;
+    for (; iw + V::width <= g.in_w; iw += V::width) V::storeu(dst + iw, V::loadu(src + iw));
+    for (; iw < g.in_w; ++iw) dst[iw] = src[iw];
+  } else if (l.phases == 2) {
+    // Stride 2 (the common strided case): even input columns go to one phase, odd ones to the other, a
+    // vector-width of each per de-interleave.
+    float* evens = row + (g.pad_w & 1) * l.phase_len + g.pad_w / 2;
+    float* odds = row + (1 - (g.pad_w & 1)) * l.phase_len + (g.pad_w + 1) / 2;
+    int64_t m = 0;
+    for (; 2 * (m + V::width) <= g.in_w; m += V::width) V::deinterleave2(src + 2 * m, evens + m, odds + m);
+    for (int64_t iw = 2 * m; iw < g.in_w; ++iw) {
+      if (iw % 2) {
+        odds[iw / 2] = src[iw];
+      } else {
+        evens[iw / 2] = src[iw];
+      }
+    }
+  } else {
+    // Walk (phase, index) alongside iw: no division per element.
+    int64_t ph = g.pad_w % l.phases, j = g.pad_w / l.phases;
+    for (int64_t iw = 0; iw < g.in_w; ++iw) {
+      row[ph * l.phase_len + j] = src[iw];
+      if (++ph == l.phases) ph = 0, ++j;
+    }
+  }
+}
+
 // Copies plane x [H, W] into the padded, phase-split scratch. Every plane of one geometry writes the same
 // interior positions, so the padding is zeroed once (Buffer starts zeroed) and never written: s must be a
 // Buffer that only fill_padded writes.
 template <class V>
 void fill_padded(const ConvGeometry& g, const PaddedLayout& l, const float* x, float* s) {
-  for (int64_t ih = 0; ih < g.in_h; ++ih) {
-    float* row = s + (ih + g.pad_h) * l.row_len();
-    const float* src = x + ih * g.in_w;
-    if (l.phases == 1) {
-      // Whole vectors, then the tail element by element (the padding right of the row must stay zero); on the
-      // small late maps a call to memcpy per 16-float row costs more than the copy.
-      float* dst = row + g.pad_w;
-      int64_t iw = 0;
-      for (; iw + V::width <= g.in_w; iw += V::width) V::storeu(dst + iw, V::loadu(src + iw));
-      for (; iw < g.in_w; ++iw) dst[iw] = src[iw];
-    } else if (l.phases == 2) {
-      // Stride 2 (the common strided case): even input columns go to one phase, odd ones to the other, a
-      // vector-width of each per de-interleave.
-      float* evens = row + (g.pad_w & 1) * l.phase_len + g.pad_w / 2;
-      float* odds = row + (1 - (g.pad_w & 1)) * l.phase_len + (g.pad_w + 1) / 2;
-      int64_t m = 0;
-      for (; 2 * (m + V::width) <= g.in_w; m += V::width) V::deinterleave2(src + 2 * m, evens + m, odds + m);
-      for (int64_t iw = 2 * m; iw < g.in_w; ++iw) {
-        if (iw % 2) {
-          odds[iw / 2] = src[iw];
-        } else {
-          evens[iw / 2] = src[iw];
-        }
-      }
-    } else {
-      // Walk (phase, index) alongside iw: no division per element.
-      int64_t ph = g.pad_w % l.phases, j = g.pad_w / l.phases;
-      for (int64_t iw = 0; iw < g.in_w; ++iw) {
-        row[ph * l.phase_len + j] = src[iw];
-        if (++ph == l.phases) ph = 0, ++j;
-      }
-    }
-  }
+  for (int64_t ih = 0; ih < g.in_h; ++ih)
+    fill_padded_row<V>(g, l, x + ih * g.in_w, s + (ih + g.pad_h) * l.row_len());
 }
 
 // The inverse of fill_padded: the interior of padded plane s back to plane x [H, W] (grad input).

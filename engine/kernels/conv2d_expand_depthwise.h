@@ -1,0 +1,59 @@
+// An inverted-residual block's first two convolutions in one pass (inference): the expansion 1x1
+// (Cin -> Ce, bias, activation) and the depthwise KxK (Ce channels, bias, activation) that reads its output.
+//
+// Unfused, the expanded map goes to memory and back (MobileNetV3-L's features.2: 64 x 64 x 256 floats, 4 MiB
+// written by the 1x1 and read again by the depthwise). Here the output rows are cut into bands; for each band
+// and block of expanded channels, the expansion computes just the input rows that band reads (its halo rows
+// twice, once per neighbouring band) straight into the depthwise kernel's zero-padded, stride-phase-split rows
+// (conv2d_depthwise_impl.h), a scratch of ~100 KiB that stays in L2, and the depthwise runs on it at once.
+// Only the block's input and the depthwise's output touch memory.
+//
+// The kernel is written once against the depthwise kernels' vector types (conv2d_expand_depthwise_impl.h)
+// and instantiated in conv2d_depthwise.cpp (scalar), conv2d_depthwise_avx2.cpp and conv2d_depthwise_avx512.cpp.
+// The oracle: the two convolutions by conv2d_forward_reference (tests/engine/test_conv2d_expand_depthwise.cpp).
+#pragma once
+
+#include <cstdint>
+
+#include "engine/kernels/conv2d.h"
+
+namespace omniloc::kernels {
+
+struct ExpandDepthwiseArgs {
+  // The depthwise convolution (in_channels = out_channels = groups = Ce, the expanded channels); its batch and
+  // input size are the block's.
+  ConvGeometry depthwise;
+  int64_t in_channels = 1;                             // Cin, the expansion's input channels
+  const float* x = nullptr;                            // [N, Cin, H, W]
+  const float* expand_weight = nullptr;                // [Ce, Cin]
+  const float* expand_bias = nullptr;                  // [Ce] or null
+  ConvActivation expand_activation = ConvActivation::None;
+  const float* depthwise_weight = nullptr;             // [Ce, 1, Kh, Kw]
+  const float* depthwise_bias = nullptr;               // [Ce] or null
+  ConvActivation depthwise_activation = ConvActivation::None;
+  float* y = nullptr;                                  // [N, Ce, Ho, Wo]
+};
+
+// Whether the fused kernel beats the two convolutions on this block (the inference path's choice): 3x3 kernels
+// whose expanded map is at least kExpandDepthwiseMinBytes per image. Measured on MobileNetV3-L, one thread,
+// per-layer profile (docs/convolution.md): features.2 (16->64, 64x256, 4 MiB expanded) 0.62 -> 0.46 ms,
+// features.3 (1.2 MiB) and features.7 (0.94 MiB) ~10 % faster; the 5x5 blocks (features.4: the halo rows of a
+// 5x5 stride-2 band cost 20 % more expansion) and the maps that fit L2 anyway (features.12-15, <= 0.7 MiB) were
+// 7-15 % slower fused, so they stay on the two kernels.
+constexpr int64_t kExpandDepthwiseMinBytes = 768 * 1024;
+bool expand_depthwise_pays(const ConvGeometry& depthwise);
+
+// Throws std::invalid_argument (with the geometry) unless args.depthwise is a valid depthwise convolution and
+// the pointers are set.
+void validate(const ExpandDepthwiseArgs& args);
+
+using ExpandDepthwiseFn = void (*)(const ExpandDepthwiseArgs& args);
+ExpandDepthwiseFn expand_depthwise_scalar();
+ExpandDepthwiseFn expand_depthwise_avx2();
+ExpandDepthwiseFn expand_depthwise_avx512();
+
+// The kernel of the active ISA (kernels::active_isa()); threads over (image, band, channel block) when the
+// layer is big enough and no parallel region is running.
+void expand_depthwise_forward(const ExpandDepthwiseArgs& args);
+
+}  // namespace omniloc::kernels

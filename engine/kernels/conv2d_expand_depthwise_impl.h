@@ -1,0 +1,181 @@
+// The fused expansion 1x1 + depthwise kernel (conv2d_expand_depthwise.h), written once against the depthwise
+// kernels' vector type V and instantiated per ISA beside them (conv2d_depthwise.cpp, _avx2.cpp, _avx512.cpp):
+// include only from those, after conv2d_depthwise_impl.h. Same rules as there: every function is a template on
+// a V from its TU's anonymous namespace, no std:: templates, buffers are depthwise_detail::Buffer<V>.
+//
+// V provides, beyond the depthwise kernels' operations: expand_channels and expand_vectors, the expansion's
+// register tile (expanded channels x vectors of pixels, each a chain of Cin FMAs; the tile's accumulators
+// plus its pixel loads must fit the register file), and expand_block, the expanded channels of one work item
+// (a multiple of expand_channels).
+//
+// Work item = (image, band of output rows, block of kChannelBlock expanded channels). For its band the item
+// expands the input rows the band reads (span + (rows - 1) * stride of them, zero rows where the padding is)
+// into one padded band per channel, laid out as the depthwise kernel's padded planes (depthwise_detail::
+// PaddedLayout: the band is a plane of `span + (rows - 1) * stride` rows with pad_h 0), then runs the depthwise
+// kernel's plane function on each. The expansion runs on the band's input rows as one run of pixels (rows are
+// consecutive in NCHW, so even a 4x16 map gives its full register tile) into a buffer, from which each row
+// goes into its padded row (depthwise_detail::fill_padded_row: the phase split of strided kernels).
+// The padding columns are never written, so they stay as the zeroed Buffer left them (as in the depthwise
+// kernel); a padding row is cleared whenever a band uses it.
+#pragma once
+
+#include <omp.h>
+
+#include <cstdint>
+#include <cstring>
+
+#include "engine/kernels/conv2d_depthwise_impl.h"
+#include "engine/kernels/conv2d_expand_depthwise.h"
+
+namespace omniloc::kernels::expand_depthwise_detail {
+
+using depthwise_detail::Buffer;
+using depthwise_detail::PaddedLayout;
+
+// The scratch budget of one item's padded bands: with the expansion's buffer and the block's input rows beside
+// it, that stays inside a 1 MiB L2 (features.2 of MobileNetV3-L, AVX-512: 24 channels x 9 rows).
+constexpr int64_t kScratchBytes = 256 * 1024;
+
+// CB expanded channels x NV vectors of columns of one input row: dst[i * dst_stride + v * width] =
+// act(b[i] + sum_k w[i * cin + k] * x[k * x_stride + v * width]), summed in k order.
+template <class V, int CB, int NV>
+inline void expand_tile(const float* x, int64_t x_stride, int64_t cin, const float* w, const float* b,
+                        ConvActivation act, float* dst, int64_t dst_stride) {
+  using R = typename V::reg;
+  constexpr int64_t W = V::width;
+  R acc[CB][NV];
+  for (int i = 0; i < CB; ++i) {
+    const R bi = V::set1(b ? b[i] : 0.0f);
+    for (int v = 0; v < NV; ++v) acc[i][v] = bi;
+  }
+  for (int64_t k = 0; k < cin; ++k) {
+    const float* xk = x + k * x_stride;
+    R xv[NV];
+    for (int v = 0; v < NV; ++v) xv[v] = V::loadu(xk + v * W);
+    for (int i = 0; i < CB; ++i) {
+      const R wv = V::set1(w[i * cin + k]);
+      for (int v = 0; v < NV; ++v) acc[i][v] = V::fmadd(wv, xv[v], acc[i][v]);
+    }
+  }
+  for (int i = 0; i < CB; ++i)
+    for (int v = 0; v < NV; ++v) V::storeu(dst + i * dst_stride + v * W, conv_activation_detail::apply<V>(act, acc[i][v]));
+}
+
+// CB channels of `pixels` consecutive pixels: whole tiles, single vectors, then the last pixels one by one
+// (nothing is read past `pixels`).
+template <class V, int CB>
+void expand_block(const float* x, int64_t x_stride, int64_t cin, int64_t pixels, const float* w, const float* b,
+                  ConvActivation act, float* dst, int64_t dst_stride) {
+  constexpr int64_t W = V::width;
+  constexpr int NV = V::expand_vectors;
+  int64_t p = 0;
+  for (; p + NV * W <= pixels; p += NV * W) expand_tile<V, CB, NV>(x + p, x_stride, cin, w, b, act, dst + p, dst_stride);
+  for (; p + W <= pixels; p += W) expand_tile<V, CB, 1>(x + p, x_stride, cin, w, b, act, dst + p, dst_stride);
+  for (; p < pixels; ++p)
+    for (int i = 0; i < CB; ++i) {
+      float s = b ? b[i] : 0.0f;
+      for (int64_t k = 0; k < cin; ++k) s = w[i * cin + k] * x[k * x_stride + p] + s;
+      dst[i * dst_stride + p] = conv_activation_detail::apply_one(act, s);
+    }
+}
+
+// `channels` expanded channels (weights w [channels, cin], bias b) of `pixels` pixels of x (channel stride
+// x_stride) into dst (channel stride dst_stride): tiles of expand_channels, the rest by 4, 2 and 1.
+template <class V>
+void expand_pixels(const float* x, int64_t x_stride, int64_t cin, int64_t pixels, int64_t channels, const float* w,
+                   const float* b, ConvActivation act, float* dst, int64_t dst_stride) {
+  constexpr int CB = V::expand_channels;
+  auto run = [&](auto cb_c, int64_t c) {
+    constexpr int N = decltype(cb_c)::value;
+    expand_block<V, N>(x, x_stride, cin, pixels, w + c * cin, b ? b + c : nullptr, act, dst + c * dst_stride,
+                       dst_stride);
+  };
+  int64_t c = 0;
+  for (; c + CB <= channels; c += CB) run(std::integral_constant<int, CB>{}, c);
+  if constexpr (CB > 4)
+    if (c + 4 <= channels) run(std::integral_constant<int, 4>{}, c), c += 4;
+  if constexpr (CB > 2)
+    if (c + 2 <= channels) run(std::integral_constant<int, 2>{}, c), c += 2;
+  if (c < channels) run(std::integral_constant<int, 1>{}, c);
+}
+
+template <class V>
+void forward(const ExpandDepthwiseArgs& a) {
+  const ConvGeometry& g = a.depthwise;
+  const int64_t ce = g.in_channels, cin = a.in_channels, in_h = g.in_h, in_w = g.in_w;
+  const int64_t ho = g.out_h(), wo = g.out_w(), taps = g.kernel_area(), in_plane = in_h * in_w;
+  const int64_t span = (g.kernel_h - 1) * g.dilation_h + 1;  // input rows one output row reads
+  const PaddedLayout full = depthwise_detail::padded_layout<V>(g);
+  const int64_t cblk = ce < V::expand_block ? ce : V::expand_block;
+  // Output rows per band: as many as the budget holds (at least one); a multiple of 4 at stride 1, the
+  // depthwise plane function's row blocks.
+  const int64_t budget_rows = kScratchBytes / (cblk * full.row_len() * static_cast<int64_t>(sizeof(float)));
+  int64_t band = budget_rows > span ? (budget_rows - span) / g.stride_h + 1 : 1;
+  if (g.stride_h == 1 && band >= 8) band = band / 4 * 4;
+  if (band > ho) band = ho;
+  const int64_t bands = (ho + band - 1) / band, cblocks = (ce + cblk - 1) / cblk;
+  ConvGeometry band_g = g;
+  band_g.in_h = (band - 1) * g.stride_h + span;
+  band_g.pad_h = 0;
+  const PaddedLayout l = depthwise_detail::padded_layout<V>(band_g);  // the full plane's rows, band_g.in_h of them
+  const int64_t plane = l.size(), row_len = l.row_len();
+  // The expansion's buffer: one channel's band_g.in_h input rows, rounded up to whole vectors.
+  const int64_t tmp_stride = (band_g.in_h * in_w + V::width - 1) / V::width * V::width;
+  const depthwise_detail::TapOffsets<V> taps_of(band_g, l);
+  const int64_t* tap_off = taps_of.off;
+  void (*plane_fn)(const ConvGeometry&, const PaddedLayout&, const int64_t*, const float*, const float*, float,
+                   ConvActivation, float*) = depthwise_detail::forward_plane<V>;
+  if (g.stride_h == 1 && g.dilation_h == 1 && g.kernel_h == g.kernel_w) {
+    if (g.kernel_h == 3) plane_fn = depthwise_detail::forward_plane<V, 3, 3>;
+    if (g.kernel_h == 5) plane_fn = depthwise_detail::forward_plane<V, 5, 5>;
+    if (g.kernel_h == 7) plane_fn = depthwise_detail::forward_plane<V, 7, 7>;
+  }
+
+  auto run = [&](int64_t item, float* scratch, float* tmp) {
+    const int64_t n = item / (bands * cblocks), bi = item / cblocks % bands, cb = item % cblocks;
+    const int64_t oh0 = bi * band, rows_out = ho - oh0 < band ? ho - oh0 : band;
+    const int64_t c0 = cb * cblk, cn = ce - c0 < cblk ? ce - c0 : cblk;
+    ConvGeometry item_g = band_g;  // the last band may be shorter; its layout is the same, fewer rows used
+    item_g.in_h = (rows_out - 1) * g.stride_h + span;
+    const float* xn = a.x + n * cin * in_plane;
+    const float* ew = a.expand_weight + c0 * cin;
+    const float* eb = a.expand_bias ? a.expand_bias + c0 : nullptr;
+    // Band row r is input row ih0 + r; rows [r_first, r_last) are inside the input, the rest are padding.
+    const int64_t ih0 = oh0 * g.stride_h - g.pad_h;
+    const int64_t r_first = ih0 < 0 ? -ih0 : 0;
+    const int64_t r_last = in_h - ih0 < item_g.in_h ? in_h - ih0 : item_g.in_h;
+    for (int64_t r = 0; r < item_g.in_h; ++r)
+      if (r < r_first || r >= r_last)
+        for (int64_t ci = 0; ci < cn; ++ci) std::memset(scratch + ci * plane + r * row_len, 0, sizeof(float) * row_len);
+    if (r_last > r_first) {
+      expand_pixels<V>(xn + (ih0 + r_first) * in_w, in_plane, cin, (r_last - r_first) * in_w, cn, ew, eb,
+                       a.expand_activation, tmp, tmp_stride);
+      for (int64_t ci = 0; ci < cn; ++ci)
+        for (int64_t r = r_first; r < r_last; ++r)
+          depthwise_detail::fill_padded_row<V>(g, l, tmp + ci * tmp_stride + (r - r_first) * in_w,
+                                               scratch + ci * plane + r * row_len);
+    }
+    for (int64_t ci = 0; ci < cn; ++ci) {
+      const int64_t c = c0 + ci;
+      plane_fn(item_g, l, tap_off, scratch + ci * plane, a.depthwise_weight + c * taps,
+               a.depthwise_bias ? a.depthwise_bias[c] : 0.0f, a.depthwise_activation,
+               a.y + ((n * ce + c) * ho + oh0) * wo);
+    }
+  };
+
+  const int64_t items = g.batch * bands * cblocks;
+  const int64_t macs = g.batch * ce * (ho * wo * taps + in_plane * cin);
+  if (omp_in_parallel() || items < 2 || macs < depthwise_detail::kParallelMinMacs) {
+    Buffer<V> scratch(cblk * plane), tmp(cblk * tmp_stride);
+    for (int64_t i = 0; i < items; ++i) run(i, scratch.data, tmp.data);
+    return;
+  }
+#pragma omp parallel
+  {
+    Buffer<V> scratch(cblk * plane), tmp(cblk * tmp_stride);
+#pragma omp for schedule(static)
+    for (int64_t i = 0; i < items; ++i) run(i, scratch.data, tmp.data);
+  }
+}
+
+}  // namespace omniloc::kernels::expand_depthwise_detail

@@ -1,0 +1,158 @@
+// The fused expansion 1x1 + depthwise kernel (conv2d_expand_depthwise.h) against its oracle, the two
+// convolutions by the scalar reference (conv2d_forward_reference, then the element-wise ops' activation), for
+// every ISA the CPU has and 1 and 2 threads. Exact on small integers when the expansion's activation is None
+// or ReLU: every product and partial sum is then an integer below 2^24 (|x|, |w| <= 3, Cin <= 40, 49 taps), so
+// the order of the sums cannot matter. With Hardswish after the expansion the depthwise sums multiples of 1/6
+// in another order than the reference: within 1e-5 of the sum of the terms' magnitudes (a float sum of n <= 49
+// terms is within n * 2^-24 of that sum, 3e-6 of it).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "engine/kernels/conv2d.h"
+#include "engine/kernels/conv2d_expand_depthwise.h"
+#include "engine/kernels/conv2d_reference.h"
+#include "engine/kernels/cpu_features.h"
+#include "engine/kernels/pointwise.h"
+#include "engine/random.h"
+#include "engine/threading.h"
+
+namespace omniloc {
+namespace {
+
+using kernels::ConvActivation;
+using kernels::ConvGeometry;
+
+struct Case {
+  int64_t batch, cin, ce, h, w, k, stride, pad, dilation = 1;
+};
+
+ConvGeometry depthwise_of(const Case& c) {
+  ConvGeometry g;
+  g.batch = c.batch, g.in_channels = g.out_channels = g.groups = c.ce;
+  g.in_h = c.h, g.in_w = c.w;
+  g.kernel_h = g.kernel_w = c.k;
+  g.stride_h = g.stride_w = c.stride;
+  g.pad_h = g.pad_w = c.pad;
+  g.dilation_h = g.dilation_w = c.dilation;
+  return g;
+}
+
+std::vector<float> small_ints(int64_t n, Rng& rng) {
+  std::vector<float> v(static_cast<size_t>(n));
+  for (auto& x : v) x = static_cast<float>(rng.uniform_int(7) - 3);
+  return v;
+}
+
+float activate(ConvActivation act, float v) {
+  switch (act) {
+    case ConvActivation::None: return v;
+    case ConvActivation::Relu: return kernels::unary_reference(kernels::Unary::Relu, v);
+    case ConvActivation::Hardswish: return kernels::unary_reference(kernels::Unary::Hardswish, v);
+    default: break;  // the MobileNetV3 blocks' activations are the ones above
+  }
+  return v;
+}
+
+struct Reference {
+  std::vector<float> y;      // the two convolutions, as written
+  std::vector<float> y_abs;  // the depthwise on |expanded| and |weights|: the magnitude of its terms' sum
+};
+
+Reference reference(const Case& c, const std::vector<float>& x, const std::vector<float>& we, const float* be,
+                    ConvActivation act_e, const std::vector<float>& wd, const float* bd, ConvActivation act_d) {
+  ConvGeometry ge;
+  ge.batch = c.batch, ge.in_channels = c.cin, ge.out_channels = c.ce, ge.in_h = c.h, ge.in_w = c.w;
+  std::vector<float> e(static_cast<size_t>(c.batch * c.ce * c.h * c.w));
+  kernels::conv2d_forward_reference<float>(ge, x.data(), we.data(), be, e.data());
+  for (float& v : e) v = activate(act_e, v);
+  const ConvGeometry gd = depthwise_of(c);
+  Reference r;
+  r.y.resize(static_cast<size_t>(c.batch * c.ce * gd.out_h() * gd.out_w()));
+  r.y_abs.resize(r.y.size());
+  kernels::conv2d_forward_reference<float>(gd, e.data(), wd.data(), bd, r.y.data());
+  for (float& v : r.y) v = activate(act_d, v);
+  std::vector<float> e_abs(e.size()), wd_abs(wd.size()), bd_abs(static_cast<size_t>(c.ce), 0.0f);
+  for (size_t i = 0; i < e.size(); ++i) e_abs[i] = std::fabs(e[i]);
+  for (size_t i = 0; i < wd.size(); ++i) wd_abs[i] = std::fabs(wd[i]);
+  if (bd)
+    for (int64_t i = 0; i < c.ce; ++i) bd_abs[static_cast<size_t>(i)] = std::fabs(bd[i]);
+  kernels::conv2d_forward_reference<float>(gd, e_abs.data(), wd_abs.data(), bd_abs.data(), r.y_abs.data());
+  return r;
+}
+
+// Odd channel counts (remainders of the 8- and 4-channel tiles and of the 16-channel blocks), widths that are
+// not a multiple of the vector width, stride 2 and 3 with odd inputs, dilation, no padding, a single pixel,
+// maps tall enough for several bands (the last one shorter), the real MobileNetV3 blocks' kernel sizes.
+std::vector<Case> cases() {
+  return {{1, 16, 64, 13, 37, 3, 2, 1},   {2, 24, 72, 9, 33, 5, 2, 2},  {1, 16, 16, 12, 20, 3, 1, 1},
+          {1, 7, 13, 5, 17, 3, 1, 1},     {1, 40, 120, 6, 18, 5, 1, 2}, {1, 3, 20, 1, 1, 3, 1, 1},
+          {1, 8, 24, 7, 9, 7, 1, 3},      {1, 16, 64, 70, 40, 3, 2, 1}, {1, 16, 32, 100, 64, 3, 1, 1},
+          {1, 5, 10, 11, 14, 3, 3, 1},    {1, 6, 12, 9, 15, 3, 1, 2, 2}, {1, 4, 8, 6, 9, 3, 2, 0},
+          {2, 12, 36, 8, 16, 5, 2, 2},    {1, 9, 19, 23, 31, 5, 1, 2}};
+}
+
+TEST(ConvExpandDepthwise, EqualsTheTwoReferenceConvolutionsForEveryIsa) {
+  Rng rng(31);
+  for (const Case& c : cases()) {
+    const ConvGeometry gd = depthwise_of(c);
+    const auto x = small_ints(c.batch * c.cin * c.h * c.w, rng);
+    const auto we = small_ints(c.ce * c.cin, rng), wd = small_ints(c.ce * c.k * c.k, rng);
+    const auto be = small_ints(c.ce, rng), bd = small_ints(c.ce, rng);
+    for (ConvActivation act_e : {ConvActivation::None, ConvActivation::Relu, ConvActivation::Hardswish})
+      for (ConvActivation act_d : {ConvActivation::Relu, ConvActivation::Hardswish})
+        for (bool with_bias : {false, true}) {
+          const float* be_p = with_bias ? be.data() : nullptr;
+          const float* bd_p = with_bias ? bd.data() : nullptr;
+          const Reference ref = reference(c, x, we, be_p, act_e, wd, bd_p, act_d);
+          const bool exact = act_e != ConvActivation::Hardswish;
+          for (kernels::Isa isa : kernels::supported_isas()) {
+            kernels::ScopedIsa scoped(isa);
+            for (int threads : {1, 2}) {
+              ScopedNumThreads scoped_threads(threads);
+              SCOPED_TRACE(gd.to_string() + " Cin " + std::to_string(c.cin) + " expand " +
+                           kernels::conv_activation_name(act_e) + " depthwise " +
+                           kernels::conv_activation_name(act_d) + " bias " + std::to_string(with_bias) + " isa " +
+                           kernels::isa_name(isa) + " threads " + std::to_string(threads));
+              std::vector<float> y(ref.y.size(), NAN);
+              kernels::expand_depthwise_forward({.depthwise = gd, .in_channels = c.cin, .x = x.data(),
+                                                 .expand_weight = we.data(), .expand_bias = be_p,
+                                                 .expand_activation = act_e, .depthwise_weight = wd.data(),
+                                                 .depthwise_bias = bd_p, .depthwise_activation = act_d,
+                                                 .y = y.data()});
+              if (exact) {
+                ASSERT_EQ(y, ref.y);
+              } else {
+                for (size_t i = 0; i < y.size(); ++i)
+                  ASSERT_NEAR(y[i], ref.y[i], 1e-5f * ref.y_abs[i] + 1e-6f) << "at " << i;
+              }
+            }
+          }
+        }
+  }
+}
+
+TEST(ConvExpandDepthwise, RejectsBadArguments) {
+  Case c{1, 4, 8, 5, 5, 3, 1, 1};
+  ConvGeometry gd = depthwise_of(c);
+  std::vector<float> x(4 * 25), we(8 * 4), wd(8 * 9), y(8 * 25);
+  kernels::ExpandDepthwiseArgs a{.depthwise = gd, .in_channels = 4, .x = x.data(), .expand_weight = we.data(),
+                                 .depthwise_weight = wd.data(), .y = y.data()};
+  EXPECT_NO_THROW(kernels::expand_depthwise_forward(a));
+  a.in_channels = 0;
+  EXPECT_THROW(kernels::expand_depthwise_forward(a), std::invalid_argument);
+  a.in_channels = 4;
+  a.x = nullptr;
+  EXPECT_THROW(kernels::expand_depthwise_forward(a), std::invalid_argument);
+  a.x = x.data();
+  a.depthwise.groups = 1;  // not depthwise
+  EXPECT_THROW(kernels::expand_depthwise_forward(a), std::invalid_argument);
+  a.depthwise = gd;
+  a.depthwise.kernel_h = 9;  // the kernel does not fit the padded input
+  EXPECT_THROW(kernels::expand_depthwise_forward(a), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace omniloc

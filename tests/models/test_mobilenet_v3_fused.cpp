@@ -1,0 +1,97 @@
+// MobileNetV3's inverted residual with its expansion and depthwise conv fused into one kernel
+// (InvertedResidual::fuses_expand_depthwise, kernels::expand_depthwise_forward) against the same block run layer
+// by layer (block[i].forward, each conv on its own folded kernel): within 1e-5 of the output's largest magnitude,
+// because the two paths sum the same products in different orders in FP32 (a relative error of a few 2^-24 per
+// term; the kernel itself is checked exactly against the reference convolutions in
+// tests/engine/test_conv2d_expand_depthwise.cpp). The parity with PyTorch at 3x128x512, where features.2, 3 and
+// 7 fuse, is test_backbones_parity's. And the profiler still sees every conv with the FLOP counter's MACs.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include "engine/autograd.h"
+#include "engine/ops.h"
+#include "engine/random.h"
+#include "layers/conv_norm_act.h"
+#include "models/flops.h"
+#include "models/mobilenet_v3.h"
+#include "models/profile.h"
+
+namespace omniloc {
+namespace {
+
+void randomise_batch_norms(Module& m, Rng& rng) {
+  for (auto& [name, sub] : m.named_modules())
+    if (auto* bn = dynamic_cast<BatchNorm2d*>(sub)) {
+      for (Tensor* t : {&bn->weight, &bn->bias, &bn->running_mean})
+        for (int64_t i = 0; i < t->numel(); ++i) t->data()[i] = rng.uniform(-0.5f, 0.5f) + (t == &bn->weight);
+      for (int64_t i = 0; i < bn->running_var.numel(); ++i) bn->running_var.data()[i] = rng.uniform(0.5f, 1.5f);
+    }
+  m.weights_changed();
+}
+
+TEST(MobileNetV3Fused, ExpandDepthwiseEqualsTheBlockLayerByLayer) {
+  using C = InvertedResidualConfig;
+  // features.2 of MobileNetV3-L (ReLU, stride 2) and a Hardswish stride-1 block with the shortcut, on maps whose
+  // expanded size passes kernels::expand_depthwise_pays, odd sizes included.
+  const struct {
+    C config;
+    Shape input;
+  } cases[] = {{C{16, 3, 64, 24, false, Activation::ReLU, 2}, {1, 16, 41, 79}},
+               {C{24, 3, 72, 24, false, Activation::Hardswish, 1}, {2, 24, 32, 100}},
+               {C{40, 3, 240, 80, false, Activation::Hardswish, 2}, {1, 40, 16, 64}}};
+  Rng rng(7);
+  for (const auto& c : cases) {
+    SCOPED_TRACE(shape_to_string(c.input) + " expanded " + std::to_string(c.config.expanded_channels));
+    InvertedResidual block(c.config);
+    randomise_batch_norms(block, rng);
+    block.eval();
+    NoGradGuard no_grad;
+    const Tensor x = Tensor::uniform(c.input, rng, -1.0f, 1.0f);
+    ASSERT_TRUE(block.fuses_expand_depthwise(x));
+    const Tensor fused = block.forward(x);
+    Tensor y = x;
+    for (size_t i = 0; i < block.block.size(); ++i) y = block.block[i].forward(y);
+    if (block.uses_residual()) y = ops::add(y, x);
+    ASSERT_EQ(fused.shape(), y.shape());
+    float scale = 0.0f;
+    for (int64_t i = 0; i < y.numel(); ++i) scale = std::max(scale, std::fabs(y.data()[i]));
+    for (int64_t i = 0; i < y.numel(); ++i) ASSERT_NEAR(fused.data()[i], y.data()[i], 1e-5f * scale) << "at " << i;
+  }
+}
+
+TEST(MobileNetV3Fused, NotInTrainingModeNorOnSmallMaps) {
+  InvertedResidual block(InvertedResidualConfig{16, 3, 64, 24, false, Activation::ReLU, 2});
+  Rng rng(8);
+  const Tensor big = Tensor::uniform({1, 16, 64, 256}, rng, -1.0f, 1.0f);
+  {
+    NoGradGuard no_grad;
+    EXPECT_FALSE(block.fuses_expand_depthwise(big));  // training mode: the ops with their tape
+  }
+  block.eval();
+  EXPECT_FALSE(block.fuses_expand_depthwise(big));  // eval, but grad mode on and the weights require grad
+  NoGradGuard no_grad;
+  EXPECT_TRUE(block.fuses_expand_depthwise(big));
+  EXPECT_FALSE(block.fuses_expand_depthwise(Tensor::uniform({1, 16, 8, 16}, rng, -1.0f, 1.0f)));  // fits L2 anyway
+}
+
+TEST(MobileNetV3Fused, ProfileSeesEveryConvWithTheFlopCountersMacs) {
+  auto net = create_backbone("mobilenet_v3_large", 9);
+  net->reset_parameters(3);
+  net->eval();
+  const FlopReport flops = analyze_flops(*net, {.batch = 1, .height = 128, .width = 256});
+  Rng rng(9);
+  const Tensor x = Tensor::uniform({1, 3, 128, 256}, rng, 0.0f, 1.0f);
+  const ProfileReport p = profile_forward(*net, x, {.warmup = 0, .runs = 2});
+  EXPECT_EQ(p.macs, flops.macs);  // integer counts: equality
+  std::vector<std::string> flop_layers, prof_layers;
+  for (const auto& l : flops.layers)
+    if (l.macs > 0) flop_layers.push_back(l.name + " " + std::to_string(l.macs));
+  for (const auto& l : p.layers)
+    if (l.macs > 0) prof_layers.push_back(l.name + " " + std::to_string(l.macs));
+  EXPECT_EQ(prof_layers, flop_layers);
+}
+
+}  // namespace
+}  // namespace omniloc
