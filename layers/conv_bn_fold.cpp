@@ -85,7 +85,8 @@ Tensor ConvBnFold::forward_add_relu(const Tensor& x, const Conv2d& conv, BatchNo
 }
 
 bool ConvBnFold::fusable(Activation activation) {
-  return activation == Activation::None || activation == Activation::ReLU || activation == Activation::Hardswish;
+  return activation == Activation::None || activation == Activation::ReLU || activation == Activation::Hardswish ||
+         activation == Activation::SiLU;
 }
 
 Tensor ConvBnFold::forward_fused(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn, Activation activation,
@@ -99,6 +100,7 @@ Tensor ConvBnFold::forward_fused(const Tensor& x, const Conv2d& conv, BatchNorm2
   if (!valid_) compute(conv, bn);
   const kernels::ConvActivation act = activation == Activation::ReLU        ? kernels::ConvActivation::Relu
                                       : activation == Activation::Hardswish ? kernels::ConvActivation::Hardswish
+                                      : activation == Activation::SiLU      ? kernels::ConvActivation::Silu
                                                                             : kernels::ConvActivation::None;
   Tensor y = conv.forward_with(x, weight_, bias_, &packed_, act, identity);
   release_if_packed();

@@ -24,8 +24,8 @@ class ConvBnFold {
   // to the trace, as ops::add is not; the ReLU is, as `owner`'s).
   Tensor forward_add_relu(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn, const Tensor& identity,
                           const Module& owner);
-  // act(bn(conv(x)) + identity) for act ReLU, Hardswish or None and identity optional (undefined: none): in the
-  // convolution's store when folded (a MobileNetV3 block's expansion with its Hardswish, its projection with
+  // act(bn(conv(x)) + identity) for act ReLU, Hardswish, SiLU or None and identity optional (undefined: none):
+  // in the convolution's store when folded (a MobileNetV3 block's expansion with its Hardswish, its projection with
   // the block's sum), else as separate ops. The activation is reported to the trace as `owner`'s.
   Tensor forward_fused(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn, Activation activation,
                        const Tensor& identity, const Module& owner);

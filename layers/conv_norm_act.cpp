@@ -22,7 +22,7 @@ Conv2dNormActivation::Conv2dNormActivation(const ConvNormActConfig& config)
 }
 
 Tensor Conv2dNormActivation::forward(const Tensor& x) {
-  // ReLU and Hardswish run in the folded convolution's store (ConvBnFold::forward_fused).
+  // ReLU, Hardswish and SiLU run in (or right after) the folded convolution's store (ConvBnFold::forward_fused).
   if (bn_ && ConvBnFold::fusable(config_.activation))
     return fold_.forward_fused(x, conv_, *bn_, config_.activation, Tensor(), *this);
   Tensor y = bn_ ? fold_.forward(x, conv_, *bn_) : conv_.forward(x);

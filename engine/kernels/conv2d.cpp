@@ -67,6 +67,7 @@ const char* conv_activation_name(ConvActivation a) {
     case ConvActivation::None: return "none";
     case ConvActivation::Relu: return "relu";
     case ConvActivation::Hardswish: return "hardswish";
+    case ConvActivation::Silu: return "silu";
   }
   return "?";
 }
@@ -153,17 +154,24 @@ void apply_activation(ConvActivation act, float* y, int64_t n) {
     case ConvActivation::None: return;
     case ConvActivation::Relu: unary_forward(Unary::Relu, y, y, n); return;
     case ConvActivation::Hardswish: unary_forward(Unary::Hardswish, y, y, n); return;
+    case ConvActivation::Silu: unary_forward(Unary::Silu, y, y, n); return;
   }
 }
 void apply_activation(const ConvGeometry& g, ConvActivation act, float* y) {
   apply_activation(act, y, g.batch * g.out_channels * g.out_h() * g.out_w());
 }
 
-// What the GEMM's epilogue and the Winograd and grouped kernels apply themselves: ReLU; the rest runs after.
-GemmActivation gemm_activation(ConvActivation act) {
-  return act == ConvActivation::Relu ? GemmActivation::Relu : GemmActivation::None;
+// What the GEMM's epilogue and the Winograd and grouped kernels apply themselves: ReLU, and in the BF16 GEMM's
+// store SiLU (gemm.h: the FP32 drivers' asm store knows only ReLU); the rest runs after.
+GemmActivation gemm_activation(ConvActivation act, Precision precision = Precision::Fp32) {
+  if (act == ConvActivation::Relu) return GemmActivation::Relu;
+  if (act == ConvActivation::Silu && precision == Precision::Bf16) return GemmActivation::Silu;
+  return GemmActivation::None;
 }
-bool activation_after(ConvActivation act) { return act != ConvActivation::None && act != ConvActivation::Relu; }
+bool activation_after(ConvActivation act, Precision precision = Precision::Fp32) {
+  return act != ConvActivation::None && act != ConvActivation::Relu &&
+         !(act == ConvActivation::Silu && precision == Precision::Bf16);
+}
 
 }  // namespace
 
@@ -183,8 +191,8 @@ void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const
       depthwise_for_active_isa().grouped_forward(g, x, w, bias, y, act == ConvActivation::Relu);
       break;
     case ConvAlgorithm::Winograd:
-      winograd_forward(g, x, winograd_pack_weights(g, w), bias, y, act == ConvActivation::Relu, nullptr);
-      break;
+      winograd_forward(g, x, winograd_pack_weights(g, w), bias, y, act, nullptr);
+      return;
     case ConvAlgorithm::Pointwise:
     case ConvAlgorithm::Im2colGemm:
     case ConvAlgorithm::Auto:
@@ -237,8 +245,7 @@ void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedCo
   const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
   if (packed.algorithm == ConvAlgorithm::Winograd && winograd_supports(g) && !packed.winograd.empty() &&
       (hw_out > 1 || w == nullptr)) {
-    winograd_forward(g, x, packed.winograd, bias, y, act == ConvActivation::Relu, residual);
-    if (activation_after(act)) apply_activation(g, act, y);
+    winograd_forward(g, x, packed.winograd, bias, y, act, residual);
     return;
   }
   if (algo == ConvAlgorithm::Pointwise && !packed.pointwise_direct.empty() &&
@@ -279,9 +286,10 @@ void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedCo
     for (int64_t grp = 0; grp < g.groups; ++grp) {
       const float* xg = x + (n * g.in_channels + grp * cin_g) * in_plane;
       float* yg = y + (n * g.out_channels + grp * cout_g) * hw_out;
+      const Precision precision = packed.groups[grp].precision();
       GemmEpilogue epilogue;
       epilogue.row_bias = bias ? bias + grp * cout_g : nullptr;
-      epilogue.activation = gemm_activation(act);
+      epilogue.activation = gemm_activation(act, precision);
       if (residual) {
         epilogue.residual = residual + (n * g.out_channels + grp * cout_g) * hw_out;
         epilogue.ldr = hw_out;
@@ -293,7 +301,7 @@ void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedCo
         const Im2colPanels panels(g, xg);
         sgemm_packed_a(packed.groups[grp], hw_out, panels, 1.0f, 0.0f, yg, hw_out, epilogue);
       }
-      if (activation_after(act)) apply_activation(act, yg, cout_g * hw_out);
+      if (activation_after(act, precision)) apply_activation(act, yg, cout_g * hw_out);
     }
 }
 

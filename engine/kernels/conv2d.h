@@ -69,10 +69,13 @@ void set_conv_winograd(bool enabled);
 bool conv_algorithm_supports(ConvAlgorithm a, const ConvGeometry& g);
 
 // Activation applied after the bias (and residual) while the output is in cache (inference). Relu = max(0, v),
-// Hardswish = v * relu6(v + 3) / 6, both in the element-wise ops' operation order (bit for bit the same).
+// Hardswish = v * relu6(v + 3) / 6, both in the element-wise ops' operation order (bit for bit the same);
+// Silu = v / (1 + exp(-v)) with the element-wise ops' vector exp (silu_simd.h: bit for bit ops::silu's vector
+// lanes, within a few ulp of the scalar reference).
 // The direct kernels (depthwise, pointwise) and the GEMM's epilogue apply Relu in registers; the direct kernels
-// Hardswish too, the other algorithms in a pass over each image's output right after it is written.
-enum class ConvActivation : int { None, Relu, Hardswish };
+// Hardswish and Silu too, the BF16 GEMM's store Silu; the other algorithms apply them in a pass over each
+// image's output right after it is written (Winograd: over the whole output).
+enum class ConvActivation : int { None, Relu, Hardswish, Silu };
 const char* conv_activation_name(ConvActivation a);
 
 void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,

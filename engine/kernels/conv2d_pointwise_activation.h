@@ -6,9 +6,12 @@
 //   hardswish(v) = v * min(max(v + 3, 0), 6) / 6
 // so the fused result equals conv-then-op bit for bit (IEEE add, mul, div and the comparisons are exact
 // operations; max(NaN, 0) is 0 in both, as the reference's "x > 0 ? x : 0").
+//   silu(v)      = v / (1 + exp(-v))  (silu_simd.h: the element-wise ops' vector SiLU on a register, the
+//                                      reference's std::exp on one float; they differ by the polynomial exp)
 #pragma once
 
 #include "engine/kernels/conv2d.h"
+#include "engine/kernels/silu_simd.h"
 
 namespace omniloc::kernels::conv_activation_detail {
 namespace {
@@ -22,6 +25,7 @@ inline typename V::reg apply(ConvActivation act, typename V::reg v) {
       const typename V::reg r = V::min(V::max(V::add(v, V::set1(3.0f)), V::zero()), V::set1(6.0f));
       return V::div(V::mul(v, r), V::set1(6.0f));
     }
+    case ConvActivation::Silu: return silu_detail::silu(v);
   }
   return v;
 }
@@ -36,6 +40,7 @@ inline float apply_one(ConvActivation act, float v) {
       const float r = x3 > 0.0f ? (x3 < 6.0f ? x3 : 6.0f) : 0.0f;
       return v * r / 6.0f;
     }
+    case ConvActivation::Silu: return silu_detail::silu(v);
   }
   return v;
 }

@@ -9,6 +9,7 @@
 
 #include "engine/kernels/conv2d_winograd_impl.h"
 #include "engine/kernels/cpu_features.h"
+#include "engine/kernels/pointwise.h"
 #include "engine/kernels/scratch_buffer.h"
 #include "engine/threading.h"
 
@@ -41,7 +42,7 @@ struct Plan {
   const float* bias;
   const float* residual;
   float* y;
-  bool relu;
+  ConvActivation act;
   WinogradTransforms transforms;
   int64_t tiles_h, tiles_w, rows_per_block, blocks_per_image;
 
@@ -70,7 +71,7 @@ struct Plan {
   void output(int64_t job, const WinogradBlock& b, int64_t co, const float* m, float* scratch) const {
     const int64_t off = output_offset(job, co);
     transforms.output(b, m + co * b.tiles(), g.out_channels * b.tiles(), bias ? bias[co] : 0.0f,
-                      residual ? residual + off : nullptr, relu, y + off, scratch);
+                      residual ? residual + off : nullptr, act == ConvActivation::Relu, y + off, scratch);
   }
 };
 
@@ -115,7 +116,20 @@ std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w
 }
 
 void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,
+                      float* y, ConvActivation act, const float* residual) {
+  winograd_forward(g, x, u, bias, y, act == ConvActivation::Relu, residual);
+  // Hardswish and SiLU: one pass over the whole output after the blocks. (Per block, right after each plane's
+  // rows were written, was slower: one unary_forward call per 2 rows of a plane, e.g. 256 floats on
+  // EfficientNetV2-L's 64 -> 256 layers, costs more in calls than the cache saves; BF16 profile under load:
+  // 15.3 -> 16.7 ms for its six such layers against 1.1 ms of SiLU pass.)
+  if (act == ConvActivation::Hardswish || act == ConvActivation::Silu)
+    unary_forward(act == ConvActivation::Silu ? Unary::Silu : Unary::Hardswish, y, y,
+                  g.batch * g.out_channels * g.out_h() * g.out_w());
+}
+
+void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,
                       float* y, bool relu, const float* residual) {
+  const ConvActivation act = relu ? ConvActivation::Relu : ConvActivation::None;
   if (!winograd_supports(g) || u.size() != 16 || u[0].m() != g.out_channels || u[0].k() != g.in_channels)
     throw std::invalid_argument("winograd_forward: weights that do not fit " + g.to_string());
   const int64_t tiles_h = (g.out_h() + 1) / 2, tiles_w = (g.out_w() + 1) / 2;
@@ -126,7 +140,7 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
       std::clamp<int64_t>(std::max(kBlockBytes / row_bytes, (kMinTiles + tiles_w - 1) / tiles_w), 1, tiles_h);
   const int64_t blocks = (tiles_h + rows_wanted - 1) / rows_wanted;
   const int64_t rows_per_block = (tiles_h + blocks - 1) / blocks;
-  const Plan plan{g, x, u, bias, residual, y, relu, transforms_for_active_isa(), tiles_h, tiles_w, rows_per_block,
+  const Plan plan{g, x, u, bias, residual, y, act, transforms_for_active_isa(), tiles_h, tiles_w, rows_per_block,
                   (tiles_h + rows_per_block - 1) / rows_per_block};
   const int64_t jobs = g.batch * plan.blocks_per_image;
   const int64_t block_floats = 16 * (g.in_channels + g.out_channels) * rows_per_block * tiles_w;
@@ -134,6 +148,7 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
   WinogradBlock widest = plan.block(0);
   const int64_t transform_floats = winograd_transform_scratch(widest);
   const int threads = omp_in_parallel() ? 1 : std::max(1, num_threads());
+
 
   if (threads == 1 || jobs >= 2 * threads || jobs % threads == 0) {
     // Enough blocks, or as many as threads: each thread transforms, multiplies and writes back whole blocks on

@@ -28,6 +28,11 @@ std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w
                                            Precision precision = Precision::Fp32);
 
 // y [N, Cout, Ho, Wo] = act(conv(x) + bias + residual); bias and residual may be null; residual must not alias y.
+// ReLU runs in the output transform; Hardswish and SiLU in one pass over y afterwards, with the element-wise
+// ops' vector kernel (kernels::unary_forward).
+void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,
+                      float* y, ConvActivation act, const float* residual);
+// The same with ReLU or nothing.
 void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,
                       float* y, bool relu, const float* residual);
 

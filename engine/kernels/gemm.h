@@ -30,7 +30,10 @@ struct GemmShape {
 
 void sgemm(const GemmShape& s, float alpha, const float* a, const float* b, float beta, float* c);
 
-enum class GemmActivation { None, Relu };
+// Silu (v / (1 + exp(-v)), silu_simd.h) is fused by the BF16 driver only (a Precision::Bf16 PackedA in
+// sgemm_packed_a); the FP32 drivers take None and Relu (their AVX-512 asm store knows only those). Callers with
+// FP32 operands apply SiLU after the GEMM (kernels::conv2d does).
+enum class GemmActivation { None, Relu, Silu };
 
 // Applied in this order after alpha*AB + beta*C: + row_bias[i], + col_bias[j], + residual[i * ldr + j], then
 // the activation (a ResNet block's "conv3 + BN, + identity, ReLU" in one pass over C).

@@ -16,6 +16,7 @@
 #include "engine/kernels/gemm_bf16.h"
 #include "engine/kernels/gemm_bf16_microkernel.h"
 #include "engine/kernels/scratch_buffer.h"
+#include "engine/kernels/silu_simd.h"
 #include "engine/threading.h"
 
 namespace omniloc::kernels {
@@ -66,7 +67,7 @@ constexpr int64_t kAblockBytes = 768 << 10, kNcMax = 1024;
 
 // The plain micro-kernel: the same sums in FP32, the high element of each pair added first as VDPBF16PS does.
 void plain_tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ldc, int mr, int nr,
-                const TileStore& s) {
+                const TileStore& s, bool silu) {
   float acc[kMr][kNr] = {};
   for (int64_t p = 0; p < kp; ++p, a += kMr, b += kNr)
     for (int i = 0; i < kMr; ++i) {
@@ -77,7 +78,10 @@ void plain_tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int6
       }
     }
   for (int i = 0; i < mr; ++i)
-    for (int j = 0; j < nr; ++j) c[i * ldc + j] = gemm_detail::store_one(s, acc[i][j], c[i * ldc + j], i, j);
+    for (int j = 0; j < nr; ++j) {
+      const float v = gemm_detail::store_one(s, acc[i][j], c[i * ldc + j], i, j);
+      c[i * ldc + j] = silu ? silu_detail::silu(v) : v;
+    }
 }
 
 void plain_convert_b(const float* src, int64_t kc, uint32_t* dst) {
@@ -161,6 +165,7 @@ void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64
     for (int64_t pc = 0; pc < std::max<int64_t>(pr.k, 1); pc += pr.kc) {
       const int64_t kc = std::min(pr.kc, pr.k - pc), kp = (kc + 1) / 2;
       const bool last_k = pc + kc >= pr.k;
+      const bool silu = last_k && pr.epilogue.activation == GemmActivation::Silu;
       if (pr.b_rows) {
         for (int64_t q = 0; q < nc; q += kNr)
           pr.kernel->convert_rows(pr.b_rows + pc * pr.ldb + jc + q, pr.ldb, kc,
@@ -182,7 +187,7 @@ void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64
             const TileStore store =
                 gemm_detail::tile_store(pr.epilogue, pr.alpha, pr.beta, pc, last_k, ic + ir, jc + jr);
             pr.kernel->run(kp, a_block + (ic + ir) * kp, bbuf + jr * kp, pr.c + (ic + ir) * pr.ldc + jc + jr, pr.ldc,
-                           mr, nr, store);
+                           mr, nr, store, silu);
           }
         }
       }

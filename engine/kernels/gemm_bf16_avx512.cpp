@@ -14,7 +14,7 @@ using gemm_detail::TileStore;
 constexpr int kNv = kNr / 16;
 
 void tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ldc, int mr, int nr,
-          const TileStore& s) {
+          const TileStore& s, bool silu) {
   __m512 acc[kMr][kNv];
 #pragma GCC unroll 16
   for (int i = 0; i < kMr; ++i) {
@@ -39,7 +39,8 @@ void tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ld
     a += kMr;
     b += kNr;
   }
-  gemm_detail::store_tile_avx512<kMr, kNv>(acc, c, ldc, mr, nr, s);
+  if (silu) gemm_detail::store_tile_avx512<kMr, kNv, true>(acc, c, ldc, mr, nr, s);
+  else gemm_detail::store_tile_avx512<kMr, kNv>(acc, c, ldc, mr, nr, s);
 }
 
 // Rows 2q and 2q+1 of the FP32 panel, 16 columns at a time: VCVTNE2PS2BF16 rounds both (row 2q into the low

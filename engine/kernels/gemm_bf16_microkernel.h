@@ -12,9 +12,10 @@ namespace omniloc::kernels::gemm_bf16_detail {
 constexpr int kMr = 14, kNr = 32;
 
 // C tile (mr x nr of an MR x NR tile) = store(sum over kp pairs of A pair x B pair), A and B micro-panels in
-// the pair layout.
+// the pair layout; `silu`: SiLU (silu_simd.h) after the store's other terms (GemmActivation::Silu on the last K
+// block, which the FP32 drivers' TileStore does not carry).
 using Bf16MicroKernelFn = void (*)(int64_t kp, const uint32_t* a_panel, const uint32_t* b_panel, float* c,
-                                   int64_t ldc, int mr, int nr, const gemm_detail::TileStore& store);
+                                   int64_t ldc, int mr, int nr, const gemm_detail::TileStore& store, bool silu);
 // One FP32 B micro-panel (kc x NR, row p at p * NR) into the pair layout (ceil(kc / 2) x NR uint32).
 using Bf16ConvertFn = void (*)(const float* src, int64_t kc, uint32_t* dst);
 // The same straight from a row-major matrix: kc rows `ld` apart, `live` (<= NR) columns, the rest zero.

@@ -1,6 +1,7 @@
 // The AVX-512 micro-kernels' clipped tile store, shared by the FP32 (gemm_avx512.cpp) and BF16
 // (gemm_bf16_avx512.cpp) kernels: C = act(alpha*acc + beta*C + biases + residual) on the live mr x nr part of
-// an MR x 16*NV accumulator tile, masked loads and stores past nr (masked-off lanes never fault). Include it
+// an MR x 16*NV accumulator tile, masked loads and stores past nr (masked-off lanes never fault); act is the
+// TileStore's ReLU, or with kSilu SiLU (silu_simd.h: the element-wise ops' vector SiLU, bit for bit). Include it
 // only from *_avx512.cpp files: it is compiled with their flags, in an anonymous namespace so no other
 // translation unit can link it.
 #pragma once
@@ -8,6 +9,7 @@
 #include <immintrin.h>
 
 #include "engine/kernels/gemm_microkernel.h"
+#include "engine/kernels/silu_simd.h"
 
 namespace omniloc::kernels::gemm_detail {
 namespace {
@@ -24,7 +26,7 @@ inline __m512 finish_avx512(const TileStore& s, __m512 acc, const float* c, __mm
   return v;
 }
 
-template <int MR, int NV>
+template <int MR, int NV, bool kSilu = false>
 inline void store_tile_avx512(__m512 (&acc)[MR][NV], float* c, int64_t ldc, int mr, int nr, const TileStore& s) {
   __mmask16 mask[NV];
 #pragma GCC unroll 4
@@ -40,10 +42,12 @@ inline void store_tile_avx512(__m512 (&acc)[MR][NV], float* c, int64_t ldc, int 
     const float* res = s.residual ? s.residual + i * s.ldr : nullptr;
 #pragma GCC unroll 4
     for (int v = 0; v < NV; ++v)
-      if (mask[v])
-        _mm512_mask_storeu_ps(row + 16 * v, mask[v],
-                              finish_avx512(s, acc[i][v], row + 16 * v, mask[v], rb,
-                                            s.col_bias ? s.col_bias + 16 * v : nullptr, res ? res + 16 * v : nullptr));
+      if (mask[v]) {
+        __m512 out = finish_avx512(s, acc[i][v], row + 16 * v, mask[v], rb,
+                                   s.col_bias ? s.col_bias + 16 * v : nullptr, res ? res + 16 * v : nullptr);
+        if constexpr (kSilu) out = silu_detail::silu(out);
+        _mm512_mask_storeu_ps(row + 16 * v, mask[v], out);
+      }
   }
 }
 

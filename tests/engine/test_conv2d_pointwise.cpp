@@ -46,6 +46,7 @@ float activate(ConvActivation act, float v) {
     case ConvActivation::None: return v;
     case ConvActivation::Relu: return kernels::unary_reference(kernels::Unary::Relu, v);
     case ConvActivation::Hardswish: return kernels::unary_reference(kernels::Unary::Hardswish, v);
+    case ConvActivation::Silu: return kernels::unary_reference(kernels::Unary::Silu, v);  // test_silu_fused.cpp
   }
   return v;
 }
