@@ -6,6 +6,9 @@
 // general im2col + GEMM path as the in-run reference ("im2col_gemm"). Counters: GFLOP/s = 2 * MACs / time; for
 // depthwise also GB/s (input + output + weights, once each) and roofline_x = time / max(time at the FMA peak of
 // 232 GFLOP/s per core, time at 39 GB/s): 1.0 is the roofline, the target is <= 2.
+// MobileNetV3-L's inverted residuals' expansion + depthwise pairs run as the fused kernel ("expand_dw/fused",
+// conv2d_expand_depthwise.h) and as the two kernels of the unfused inference path ("expand_dw/two_kernels": the
+// packed 1x1, then the depthwise), ReLU after both; GFLOP/s = 2 * (both convs' MACs) / time.
 // The grouped (ResNeXt) layers also run backward at batch 16 ("N16/grad_input", "N16/grad_weight"), Auto's
 // direct kernels beside im2col + GEMM.
 // OMNILOC_BENCH_CLOCK=cpu computes the counters from the process CPU time divided by the thread count instead of
@@ -22,6 +25,7 @@
 #include <vector>
 
 #include "engine/kernels/conv2d.h"
+#include "engine/kernels/conv2d_expand_depthwise.h"
 #include "engine/kernels/conv2d_pointwise.h"
 #include "engine/kernels/conv2d_winograd.h"
 #include "engine/kernels/gemm_bf16.h"
@@ -224,7 +228,73 @@ void run_backward(benchmark::State& state, const Layer& layer, Grad grad, ConvAl
                  std::to_string(omniloc::num_threads()));
 }
 
+// An inverted residual's expansion (cin -> depthwise.in_channels, 1x1) and its depthwise conv.
+struct ExpandDepthwiseBlock {
+  std::string name;
+  int64_t cin;
+  ConvGeometry depthwise;
+};
+const std::vector<ExpandDepthwiseBlock>& expand_depthwise_blocks() {
+  static const std::vector<ExpandDepthwiseBlock> b = {
+      {"mobilenet_v3_large/features.2 16->64 dw3x3s2 64x256", 16, dw(64, 64, 256, 3, 2)},
+      {"mobilenet_v3_large/features.3 24->72 dw3x3 32x128", 24, dw(72, 32, 128, 3, 1)},
+      {"mobilenet_v3_large/features.4 24->72 dw5x5s2 32x128", 24, dw(72, 32, 128, 5, 2)},
+      {"mobilenet_v3_large/features.7 40->240 dw3x3s2 16x64", 40, dw(240, 16, 64, 3, 2)},
+      {"mobilenet_v3_large/features.12 112->672 dw3x3 8x32", 112, dw(672, 8, 32, 3, 1)},
+      {"mobilenet_v3_large/features.14 160->960 dw5x5 4x16", 160, dw(960, 4, 16, 5, 1)},
+  };
+  return b;
+}
+
+void run_expand_depthwise(benchmark::State& state, const ExpandDepthwiseBlock& block, bool fused) {
+  const ConvGeometry& gd = block.depthwise;
+  const int64_t ce = gd.in_channels;
+  ConvGeometry ge = conv(block.cin, gd.in_h, gd.in_w, ce, 1, 1);
+  omniloc::Rng rng(1);
+  omniloc::Tensor x = omniloc::Tensor::randn({1, block.cin, gd.in_h, gd.in_w}, rng);
+  omniloc::Tensor we = omniloc::Tensor::randn({ce, block.cin, 1, 1}, rng), be = omniloc::Tensor::randn({ce}, rng);
+  omniloc::Tensor wd = omniloc::Tensor::randn({ce, 1, gd.kernel_h, gd.kernel_w}, rng);
+  omniloc::Tensor bd = omniloc::Tensor::randn({ce}, rng);
+  omniloc::Tensor e = omniloc::Tensor::empty({1, ce, gd.in_h, gd.in_w});
+  omniloc::Tensor y = omniloc::Tensor::empty({1, ce, gd.out_h(), gd.out_w()});
+  const omniloc::kernels::PackedConvWeights pe = omniloc::kernels::pack_conv_weights(ge, we.data());
+  const auto relu = omniloc::kernels::ConvActivation::Relu;
+  auto forward = [&] {
+    if (fused) {
+      omniloc::kernels::expand_depthwise_forward({.depthwise = gd, .in_channels = block.cin, .x = x.data(),
+                                                  .expand_weight = we.data(), .expand_bias = be.data(),
+                                                  .expand_activation = relu, .depthwise_weight = wd.data(),
+                                                  .depthwise_bias = bd.data(), .depthwise_activation = relu,
+                                                  .y = y.data()});
+    } else {
+      omniloc::kernels::conv2d_forward_packed(ge, x.data(), pe, we.data(), be.data(), e.data(), relu);
+      omniloc::kernels::conv2d_forward(gd, e.data(), wd.data(), bd.data(), y.data(), ConvAlgorithm::Auto, relu);
+    }
+  };
+  forward();  // warm-up
+  const bool cpu_clock = use_cpu_clock();
+  double seconds = 0;
+  for (auto _ : state) {
+    const double t0 = clock_seconds(cpu_clock);
+    forward();
+    benchmark::DoNotOptimize(y.data());
+    seconds += clock_seconds(cpu_clock) - t0;
+  }
+  const double flops = 2.0 * static_cast<double>(ge.macs() + gd.macs());
+  state.counters["GFLOP/s"] = flops / (seconds / static_cast<double>(state.iterations())) / 1e9;
+  state.SetLabel(std::string(cpu_clock ? "cpu-clock " : "wall-clock ") + (fused ? "fused " : "two kernels ") +
+                 (omniloc::kernels::expand_depthwise_pays(gd) ? "(pays) " : "") +
+                 omniloc::kernels::isa_name(omniloc::kernels::active_isa()) + " threads " +
+                 std::to_string(omniloc::num_threads()));
+}
+
 const int kRegistered = [] {
+  for (const ExpandDepthwiseBlock& block : expand_depthwise_blocks())
+    for (bool fused : {true, false})
+      benchmark::RegisterBenchmark((block.name + (fused ? "/expand_dw/fused" : "/expand_dw/two_kernels")).c_str(),
+                                   [&block, fused](benchmark::State& s) { run_expand_depthwise(s, block, fused); })
+          ->Unit(benchmark::kMicrosecond)
+          ->UseRealTime();
   for (const Layer& layer : layers()) {
     benchmark::RegisterBenchmark((layer.name + "/auto").c_str(),
                                  [&layer](benchmark::State& s) { run_layer(s, layer, ConvAlgorithm::Auto); })

@@ -35,12 +35,12 @@ struct ExpandDepthwiseArgs {
 };
 
 // Whether the fused kernel beats the two convolutions on this block (the inference path's choice): 3x3 kernels
-// whose expanded map is at least kExpandDepthwiseMinBytes per image. Measured on MobileNetV3-L, one thread,
-// per-layer profile (docs/convolution.md): features.2 (16->64, 64x256, 4 MiB expanded) 0.62 -> 0.46 ms,
-// features.3 (1.2 MiB) and features.7 (0.94 MiB) ~10 % faster; the 5x5 blocks (features.4: the halo rows of a
-// 5x5 stride-2 band cost 20 % more expansion) and the maps that fit L2 anyway (features.12-15, <= 0.7 MiB) were
-// 7-15 % slower fused, so they stay on the two kernels.
-constexpr int64_t kExpandDepthwiseMinBytes = 768 * 1024;
+// whose expanded map is at least kExpandDepthwiseMinBytes per image, i.e. only where writing and reading the
+// expanded map costs more than the fused kernel's halo rows and row copies. Measured on MobileNetV3-L, one
+// thread, CPU clock (docs/convolution.md): features.2 (16->64, 64x256, 4 MiB expanded) 1.06x in bench_conv's
+// expand_dw rows and 0.805 -> 0.564 ms for the block in the model's profile; every other block (<= 1.2 MiB
+// expanded) was 0.90-0.99x in bench_conv and within noise or slower in the model.
+constexpr int64_t kExpandDepthwiseMinBytes = 2 * 1024 * 1024;
 bool expand_depthwise_pays(const ConvGeometry& depthwise);
 
 // Throws std::invalid_argument (with the geometry) unless args.depthwise is a valid depthwise convolution and

@@ -3,8 +3,8 @@
 // by layer (block[i].forward, each conv on its own folded kernel): within 1e-5 of the output's largest magnitude,
 // because the two paths sum the same products in different orders in FP32 (a relative error of a few 2^-24 per
 // term; the kernel itself is checked exactly against the reference convolutions in
-// tests/engine/test_conv2d_expand_depthwise.cpp). The parity with PyTorch at 3x128x512, where features.2, 3 and
-// 7 fuse, is test_backbones_parity's. And the profiler still sees every conv with the FLOP counter's MACs.
+// tests/engine/test_conv2d_expand_depthwise.cpp). The parity with PyTorch at 3x128x512, where features.2 fuses, is
+// test_backbones_parity's. And the profiler still sees every conv with the FLOP counter's MACs.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -38,9 +38,9 @@ TEST(MobileNetV3Fused, ExpandDepthwiseEqualsTheBlockLayerByLayer) {
   const struct {
     C config;
     Shape input;
-  } cases[] = {{C{16, 3, 64, 24, false, Activation::ReLU, 2}, {1, 16, 41, 79}},
-               {C{24, 3, 72, 24, false, Activation::Hardswish, 1}, {2, 24, 32, 100}},
-               {C{40, 3, 240, 80, false, Activation::Hardswish, 2}, {1, 40, 16, 64}}};
+  } cases[] = {{C{16, 3, 64, 24, false, Activation::ReLU, 2}, {1, 16, 65, 131}},
+               {C{24, 3, 72, 24, false, Activation::Hardswish, 1}, {2, 24, 64, 120}},
+               {C{40, 3, 240, 80, false, Activation::Hardswish, 2}, {1, 40, 33, 70}}};
   Rng rng(7);
   for (const auto& c : cases) {
     SCOPED_TRACE(shape_to_string(c.input) + " expanded " + std::to_string(c.config.expanded_channels));
