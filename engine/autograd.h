@@ -6,6 +6,12 @@
 // inputs' gradients with accumulate_grad(). Gradients always accumulate (+=) into .grad(); the optimiser's
 // zero_grad() clears them. The tape is per thread and is emptied by backward().
 //
+// Memory: the tape keeps no tensor's data. An entry holds its output's gradient slot (GradTarget) and the
+// closure; the closure holds what its backward reads (a Tensor: its buffer) and, for an input whose values it
+// does not read, only that input's GradTarget. So a forward intermediate dies as soon as neither the caller nor
+// a backward needs its values; a tensor saved by two ops is one buffer; each closure (and what it saved) is
+// destroyed right after it ran, and each non-leaf gradient right after its producer's backward used it.
+//
 // Inference runs under NoGradGuard: nothing is recorded and nothing is kept alive for a backward pass.
 #pragma once
 
@@ -36,16 +42,84 @@ class NoGradGuard {
 bool any_requires_grad(std::initializer_list<const Tensor*> inputs);
 bool any_requires_grad(const std::vector<Tensor>& inputs);
 
-// Marks `output` as requiring grad and appends the op to the tape. `inputs` are kept alive until backward.
+// The route to one tensor's gradient without its data: its AutogradSlot and shape. Empty (requires_grad()
+// false) when the tensor is undefined or does not require grad at the time it is made. An op's backward holds
+// this for an input whose values it does not need (add's operands, reshape's input, the input of relu, whose
+// backward reads the output), so the input's buffer can be freed during the forward.
+class GradTarget {
+ public:
+  GradTarget() = default;
+  GradTarget(const Tensor& t);  // NOLINT: implicit, so accumulate_grad(x, g) reads the same for both
+  bool requires_grad() const { return slot_ != nullptr; }
+  const Shape& shape() const { return shape_; }
+  int64_t numel() const { return shape_numel(shape_); }
+  Tensor grad() const;                         // undefined if none yet
+  void set_grad(const Tensor& g) const;        // no-op when empty
+  bool same_slot(const GradTarget& o) const { return slot_ == o.slot_; }
+
+ private:
+  std::shared_ptr<AutogradSlot> slot_;
+  Shape shape_;
+};
+
+// A tensor an op's backward reads, kept as its buffer or, when a cheap element-wise op produced it from tensors
+// that are kept anyway, as the recipe that recomputes it (rematerialisation). BatchNorm's output (an affine map
+// of its saved input), an activation of that, an SE gate times that, a residual sum: a backward that needs one
+// of those recomputes it in one to a few element-wise passes instead of the forward keeping one more buffer the
+// size of an activation alive until the backward. values() recomputes bit for bit what the forward computed
+// (the same kernels on the same inputs).
+struct Recompute;
+class SavedTensor {
+ public:
+  SavedTensor() = default;
+  // Looks t up among the outputs registered with register_recompute (during this forward); keeps t's buffer
+  // when t has no recipe or its recipe would cost more than kMaxRecomputeDepth passes.
+  explicit SavedTensor(const Tensor& t);
+  // Keeps t's buffer (no recipe), for a caller that knows it is kept anyway.
+  static SavedTensor keep(const Tensor& t);
+  bool defined() const { return kept_.defined() || recompute_ != nullptr; }
+  bool recomputed() const { return recompute_ != nullptr; }
+  const Shape& shape() const;
+  int64_t numel() const { return shape_numel(shape()); }
+  // Element-wise passes values() costs (0 when kept).
+  int depth() const;
+  // The values: the kept buffer, or a fresh contiguous buffer the recipe fills.
+  Tensor values() const;
+
+ private:
+  Tensor kept_;
+  std::shared_ptr<const Recompute> recompute_;
+};
+
+// The most element-wise passes a SavedTensor recomputes (longer recipes keep the buffer instead: a ResNet's
+// residual sums would otherwise chain through every block of a stage).
+constexpr int kMaxRecomputeDepth = 4;
+
+// Recomputation on (the default) or off (then every SavedTensor keeps its buffer: what the step costs without
+// it, and tests that compare the two). OMNILOC_RECOMPUTE=0 in the environment turns it off at start.
+void set_saved_tensor_recompute(bool on);
+bool saved_tensor_recompute();
+
+// Declares that `output` (a fresh contiguous buffer) can be refilled by `fill(float* out)`, which costs `depth`
+// element-wise passes over the inputs it captured (SavedTensors). Only while grad mode is on; the registry is
+// emptied when backward() or clear_tape() runs.
+void register_recompute(const Tensor& output, int depth, std::function<void(float*)> fill);
+
+// Marks `output` as requiring grad and appends the op to the tape: its output's GradTarget and the closure.
+// The closure must capture what its backward reads; nothing else is kept.
+void record_op(const char* name, const Tensor& output, BackwardFn backward);
+// The older form: `inputs` are no longer kept (the closure keeps what it needs); same as the one above.
 void record_op(const char* name, std::vector<Tensor> inputs, const Tensor& output, BackwardFn backward);
 
-// t.grad += g, allocating t.grad on first use. Does nothing when t is undefined or does not require grad.
+// t.grad += g, allocating t.grad on first use. Does nothing when t is empty (undefined or not requiring grad).
 // g must have t's shape.
+void accumulate_grad(const GradTarget& t, const Tensor& g);
 void accumulate_grad(const Tensor& t, const Tensor& g);
 
 // accumulate_grad for a gradient the caller has just computed and gives up (std::move): on t's first gradient
 // g's buffer becomes t.grad with no copy. Falls back to the copy when g is a view (its storage is shared).
 // The caller must hold no other handle to g: t.grad is later updated in place.
+void accumulate_grad_owned(const GradTarget& t, Tensor&& g);
 void accumulate_grad_owned(const Tensor& t, Tensor&& g);
 
 // Runs the tape backwards from `root`. With no `grad_root`, root must hold one element and is seeded with 1.

@@ -150,7 +150,7 @@ struct StorageCache {
   std::atomic<size_t> bytes_in_use{0};
   std::atomic<size_t> bytes_peak{0};
   // Caching every size would pin memory forever after a big model; cap what we keep.
-  static constexpr size_t kMaxCachedBytes = size_t(2) << 30;
+  static constexpr size_t kMaxCachedBytes = size_t(2) << 30;  // the default of max_cached_bytes
 
   static float*& next_of(float* block) { return *reinterpret_cast<float**>(block); }
   float* pop(size_t capacity) {
@@ -164,6 +164,23 @@ struct StorageCache {
     float*& head = free_blocks[capacity];
     next_of(block) = head;
     head = block;
+  }
+  // Caller holds the mutex. For a miss of a mapped-size block (capacity floats): the smallest cached larger
+  // block, its tail unmapped, or null. A training step frees activations of one set of sizes and allocates
+  // others (gradients, the next stage's shapes); without this, every size ever freed stayed cached and the
+  // cache doubled the step's peak (MobileNetV3-L batch 16: 546 MiB cached beside 405 MiB live).
+  float* take_larger(size_t capacity, size_t* bytes_released);
+  // Caller holds the mutex. Frees cached blocks, largest first, until `bytes` are freed or kKeepCachedBytes
+  // remain cached: a miss that must map a new block gives back as much memory first.
+  size_t evict(size_t bytes);
+  static constexpr size_t kKeepCachedBytes = size_t(32) << 20;
+  // Experimental knobs for A/B (environment, read once): OMNILOC_STORAGE_CACHE_MIB caps the cached bytes
+  // (default 2048), OMNILOC_STORAGE_TRIM=1 turns on take_larger / evict on a miss.
+  size_t max_cached_bytes = env_size("OMNILOC_STORAGE_CACHE_MIB", kMaxCachedBytes >> 20) << 20;
+  bool trim_on_miss = env_size("OMNILOC_STORAGE_TRIM", 0) != 0;
+  static size_t env_size(const char* name, size_t fallback) {
+    const char* v = std::getenv(name);
+    return v && *v ? static_cast<size_t>(std::strtoull(v, nullptr, 10)) : fallback;
   }
 };
 
@@ -192,6 +209,37 @@ float* allocate_block(size_t bytes) {
 void free_block(float* p, size_t bytes) {
   if (bytes >= kMapThresholdBytes) ::munmap(p, bytes);
   else std::free(p);
+}
+
+float* StorageCache::take_larger(size_t capacity, size_t* bytes_released) {
+  *bytes_released = 0;
+  for (auto it = free_blocks.upper_bound(capacity); it != free_blocks.end(); ++it) {
+    if (!it->second) continue;
+    float* block = it->second;
+    it->second = next_of(block);
+    cached_bytes -= it->first * sizeof(float);
+    // Capacities of mapped blocks are multiples of 1024 floats (bucket_capacity), so the tail is whole pages.
+    const size_t tail = (it->first - capacity) * sizeof(float);
+    if (tail > 0) ::munmap(block + capacity, tail);
+    *bytes_released = tail;
+    return block;
+  }
+  return nullptr;
+}
+
+size_t StorageCache::evict(size_t bytes) {
+  size_t freed = 0;
+  for (auto it = free_blocks.rbegin(); it != free_blocks.rend() && freed < bytes; ++it) {
+    while (it->second && freed < bytes && cached_bytes > kKeepCachedBytes) {
+      float* block = it->second;
+      it->second = next_of(block);
+      const size_t b = it->first * sizeof(float);
+      free_block(block, b);
+      cached_bytes -= b;
+      freed += b;
+    }
+  }
+  return freed;
 }
 
 // Round up so that near-equal sizes share blocks: 1/8 granularity within each power of two.
@@ -225,6 +273,15 @@ Storage::Storage(size_t numel) : numel_(numel) {
       c.cached_bytes -= capacity_ * sizeof(float);
       return;
     }
+    if (c.trim_on_miss && capacity_ * sizeof(float) >= kMapThresholdBytes) {
+      size_t released = 0;
+      if (float* block = c.take_larger(capacity_, &released)) {
+        data_ = block;
+        c.bytes_in_use -= released;
+        return;
+      }
+      c.bytes_in_use -= c.evict(capacity_ * sizeof(float));
+    }
   }
   const size_t bytes = capacity_ * sizeof(float);
   data_ = allocate_block(bytes);
@@ -235,7 +292,7 @@ Storage::~Storage() {
   auto& c = cache();
   const size_t bytes = capacity_ * sizeof(float);
   std::lock_guard<std::mutex> lock(c.mutex);
-  if (!uncached_ && c.cached_bytes + bytes <= StorageCache::kMaxCachedBytes) {
+  if (!uncached_ && c.cached_bytes + bytes <= c.max_cached_bytes) {
     c.push(capacity_, data_);
     c.cached_bytes += bytes;
   } else {
@@ -258,6 +315,11 @@ void release_cached_storage() {
 }
 
 size_t storage_bytes_in_use() { return cache().bytes_in_use.load(); }
+size_t storage_bytes_cached() {
+  auto& c = cache();
+  std::lock_guard<std::mutex> lock(c.mutex);
+  return c.cached_bytes;
+}
 size_t storage_bytes_peak() { return cache().bytes_peak.load(); }
 void reset_storage_peak() { cache().bytes_peak.store(cache().bytes_in_use.load()); }
 
@@ -507,8 +569,9 @@ Tensor Tensor::contiguous() const {
   if (is_contiguous()) return *this;
   Tensor out = detach().clone();
   if (requires_grad() && grad_mode_enabled()) {
-    Tensor self = *this;
-    record_op("contiguous", {self}, out, [self](const Tensor& g) { accumulate_grad(self, g); });
+    // Only the route for the gradient: the strided source's values are not needed by the backward.
+    const GradTarget self(*this);
+    record_op("contiguous", out, [self](const Tensor& g) { accumulate_grad(self, g); });
   }
   return out;
 }
@@ -548,22 +611,31 @@ void Tensor::fill_(float value) {
 
 bool Tensor::requires_grad() const { return checked(impl_).requires_grad; }
 
+const std::shared_ptr<AutogradSlot>& TensorImpl::autograd_slot() {
+  if (!autograd) autograd = std::make_shared<AutogradSlot>();
+  return autograd;
+}
+
 Tensor& Tensor::set_requires_grad(bool on) {
   checked(impl_);
   impl_->requires_grad = on;
+  if (on) impl_->autograd_slot();
   return *this;
 }
 
-Tensor Tensor::grad() const { return checked(impl_).grad; }
+Tensor Tensor::grad() const {
+  const TensorImpl& impl = checked(impl_);
+  return impl.autograd ? impl.autograd->grad : Tensor();
+}
 
 void Tensor::set_grad(const Tensor& g) {
   checked(impl_);
-  impl_->grad = g;
+  impl_->autograd_slot()->grad = g;
 }
 
 void Tensor::zero_grad() {
   checked(impl_);
-  impl_->grad = Tensor();
+  if (impl_->autograd) impl_->autograd->grad = Tensor();
 }
 
 void Tensor::backward() const { omniloc::backward(*this); }

@@ -159,10 +159,13 @@ class Storage {
 void release_cached_storage();
 // Bytes currently allocated for storages (live plus cached), and the peak since start or the last reset.
 size_t storage_bytes_in_use();
+// The part of storage_bytes_in_use() that is freed buffers the cache keeps for reuse (not live tensors).
+size_t storage_bytes_cached();
 size_t storage_bytes_peak();
 void reset_storage_peak();
 
 struct TensorImpl;
+struct AutogradSlot;
 
 class Tensor {
  public:
@@ -227,13 +230,24 @@ class Tensor {
   std::shared_ptr<TensorImpl> impl_;
 };
 
+// Where a tensor's gradient lives, apart from its data: the tape and the ops' backward closures hold this slot
+// (engine/autograd.h GradTarget) for a tensor whose values they do not read, so holding the route for its
+// gradient does not keep its buffer alive. Created when the tensor first requires grad or gets a gradient.
+struct AutogradSlot {
+  Tensor grad;
+};
+
 struct TensorImpl {
   std::shared_ptr<Storage> storage;
   int64_t offset = 0;
   Shape shape;
   Shape strides;
   bool requires_grad = false;
-  Tensor grad;
+  // The gradient (Tensor::grad() reads autograd->grad); null until needed. Was a `Tensor grad` member:
+  // nothing outside engine/tensor.cpp and engine/autograd.cpp read that.
+  std::shared_ptr<AutogradSlot> autograd;
+  // Ensures `autograd` exists and returns it.
+  const std::shared_ptr<AutogradSlot>& autograd_slot();
 };
 
 // Throws std::invalid_argument with `what` and the two shapes unless a.shape() == b.shape().

@@ -45,6 +45,7 @@ struct StepTimes {
   double wall = 0, cpu = 0;
   double forward = 0, backward = 0, optimizer = 0;
   double storage_after_forward_mib = 0;  // live + cached storages when backward starts: what the tape holds
+  double cached_after_forward_mib = 0;   // of which freed buffers the storage cache keeps
   float loss = 0;
 };
 
@@ -57,6 +58,7 @@ StepTimes training_step(Backbone& net, Sgd& sgd, const Tensor& images, const std
   Tensor loss = ops::cross_entropy(out.logits, labels);
   t.loss = loss.item();
   t.storage_after_forward_mib = static_cast<double>(storage_bytes_in_use()) / (1024.0 * 1024.0);
+  t.cached_after_forward_mib = static_cast<double>(storage_bytes_cached()) / (1024.0 * 1024.0);
   const double w1 = wall_seconds();
   loss.backward();
   const double w2 = wall_seconds();
@@ -166,6 +168,7 @@ int run_bench_train(const std::vector<std::string>& args) {
   const double fwd = median_of(column(&StepTimes::forward)), bwd = median_of(column(&StepTimes::backward));
   const double opt = median_of(column(&StepTimes::optimizer));
   const double after_forward = median_of(column(&StepTimes::storage_after_forward_mib));
+  const double cached_after_forward = median_of(column(&StepTimes::cached_after_forward_mib));
   const auto by_kind = sum_by(records, runs, op_kind), by_op = sum_by(records, runs, op_label);
   const size_t limit = top == 0 ? by_op.size() : static_cast<size_t>(top);
 
@@ -198,6 +201,7 @@ int run_bench_train(const std::vector<std::string>& args) {
       j["backward_s"] = bwd;
       j["optimizer_s"] = opt;
       j["storage_after_forward_mb"] = after_forward;
+      j["cached_after_forward_mb"] = cached_after_forward;
       j["backward_by_op"] = sums_json(by_kind, by_kind.size());
       j["backward_top"] = sums_json(by_op, limit);
     }
@@ -217,8 +221,9 @@ int run_bench_train(const std::vector<std::string>& args) {
   const double total = fwd + bwd + opt;
   std::printf("\n  median phases: forward %.3f s (%.0f%%)  backward %.3f s (%.0f%%)  optimizer %.3f s (%.0f%%)\n", fwd,
               100 * fwd / total, bwd, 100 * bwd / total, opt, 100 * opt / total);
-  std::printf("  engine storage when backward starts: %.1f MiB (live + cached: the tape's saved tensors)\n",
-              after_forward);
+  std::printf("  engine storage when backward starts: %.1f MiB: %.1f live (the tape's saved tensors, weights, grads,\n"
+              "    momentum), %.1f freed buffers the storage cache keeps for reuse\n",
+              after_forward, after_forward - cached_after_forward, cached_after_forward);
   double profiled = 0;
   for (const auto& s : by_kind) profiled += s.seconds;
   std::printf("\n  backward by op (per step, %.3f s in op closures):\n", profiled);

@@ -181,31 +181,45 @@ Tensor batch_norm(const Tensor& x_in, const Tensor& weight, const Tensor& bias, 
 
   // ---- backward
   if (any_requires_grad({&x, &weight, &bias})) {
+    // Kept: x (the backward's xhat comes from it and the per-channel mean / invstd), the weight's values (gx's
+    // factor w invstd; a parameter, alive anyway) and the three gradient slots; not the output.
     const bool through_stats = options.training;
-    record_op("batch_norm", {x, weight, bias}, y, [x, weight, bias, saved, s, through_stats](const Tensor& g) {
+    const GradTarget tx(x), tw(weight), tb(bias);
+    const Tensor w_values = weight.defined() ? weight.detach() : Tensor();
+    const SavedTensor sx(x);
+    record_op("batch_norm", y, [sx, w_values, tx, tw, tb, saved, s, through_stats](const Tensor& g) {
       const Tensor gy = g.contiguous();
+      const Tensor x = sx.values();
       const int64_t C = s.channels;
-      Tensor gx = x.requires_grad() ? Tensor::empty(x.shape()) : Tensor();
+      Tensor gx = tx.requires_grad() ? Tensor::empty(x.shape()) : Tensor();
       std::vector<double> gw(static_cast<size_t>(C)), gb(static_cast<size_t>(C));
       const float* px = x.data();
       const float* pg = gy.data();
       float* pgx = gx.defined() ? gx.data() : nullptr;
-      const float* w = weight.defined() ? weight.data() : nullptr;
+      const float* w = w_values.defined() ? w_values.data() : nullptr;
 #pragma omp parallel for schedule(static) num_threads(num_threads()) if (x.numel() > (1 << 15))
       for (int64_t c = 0; c < C; ++c)
         channel_backward_fast(s, px, pg, c, saved->mean[c], saved->invstd[c], w ? w[c] : 1.0, through_stats, pgx,
                               &gw[c], &gb[c]);
-      if (gx.defined()) accumulate_grad_owned(x, std::move(gx));
-      if (weight.defined() && weight.requires_grad()) {
+      if (gx.defined()) accumulate_grad_owned(tx, std::move(gx));
+      if (tw.requires_grad()) {
         Tensor t = Tensor::empty({C});
         for (int64_t c = 0; c < C; ++c) t.data()[c] = static_cast<float>(gw[c]);
-        accumulate_grad_owned(weight, std::move(t));
+        accumulate_grad_owned(tw, std::move(t));
       }
-      if (bias.defined() && bias.requires_grad()) {
+      if (tb.requires_grad()) {
         Tensor t = Tensor::empty({C});
         for (int64_t c = 0; c < C; ++c) t.data()[c] = static_cast<float>(gb[c]);
-        accumulate_grad_owned(bias, std::move(t));
+        accumulate_grad_owned(tb, std::move(t));
       }
+    });
+    // y is the same affine map of the saved x: recomputable in one pass by whoever needs it (the activation
+    // after it, the next convolution), so y itself need not be kept.
+    auto affine = std::make_shared<std::pair<std::vector<float>, std::vector<float>>>(std::move(scale), std::move(shift));
+    register_recompute(y, sx.depth() + 1, [sx, affine, s](float* out) {
+      const Tensor v = sx.values();
+      kernels::channel_affine({s.outer, s.channels, s.inner, false}, v.data(), affine->first.data(),
+                              affine->second.data(), out);
     });
   }
   return y;

@@ -58,22 +58,27 @@ Tensor conv2d(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in
   kernels::conv2d_forward(g, x.data(), weight.data(), bias.defined() ? bias.data() : nullptr, y.data());
 
   if (any_requires_grad({&x, &weight, &bias})) {
-    record_op("conv2d", {x, weight, bias}, y, [x, weight, bias, g](const Tensor& grad_out) {
+    // Kept: x's values only if grad_W needs them, the weight's only if grad_x does; the gradient slots.
+    const GradTarget tx(x), tw(weight), tb(bias);
+    // x as a recipe when it is recomputable (an activation of a BatchNorm's output): not kept at all.
+    const SavedTensor x_values = tw.requires_grad() ? SavedTensor(x) : SavedTensor();
+    const Tensor w_values = tx.requires_grad() ? weight.detach() : Tensor();
+    record_op("conv2d", y, [x_values, w_values, tx, tw, tb, g](const Tensor& grad_out) {
       const Tensor gy = grad_out.contiguous();
-      if (x.requires_grad()) {
-        Tensor gx = Tensor::empty(x.shape());
-        kernels::conv2d_backward_input(g, gy.data(), weight.data(), gx.data());
-        accumulate_grad(x, gx);
+      if (tx.requires_grad()) {
+        Tensor gx = Tensor::empty(tx.shape());
+        kernels::conv2d_backward_input(g, gy.data(), w_values.data(), gx.data());
+        accumulate_grad_owned(tx, std::move(gx));
       }
-      if (weight.requires_grad()) {
-        Tensor gw = Tensor::empty(weight.shape());
-        kernels::conv2d_backward_weight(g, x.data(), gy.data(), gw.data());
-        accumulate_grad(weight, gw);
+      if (tw.requires_grad()) {
+        Tensor gw = Tensor::empty(tw.shape());
+        kernels::conv2d_backward_weight(g, x_values.values().data(), gy.data(), gw.data());
+        accumulate_grad_owned(tw, std::move(gw));
       }
-      if (bias.defined() && bias.requires_grad()) {
-        Tensor gb = Tensor::empty(bias.shape());
+      if (tb.requires_grad()) {
+        Tensor gb = Tensor::empty(tb.shape());
         kernels::conv2d_backward_bias(g, gy.data(), gb.data());
-        accumulate_grad(bias, gb);
+        accumulate_grad_owned(tb, std::move(gb));
       }
     });
   }

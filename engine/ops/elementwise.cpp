@@ -174,10 +174,18 @@ Tensor add(const Tensor& a_in, const Tensor& b_in) {
   const Tensor a = a_in.contiguous(), b = b_in.contiguous();
   Tensor y = binary_forward(Binary::Add, a, b);
   if (any_requires_grad({&a, &b})) {
-    record_op("add", {a, b}, y, [a, b](const Tensor& grad_output) {
+    // Only the operands' gradient slots: add's backward reads no values.
+    const GradTarget ta(a), tb(b);
+    record_op("add", y, [ta, tb](const Tensor& grad_output) {
       const Tensor gy = grad_output.contiguous();
-      if (a.requires_grad()) accumulate_grad(a, reduce_to_shape(gy, a.shape()));
-      if (b.requires_grad()) accumulate_grad(b, reduce_to_shape(gy, b.shape()));
+      if (ta.requires_grad()) accumulate_grad(ta, reduce_to_shape(gy, ta.shape()));
+      if (tb.requires_grad()) accumulate_grad(tb, reduce_to_shape(gy, tb.shape()));
+    });
+    // The sum again from its operands (kept or recomputable): a residual block's output need not be kept.
+    const SavedTensor sa(a), sb(b);
+    register_recompute(y, sa.depth() + sb.depth() + 1, [sa, sb](float* out) {
+      const Tensor u = binary_forward(Binary::Add, sa.values(), sb.values());
+      std::copy_n(u.data(), u.numel(), out);
     });
   }
   return y;
@@ -189,11 +197,23 @@ Tensor mul(const Tensor& a_in, const Tensor& b_in) {
   const Tensor a = a_in.contiguous(), b = b_in.contiguous();
   Tensor y = binary_forward(Binary::Mul, a, b);
   if (any_requires_grad({&a, &b})) {
-    record_op("mul", {a, b}, y, [a, b](const Tensor& grad_output) {
+    // Each operand's values only if the other one's gradient needs them.
+    const GradTarget ta(a), tb(b);
+    const SavedTensor a_values = tb.requires_grad() ? SavedTensor(a) : SavedTensor();
+    const SavedTensor b_values = ta.requires_grad() ? SavedTensor(b) : SavedTensor();
+    record_op("mul", y, [ta, tb, a_values, b_values](const Tensor& grad_output) {
       const Tensor gy = grad_output.contiguous();
-      if (a.requires_grad()) accumulate_grad(a, reduce_to_shape(binary_forward(Binary::Mul, gy, b), a.shape()));
-      if (b.requires_grad()) accumulate_grad(b, reduce_to_shape(binary_forward(Binary::Mul, gy, a), b.shape()));
+      if (ta.requires_grad())
+        accumulate_grad(ta, reduce_to_shape(binary_forward(Binary::Mul, gy, b_values.values()), ta.shape()));
+      if (tb.requires_grad())
+        accumulate_grad(tb, reduce_to_shape(binary_forward(Binary::Mul, gy, a_values.values()), tb.shape()));
     });
+    // When the backward keeps both operands (the SE gate times a recomputable activation), y is recomputable.
+    if (a_values.defined() && b_values.defined())
+      register_recompute(y, a_values.depth() + b_values.depth() + 1, [a_values, b_values](float* out) {
+        const Tensor u = binary_forward(Binary::Mul, a_values.values(), b_values.values());
+        std::copy_n(u.data(), u.numel(), out);
+      });
   }
   return y;
 }
@@ -206,12 +226,12 @@ Tensor scale(const Tensor& x_in, float factor) {
   const kernels::ChannelAffineShape flat{1, 1, x.numel(), false};
   kernels::channel_affine(flat, x.data(), &factor, nullptr, y.data());
   if (any_requires_grad({&x})) {
-    record_op("scale", {x}, y, [x, factor](const Tensor& grad_output) {
+    record_op("scale", y, [tx = GradTarget(x), factor](const Tensor& grad_output) {
       const Tensor gy = grad_output.contiguous();
-      Tensor gx = Tensor::empty(x.shape());
-      const kernels::ChannelAffineShape s{1, 1, x.numel(), false};
+      Tensor gx = Tensor::empty(tx.shape());
+      const kernels::ChannelAffineShape s{1, 1, tx.numel(), false};
       kernels::channel_affine(s, gy.data(), &factor, nullptr, gx.data());
-      accumulate_grad_owned(x, std::move(gx));
+      accumulate_grad_owned(tx, std::move(gx));
     });
   }
   return y;
@@ -243,9 +263,10 @@ Tensor reduce_all(const Tensor& x_in, bool average) {
   const double total = sum_all(x.data(), n);
   Tensor y = Tensor::full({}, static_cast<float>(average ? total / static_cast<double>(n) : total));
   if (any_requires_grad({&x})) {
-    record_op(average ? "mean" : "sum", {x}, y, [x, n, average](const Tensor& grad_output) {
+    record_op(average ? "mean" : "sum", y, [tx = GradTarget(x), n, average](const Tensor& grad_output) {
       const double g = grad_output.item();
-      accumulate_grad(x, Tensor::full(x.shape(), static_cast<float>(average ? g / static_cast<double>(n) : g)));
+      accumulate_grad_owned(tx,
+                            Tensor::full(tx.shape(), static_cast<float>(average ? g / static_cast<double>(n) : g)));
     });
   }
   return y;

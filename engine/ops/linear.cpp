@@ -43,29 +43,33 @@ Tensor linear(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in
   }
 
   if (any_requires_grad({&x, &weight, &bias})) {
-    record_op("linear", {x, weight, bias}, y, [x, weight, bias, m, in, out](const Tensor& grad_out) {
+    // x's values only for grad_W, the weight's only for grad_x; the bias needs its slot only.
+    const GradTarget tx(x), tw(weight), tb(bias);
+    const SavedTensor x_values = tw.requires_grad() ? SavedTensor(x) : SavedTensor();
+    const Tensor w_values = tx.requires_grad() ? weight.detach() : Tensor();
+    record_op("linear", y, [x_values, w_values, tx, tw, tb, m, in, out](const Tensor& grad_out) {
       const Tensor gy = grad_out.contiguous();
-      if (x.requires_grad()) {
+      if (tx.requires_grad()) {
         // grad_x [M, in] = grad_y [M, out] x W [out, in]
-        Tensor gx = Tensor::zeros(x.shape());
+        Tensor gx = Tensor::zeros(tx.shape());
         if (in > 0) kernels::sgemm(kernels::GemmShape{m, in, out, false, false, out, in, in}, 1.0f, gy.data(),
-                                   weight.data(), 0.0f, gx.data());
-        accumulate_grad_owned(x, std::move(gx));
+                                   w_values.data(), 0.0f, gx.data());
+        accumulate_grad_owned(tx, std::move(gx));
       }
-      if (weight.requires_grad()) {
+      if (tw.requires_grad()) {
         // grad_W [out, in] = grad_y^T [out, M] x x [M, in]   (grad_y stored [M, out]: lda = out)
-        Tensor gw = Tensor::zeros(weight.shape());
+        Tensor gw = Tensor::zeros(tw.shape());
         if (in > 0) kernels::sgemm(kernels::GemmShape{out, in, m, true, false, out, in, in}, 1.0f, gy.data(),
-                                   x.data(), 0.0f, gw.data());
-        accumulate_grad_owned(weight, std::move(gw));
+                                   x_values.values().data(), 0.0f, gw.data());
+        accumulate_grad_owned(tw, std::move(gw));
       }
-      if (bias.defined() && bias.requires_grad()) {
+      if (tb.requires_grad()) {
         Tensor gb = Tensor::zeros({out});
         float* b = gb.data();
         const float* g = gy.data();
         for (int64_t i = 0; i < m; ++i)
           for (int64_t j = 0; j < out; ++j) b[j] += g[i * out + j];
-        accumulate_grad_owned(bias, std::move(gb));
+        accumulate_grad_owned(tb, std::move(gb));
       }
     });
   }

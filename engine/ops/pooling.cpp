@@ -44,11 +44,12 @@ Tensor max_pool2d(const Tensor& x_in, const MaxPool2dOptions& o) {
   }
   auto argmax = std::make_shared<std::vector<int32_t>>(static_cast<size_t>(y.numel()));
   kernels::max_pool2d_forward<float>(g, x.data(), y.data(), argmax->data());
-  record_op("max_pool2d", {x}, y, [x, g, argmax](const Tensor& grad_out) {
+  // The argmax indices and x's slot: the backward reads no values of x.
+  record_op("max_pool2d", y, [tx = GradTarget(x), g, argmax](const Tensor& grad_out) {
     const Tensor gy = grad_out.contiguous();
-    Tensor gx = Tensor::empty(x.shape());
+    Tensor gx = Tensor::empty(tx.shape());
     kernels::max_pool2d_backward<float>(g, gy.data(), argmax->data(), gx.data());
-    accumulate_grad_owned(x, std::move(gx));
+    accumulate_grad_owned(tx, std::move(gx));
   });
   return y;
 }
@@ -73,11 +74,11 @@ Tensor adaptive_avg_pool2d(const Tensor& x_in, int64_t out_h, int64_t out_w) {
   if (out_h == 1 && out_w == 1) kernels::global_avg_pool2d_fast(g, x.data(), y.data());
   else kernels::adaptive_avg_pool2d_forward<float>(g, x.data(), y.data());
   if (any_requires_grad({&x})) {
-    record_op("adaptive_avg_pool2d", {x}, y, [x, g](const Tensor& grad_out) {
+    record_op("adaptive_avg_pool2d", y, [tx = GradTarget(x), g](const Tensor& grad_out) {
       const Tensor gy = grad_out.contiguous();
-      Tensor gx = Tensor::empty(x.shape());
+      Tensor gx = Tensor::empty(tx.shape());
       kernels::adaptive_avg_pool2d_backward<float>(g, gy.data(), gx.data());
-      accumulate_grad_owned(x, std::move(gx));
+      accumulate_grad_owned(tx, std::move(gx));
     });
   }
   return y;

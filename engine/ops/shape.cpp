@@ -45,7 +45,7 @@ Tensor view_with_grad(const char* name, const Tensor& x_in, const Shape& shape) 
   // A fresh handle over the same storage; the tape links it to x.
   Tensor y = x.view(shape);
   if (any_requires_grad({&x})) {
-    record_op(name, {x}, y, [x](const Tensor& g) { accumulate_grad(x, g.contiguous().view(x.shape())); });
+    record_op(name, y, [tx = GradTarget(x)](const Tensor& g) { accumulate_grad(tx, g.contiguous().view(tx.shape())); });
   }
   return y;
 }
@@ -122,11 +122,11 @@ Tensor permute(const Tensor& x_in, const std::vector<int64_t>& dims_in) {
   if (any_requires_grad({&x})) {
     std::vector<int64_t> inverse(static_cast<size_t>(rank));
     for (int64_t k = 0; k < rank; ++k) inverse[static_cast<size_t>(dims[k])] = k;
-    record_op("permute", {x}, y, [x, inverse](const Tensor& g) {
+    record_op("permute", y, [tx = GradTarget(x), inverse](const Tensor& g) {
       const Tensor gy = g.contiguous();
-      Tensor gx = Tensor::empty(x.shape());
+      Tensor gx = Tensor::empty(tx.shape());
       permute_copy(gy.data(), gy.shape(), inverse, gx.data());
-      accumulate_grad(x, gx);
+      accumulate_grad_owned(tx, std::move(gx));
     });
   }
   return y;

@@ -36,18 +36,18 @@ Tensor row_op(RowOp op, const Tensor& x_in) {
   // ---- backward (from the saved output y)
   if (any_requires_grad({&x})) {
     const Tensor saved = y.detach();
-    record_op(name, {x}, y, [x, saved, op, n, rows](const Tensor& g) {
+    record_op(name, y, [tx = GradTarget(x), saved, op, n, rows](const Tensor& g) {
       const Tensor gy = g.contiguous();
-      Tensor gx = Tensor::empty(x.shape());
+      Tensor gx = Tensor::empty(tx.shape());
       const float* ps = saved.data();
       const float* pg = gy.data();
       float* pgx = gx.data();
-#pragma omp parallel for schedule(static) num_threads(num_threads()) if (x.numel() > (1 << 15))
+#pragma omp parallel for schedule(static) num_threads(num_threads()) if (tx.numel() > (1 << 15))
       for (int64_t r = 0; r < rows; ++r) {
         if (op == RowOp::Softmax) kernels::softmax_row_backward<float, double>(ps + r * n, pg + r * n, n, pgx + r * n);
         else kernels::log_softmax_row_backward<float, double>(ps + r * n, pg + r * n, n, pgx + r * n);
       }
-      accumulate_grad_owned(x, std::move(gx));
+      accumulate_grad_owned(tx, std::move(gx));
     });
   }
   return y;
@@ -79,10 +79,10 @@ Tensor cross_entropy(const Tensor& logits_in, const std::vector<int64_t>& target
       kernels::cross_entropy_reference<float, double>(logits.data(), targets.data(), rows, n, prob->data());
   Tensor y = Tensor::full({}, static_cast<float>(loss));
   if (any_requires_grad({&logits})) {
-    record_op("cross_entropy", {logits}, y, [logits, prob, targets, rows, n](const Tensor& g) {
-      Tensor gx = Tensor::empty(logits.shape());
+    record_op("cross_entropy", y, [tl = GradTarget(logits), prob, targets, rows, n](const Tensor& g) {
+      Tensor gx = Tensor::empty(tl.shape());
       kernels::cross_entropy_backward_reference<float>(prob->data(), targets.data(), rows, n, g.item(), gx.data());
-      accumulate_grad_owned(logits, std::move(gx));
+      accumulate_grad_owned(tl, std::move(gx));
     });
   }
   return y;
