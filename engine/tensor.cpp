@@ -14,6 +14,7 @@
 #include <stdexcept>
 
 #include "engine/autograd.h"
+#include "engine/page_memory.h"
 #include "engine/random.h"
 
 namespace omniloc {
@@ -195,19 +196,18 @@ StorageCache& cache() {
 // weight panels) come from that fragmented heap too.
 constexpr size_t kMapThresholdBytes = size_t(64) << 10;
 
+// From 2 MiB up the mapping is 2 MiB-aligned and advised for transparent huge pages (page_memory.h): a fresh
+// 4 KiB page costs ~11 us to fault in on this kind of VM, which a training step pays for every activation block
+// beyond what the cache keeps.
 float* allocate_block(size_t bytes) {
-  if (bytes >= kMapThresholdBytes) {
-    void* p = ::mmap(nullptr, bytes, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
-    if (p == MAP_FAILED) throw std::bad_alloc();
-    return static_cast<float*>(p);  // page-aligned, so 64-byte aligned
-  }
+  if (bytes >= kMapThresholdBytes) return static_cast<float*>(map_pages(bytes));  // page-aligned
   void* p = std::aligned_alloc(kAlignment, (bytes + kAlignment - 1) / kAlignment * kAlignment);
   if (!p) throw std::bad_alloc();
   return static_cast<float*>(p);
 }
 
 void free_block(float* p, size_t bytes) {
-  if (bytes >= kMapThresholdBytes) ::munmap(p, bytes);
+  if (bytes >= kMapThresholdBytes) unmap_pages(p, bytes);
   else std::free(p);
 }
 
