@@ -9,6 +9,30 @@ struct VecAvx512 : VecOpsAvx512 {
   static constexpr int expand_channels = 6, expand_vectors = 4, expand_block = 24;
   static constexpr int grouped_vectors = 4;
   static float hsum(reg a) { return _mm512_reduce_add_ps(a); }
+  // The narrow-map kernel's row operations (conv2d_depthwise_impl.h, forward_narrow_planes).
+  static constexpr bool narrow_rows = true;
+  struct lane_shift {
+    __m512i index;
+    __mmask16 valid;
+  };
+  // Lane i of the shifted row is lane i + s of the row: zero where i + s is outside [0, n_in) or i >= n_out.
+  static lane_shift make_lane_shift(int64_t s, int64_t n_in, int64_t n_out) {
+    alignas(64) int32_t index[16];
+    unsigned valid = 0;
+    for (int i = 0; i < 16; ++i) {
+      const int64_t src = i + s;
+      const bool ok = src >= 0 && src < n_in && i < n_out;
+      index[i] = ok ? static_cast<int32_t>(src) : 0;
+      if (ok) valid |= 1u << i;
+    }
+    return {_mm512_load_si512(index), static_cast<__mmask16>(valid)};
+  }
+  static reg apply_lane_shift(reg row, const lane_shift& sh) {
+    return _mm512_maskz_permutexvar_ps(sh.valid, sh.index, row);
+  }
+  static __mmask16 first_lanes(int64_t n) { return static_cast<__mmask16>((1u << n) - 1u); }
+  static reg load_first(const float* p, int64_t n) { return _mm512_maskz_loadu_ps(first_lanes(n), p); }
+  static void store_first(float* p, reg v, int64_t n) { _mm512_mask_storeu_ps(p, first_lanes(n), v); }
   static void deinterleave2(const float* src, float* even, float* odd) {
     const __m512 a = _mm512_loadu_ps(src), b = _mm512_loadu_ps(src + 16);
     const __m512i ie = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);

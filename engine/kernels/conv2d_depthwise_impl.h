@@ -264,18 +264,26 @@ void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
   alignas(64) float tail[V::width];
   int64_t oh = 0;
   if (g.stride_h == 1) {
-    // Blocks of rows (row_block above): 2 rows x 4 vectors on wide maps, 4 rows x 2 or 1 vectors on narrow ones,
-    // so there are always 8 or 4 accumulator chains.
+    // Blocks of rows (row_block above): 2 (AVX2) or 4 rows x 4 vectors on wide maps, 4 rows x 2 or 1 vectors on
+    // narrow ones, so there are always at least 8 or 4 accumulator chains.
     auto row_pass = [&](auto rows_c) {
       constexpr int ROWS = decltype(rows_c)::value;
-      constexpr int WIDE_ROWS = ROWS < 2 ? ROWS : 2;
+      // On AVX-512 (32 registers) the 3x3 and 5x5 kernels take 4 rows x 4 vectors at a time (each loaded vector
+      // feeds up to 4 rows' FMAs: the unaligned loads were the limit) and the 7x7 kernel 4 rows x 2 vectors (with
+      // 4 x 4 its 49 broadcast weights spilled the accumulators; measured 1.1-1.3x on each side, bench_conv).
+      constexpr bool avx512 = W == 16;
+      constexpr int WIDE_MAX = avx512 && KW > 0 && KW <= 5 ? 4 : 2;
+      constexpr bool four_vectors = !(avx512 && KW == 7);
+      constexpr int WIDE_ROWS = ROWS < WIDE_MAX ? ROWS : WIDE_MAX;
       const float* base = s + oh * l.row_len();
       float* out = y + oh * wo;
       int64_t ow = 0;
-      for (; ow + 4 * W <= wo; ow += 4 * W)
-        for (int r = 0; r < ROWS; r += WIDE_ROWS)
-          row_block<V, WIDE_ROWS, 4, KH, KW>(g, l, tap_off, base + r * l.row_len(), w, vb, act, out + r * wo + ow, wo,
-                                     ow, wo - ow);
+      if constexpr (four_vectors) {
+        for (; ow + 4 * W <= wo; ow += 4 * W)
+          for (int r = 0; r < ROWS; r += WIDE_ROWS)
+            row_block<V, WIDE_ROWS, 4, KH, KW>(g, l, tap_off, base + r * l.row_len(), w, vb, act, out + r * wo + ow,
+                                               wo, ow, wo - ow);
+      }
       for (; ow + 2 * W <= wo; ow += 2 * W)
         row_block<V, ROWS, 2, KH, KW>(g, l, tap_off, base, w, vb, act, out + ow, wo, ow, wo - ow);
       for (; ow < wo; ow += W)
@@ -320,6 +328,98 @@ void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
   }
 }
 
+// Narrow maps (out_w and in_w at most one vector: the 4x16 maps of the last stages on AVX-512). A plane of 64
+// outputs is too little work for the padded scratch: filling it cost as much as the convolution. Instead each
+// input row is one (masked) load, and the K column taps are K lane permutes of that register with the lanes
+// that fall in the padding zeroed by the permute's mask, so nothing is copied and nothing is bounds-checked.
+// Only where V has lane permutes (AVX-512: V::narrow_rows); stride 1, dilation 1, a KxK kernel known at compile
+// time.
+template <class V>
+concept HasNarrowRows = requires { V::narrow_rows; };
+
+// OMNILOC_DEPTHWISE_NARROW=0 sends the narrow maps through the padded-plane kernels too (A/B; same results).
+inline bool narrow_rows_enabled() {
+  static const bool on = [] {
+    const char* v = std::getenv("OMNILOC_DEPTHWISE_NARROW");
+    return !(v && v[0] == '0');
+  }();
+  return on;
+}
+
+template <class V>
+bool narrow_fits(const ConvGeometry& g) {
+  if constexpr (HasNarrowRows<V>) {
+    return g.stride_h == 1 && g.stride_w == 1 && g.dilation_h == 1 && g.dilation_w == 1 &&
+           g.kernel_h == g.kernel_w && (g.kernel_h == 3 || g.kernel_h == 5 || g.kernel_h == 7) &&
+           g.in_w <= V::width && g.out_w() <= V::width && g.pad_w < g.kernel_w && g.pad_h < g.kernel_h;
+  } else {
+    (void)g;
+    return false;
+  }
+}
+
+// The planes [p_begin, p_end) of a narrow layer. Output rows go in blocks of four: every input row the block
+// reads is loaded and permuted once and feeds each of the block's rows that uses it (up to K of them).
+template <class V, int K>
+void forward_narrow_planes(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
+                           ConvActivation act, int64_t p_begin, int64_t p_end) {
+  using R = typename V::reg;
+  constexpr int RB = 4;
+  const int64_t in_h = g.in_h, in_w = g.in_w, ho = g.out_h(), wo = g.out_w(), c_n = g.in_channels;
+  const int64_t in_plane = in_h * in_w, out_plane = ho * wo;
+  typename V::lane_shift shift[K];
+  for (int kw = 0; kw < K; ++kw) shift[kw] = V::make_lane_shift(kw - g.pad_w, in_w, wo);
+  for (int64_t p = p_begin; p < p_end; ++p) {
+    const int64_t c = p % c_n;
+    const float* xp = x + p * in_plane;
+    const float* wp = w + c * K * K;
+    float* yp = y + p * out_plane;
+    const R vb = V::set1(bias ? bias[c] : 0.0f);
+    for (int64_t oh0 = 0; oh0 < ho; oh0 += RB) {
+      const int64_t rows = ho - oh0 < RB ? ho - oh0 : RB;
+      R acc[RB];
+      for (int r = 0; r < RB; ++r) acc[r] = vb;
+      // Output row oh reads input rows oh - pad_h .. oh - pad_h + K - 1 (kernel row = ih - oh + pad_h).
+      const int64_t ih_lo = oh0 - g.pad_h < 0 ? 0 : oh0 - g.pad_h;
+      const int64_t ih_end_block = oh0 + rows - g.pad_h + K - 1;
+      const int64_t ih_end = ih_end_block < in_h ? ih_end_block : in_h;
+      for (int64_t ih = ih_lo; ih < ih_end; ++ih) {
+        const R row = V::load_first(xp + ih * in_w, in_w);
+        R xs[K];
+        for (int kw = 0; kw < K; ++kw) xs[kw] = V::apply_lane_shift(row, shift[kw]);
+        for (int r = 0; r < RB; ++r) {
+          const int64_t kh = ih - (oh0 + r) + g.pad_h;
+          if (r >= rows || kh < 0 || kh >= K) continue;
+          const float* wr = wp + kh * K;
+          for (int kw = 0; kw < K; ++kw) acc[r] = V::fmadd(V::set1(wr[kw]), xs[kw], acc[r]);
+        }
+      }
+      for (int r = 0; r < rows; ++r)
+        V::store_first(yp + (oh0 + r) * wo, conv_activation_detail::apply<V>(act, acc[r]), wo);
+    }
+  }
+}
+
+template <class V>
+void forward_narrow(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
+                    ConvActivation act, bool parallel) {
+  void (*planes_fn)(const ConvGeometry&, const float*, const float*, const float*, float*, ConvActivation, int64_t,
+                    int64_t) = g.kernel_h == 3   ? forward_narrow_planes<V, 3>
+                               : g.kernel_h == 5 ? forward_narrow_planes<V, 5>
+                                                 : forward_narrow_planes<V, 7>;
+  const int64_t planes = g.batch * g.in_channels;
+  if (!parallel) {
+    planes_fn(g, x, w, bias, y, act, 0, planes);
+    return;
+  }
+#pragma omp parallel
+  {
+    // Contiguous, equal ranges of planes: the threads' halves of the activations stay apart.
+    const int64_t t = omp_get_thread_num(), nt = omp_get_num_threads();
+    planes_fn(g, x, w, bias, y, act, planes * t / nt, planes * (t + 1) / nt);
+  }
+}
+
 // Below this many multiply-adds a depthwise forward stays on one thread: waking the second costs about what
 // ~2^18 of these memory-bound MACs take (MobileNetV3-L's late 4x16 and 8x32 layers).
 constexpr int64_t kParallelMinMacs = int64_t(1) << 18;
@@ -327,9 +427,16 @@ constexpr int64_t kParallelMinMacs = int64_t(1) << 18;
 template <class V>
 void forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
              ConvActivation act) {
-  const PaddedLayout l = padded_layout<V>(g);
   const int64_t planes = g.batch * g.in_channels, c_n = g.in_channels;
   const int64_t in_plane = g.in_h * g.in_w, out_plane = g.out_h() * g.out_w(), taps = g.kernel_area();
+  const bool parallel = !omp_in_parallel() && planes >= 2 && planes * out_plane * taps >= kParallelMinMacs;
+  if constexpr (HasNarrowRows<V>) {
+    if (narrow_fits<V>(g) && narrow_rows_enabled()) {
+      forward_narrow<V>(g, x, w, bias, y, act, parallel);
+      return;
+    }
+  }
+  const PaddedLayout l = padded_layout<V>(g);
   const TapOffsets<V> taps_of(g, l);
   const int64_t* tap_off = taps_of.off;
   // The common square kernels at stride_h 1 with the kernel size known to the compiler (row_block).
@@ -347,7 +454,7 @@ void forward(const ConvGeometry& g, const float* x, const float* w, const float*
   };
   // Small layers run here without entering an OpenMP region at all (even a one-thread region costs about a
   // microsecond, a tenth of MobileNetV3-L's 4x16 depthwise layers).
-  if (omp_in_parallel() || planes < 2 || planes * out_plane * taps < kParallelMinMacs) {
+  if (!parallel) {
     Buffer<V> scratch(l.size());
     for (int64_t p = 0; p < planes; ++p) run(p, scratch.data);
     return;
