@@ -11,6 +11,14 @@ struct VecAvx512 : VecOpsAvx512 {
   static float hsum(reg a) { return _mm512_reduce_add_ps(a); }
   // The narrow-map kernel's row operations (conv2d_depthwise_impl.h, forward_narrow_planes).
   static constexpr bool narrow_rows = true;
+  using lane_index = __m512i;
+  // Lane i takes lane i + s of the pair (a, b) (0..15 from a, 16..31 from b).
+  static lane_index make_lane_index(int64_t s) {
+    alignas(64) int32_t index[16];
+    for (int i = 0; i < 16; ++i) index[i] = static_cast<int32_t>(i + s);
+    return _mm512_load_si512(index);
+  }
+  static reg permute_pair(reg a, lane_index index, reg b) { return _mm512_permutex2var_ps(a, index, b); }
   struct lane_shift {
     __m512i index;
     __mmask16 valid;

@@ -328,40 +328,53 @@ void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
   }
 }
 
-// Narrow maps (out_w and in_w at most one vector: the 4x16 maps of the last stages on AVX-512). A plane of 64
-// outputs is too little work for the padded scratch: filling it cost as much as the convolution. Instead each
-// input row is one (masked) load, and the K column taps are K lane permutes of that register with the lanes
-// that fall in the padding zeroed by the permute's mask, so nothing is copied and nothing is bounds-checked.
-// Only where V has lane permutes (AVX-512: V::narrow_rows); stride 1, dilation 1, a KxK kernel known at compile
-// time.
+// Narrow maps (rows of at most a few vectors: the 4x16 and 16x64 maps of the late stages on AVX-512). A plane
+// of 64 to 1024 outputs is too little work for the padded scratch: filling it cost a large part of the
+// convolution, and the taps' unaligned loads were the limit. Instead each input row is loaded once (the last
+// vector masked, so lanes past the row are zero), and the K column taps are two-source lane permutes of
+// neighbouring vectors (a vector of zeros beyond either end stands for the padding), so nothing is copied and
+// nothing is bounds-checked. Only where V has two-source permutes (AVX-512: V::narrow_rows); stride 1,
+// dilation 1, a KxK kernel known at compile time, horizontal padding below one vector.
 template <class V>
 concept HasNarrowRows = requires { V::narrow_rows; };
 
-// OMNILOC_DEPTHWISE_NARROW=0 sends the narrow maps through the padded-plane kernels too (A/B; same results).
-inline bool narrow_rows_enabled() {
-  static const bool on = [] {
+// OMNILOC_DEPTHWISE_NARROW=0 sends the narrow maps through the padded-plane kernels too (A/B; same results);
+// OMNILOC_DEPTHWISE_NARROW=N (1..4) takes rows of up to N vectors; by default kNarrowMaxVectors.
+constexpr int kNarrowMaxVectors = 4;
+inline int narrow_max_vectors() {
+  static const int n = [] {
     const char* v = std::getenv("OMNILOC_DEPTHWISE_NARROW");
-    return !(v && v[0] == '0');
+    if (!v || v[0] < '0' || v[0] > '4' || v[1] != '\0') return kNarrowMaxVectors;
+    return v[0] - '0';
   }();
-  return on;
+  return n;
 }
 
 template <class V>
-bool narrow_fits(const ConvGeometry& g) {
+int64_t narrow_vectors(const ConvGeometry& g) {
   if constexpr (HasNarrowRows<V>) {
-    return g.stride_h == 1 && g.stride_w == 1 && g.dilation_h == 1 && g.dilation_w == 1 &&
-           g.kernel_h == g.kernel_w && (g.kernel_h == 3 || g.kernel_h == 5 || g.kernel_h == 7) &&
-           g.in_w <= V::width && g.out_w() <= V::width && g.pad_w < g.kernel_w && g.pad_h < g.kernel_h;
+    const int64_t in_vectors = (g.in_w + V::width - 1) / V::width;
+    const int64_t out_vectors = (g.out_w() + V::width - 1) / V::width;
+    const bool fits = g.stride_h == 1 && g.stride_w == 1 && g.dilation_h == 1 && g.dilation_w == 1 &&
+                      g.kernel_h == g.kernel_w && (g.kernel_h == 3 || g.kernel_h == 5 || g.kernel_h == 7) &&
+                      g.pad_w < V::width && g.pad_w < g.kernel_w && g.pad_h < g.kernel_h;
+    const int64_t n = in_vectors > out_vectors ? in_vectors : out_vectors;
+    // Measured (bench_conv, one thread): one vector per row always wins (1.3-1.9x); wider rows win for 5x5 and
+    // 7x7 up to 20 vector-taps per row (5x5 at 16x64 1.1x, 7x7 at 8x32 1.25x), and lose for 3x3 (the padded
+    // kernel's 4-row blocks are load-efficient enough there: 0.7x) and 7x7 at 16x64 (registers spill: 0.7x).
+    const bool pays = n == 1 || (g.kernel_h >= 5 && n * g.kernel_h <= 20);
+    return fits && pays && n <= narrow_max_vectors() ? n : 0;
   } else {
     (void)g;
-    return false;
+    return 0;
   }
 }
 
-// The planes [p_begin, p_end) of a narrow layer. Output rows go in blocks of four: every input row the block
-// reads is loaded and permuted once and feeds each of the block's rows that uses it (up to K of them).
+// The planes [p_begin, p_end) of a narrow layer with one vector per row: a one-source permute whose mask zeroes
+// the lanes outside the row, all K shifted rows first, then each output row's K FMAs (measured 1.1-1.2x faster
+// than the general form below with NV = 1).
 template <class V, int K>
-void forward_narrow_planes(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
+void forward_narrow_row_planes(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
                            ConvActivation act, int64_t p_begin, int64_t p_end) {
   using R = typename V::reg;
   constexpr int RB = 4;
@@ -400,13 +413,109 @@ void forward_narrow_planes(const ConvGeometry& g, const float* x, const float* w
   }
 }
 
+// The planes [p_begin, p_end) of a narrow layer whose rows are NV >= 2 vectors. Output rows go in blocks of four:
+// every input row the block reads is loaded and permuted once per tap column and feeds each of the block's rows
+// that uses it (up to K of them).
+template <class V, int K, int NV>
+void forward_narrow_planes(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
+                           ConvActivation act, int64_t p_begin, int64_t p_end) {
+  using R = typename V::reg;
+  constexpr int RB = 4;
+  constexpr int64_t W = V::width;
+  const int64_t in_h = g.in_h, in_w = g.in_w, ho = g.out_h(), wo = g.out_w(), c_n = g.in_channels;
+  const int64_t in_plane = in_h * in_w, out_plane = ho * wo;
+  // Output lane i of vector v, tap kw reads input column v * W + i + s, s = kw - pad_w: lane i + s of the
+  // pair (v, v + 1) when s >= 0, lane i + s + W of the pair (v - 1, v) when s < 0.
+  typename V::lane_index index[K];
+  for (int kw = 0; kw < K; ++kw) {
+    const int64_t sh = kw - g.pad_w;
+    index[kw] = V::make_lane_index(sh >= 0 ? sh : sh + W);
+  }
+  int64_t last_in = in_w - (NV - 1) * W;  // lanes of the last loaded vector
+  if (last_in > W) last_in = W;
+  const int64_t in_vectors = (in_w + W - 1) / W;
+  for (int64_t p = p_begin; p < p_end; ++p) {
+    const int64_t c = p % c_n;
+    const float* xp = x + p * in_plane;
+    const float* wp = w + c * K * K;
+    float* yp = y + p * out_plane;
+    const R vb = V::set1(bias ? bias[c] : 0.0f);
+    for (int64_t oh0 = 0; oh0 < ho; oh0 += RB) {
+      const int64_t rows = ho - oh0 < RB ? ho - oh0 : RB;
+      R acc[RB][NV];
+      for (int r = 0; r < RB; ++r)
+        for (int v = 0; v < NV; ++v) acc[r][v] = vb;
+      // Output row oh reads input rows oh - pad_h .. oh - pad_h + K - 1 (kernel row = ih - oh + pad_h).
+      const int64_t ih_lo = oh0 - g.pad_h < 0 ? 0 : oh0 - g.pad_h;
+      const int64_t ih_end_block = oh0 + rows - g.pad_h + K - 1;
+      const int64_t ih_end = ih_end_block < in_h ? ih_end_block : in_h;
+      for (int64_t ih = ih_lo; ih < ih_end; ++ih) {
+        // xv[0] and xv[NV + 1] are the zeros left and right of the row.
+        R xv[NV + 2];
+        xv[0] = V::zero();
+        for (int v = 0; v < NV; ++v) {
+          if (v + 1 < in_vectors) {
+            xv[v + 1] = V::loadu(xp + ih * in_w + v * W);
+          } else if (v + 1 == in_vectors) {
+            xv[v + 1] = V::load_first(xp + ih * in_w + v * W, last_in);
+          } else {
+            xv[v + 1] = V::zero();
+          }
+        }
+        xv[NV + 1] = V::zero();
+        int64_t kh[RB];
+        bool use[RB];
+        for (int r = 0; r < RB; ++r) {
+          kh[r] = ih - (oh0 + r) + g.pad_h;
+          use[r] = r < rows && kh[r] >= 0 && kh[r] < K;
+        }
+        // One tap column at a time (K x NV shifted vectors would not fit the registers).
+        for (int kw = 0; kw < K; ++kw) {
+          const bool right = kw >= g.pad_w;
+          R xs[NV];
+          for (int v = 0; v < NV; ++v)
+            xs[v] = kw == g.pad_w ? xv[v + 1]
+                    : right       ? V::permute_pair(xv[v + 1], index[kw], xv[v + 2])
+                                  : V::permute_pair(xv[v], index[kw], xv[v + 1]);
+          for (int r = 0; r < RB; ++r) {
+            if (!use[r]) continue;
+            const R wv = V::set1(wp[kh[r] * K + kw]);
+            for (int v = 0; v < NV; ++v) acc[r][v] = V::fmadd(wv, xs[v], acc[r][v]);
+          }
+        }
+      }
+      for (int r = 0; r < rows; ++r) {
+        float* out = yp + (oh0 + r) * wo;
+        for (int v = 0; v < NV; ++v) {
+          const int64_t left = wo - v * W;
+          if (left <= 0) break;
+          const R res = conv_activation_detail::apply<V>(act, acc[r][v]);
+          if (left >= W) {
+            V::storeu(out + v * W, res);
+          } else {
+            V::store_first(out + v * W, res, left);
+          }
+        }
+      }
+    }
+  }
+}
+
+template <class V, int K>
+auto narrow_planes_fn(int64_t nv) {
+  return nv == 1   ? forward_narrow_row_planes<V, K>
+         : nv == 2 ? forward_narrow_planes<V, K, 2>
+         : nv == 3 ? forward_narrow_planes<V, K, 3>
+                   : forward_narrow_planes<V, K, 4>;
+}
+
 template <class V>
-void forward_narrow(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
+void forward_narrow(const ConvGeometry& g, int64_t nv, const float* x, const float* w, const float* bias, float* y,
                     ConvActivation act, bool parallel) {
   void (*planes_fn)(const ConvGeometry&, const float*, const float*, const float*, float*, ConvActivation, int64_t,
-                    int64_t) = g.kernel_h == 3   ? forward_narrow_planes<V, 3>
-                               : g.kernel_h == 5 ? forward_narrow_planes<V, 5>
-                                                 : forward_narrow_planes<V, 7>;
+                    int64_t) = g.kernel_h == 3   ? narrow_planes_fn<V, 3>(nv)
+                               : g.kernel_h == 5 ? narrow_planes_fn<V, 5>(nv)
+                                                 : narrow_planes_fn<V, 7>(nv);
   const int64_t planes = g.batch * g.in_channels;
   if (!parallel) {
     planes_fn(g, x, w, bias, y, act, 0, planes);
@@ -431,8 +540,8 @@ void forward(const ConvGeometry& g, const float* x, const float* w, const float*
   const int64_t in_plane = g.in_h * g.in_w, out_plane = g.out_h() * g.out_w(), taps = g.kernel_area();
   const bool parallel = !omp_in_parallel() && planes >= 2 && planes * out_plane * taps >= kParallelMinMacs;
   if constexpr (HasNarrowRows<V>) {
-    if (narrow_fits<V>(g) && narrow_rows_enabled()) {
-      forward_narrow<V>(g, x, w, bias, y, act, parallel);
+    if (const int64_t nv = narrow_vectors<V>(g); nv > 0) {
+      forward_narrow<V>(g, nv, x, w, bias, y, act, parallel);
       return;
     }
   }

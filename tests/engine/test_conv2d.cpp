@@ -58,7 +58,7 @@ std::vector<ConvGeometry> exact_cases() {
   for (int64_t k : {3, 5, 7})
     for (int64_t s : {1, 2, 3})
       for (int64_t w : {1, 5, 16, 17, 33, 70}) c.push_back(geom(2, 3, 6 + k, w + k / 2, 3, k, s, k / 2, 1, 3));
-  // Depthwise on maps at most one AVX-512 vector wide (the narrow-map kernel: masked rows, lane permutes): the
+  // Depthwise on maps a few AVX-512 vectors wide (the narrow-map kernel: masked rows, lane permutes): the
   // real 4x16 maps, heights around its 4-row blocks, no padding (out_w < in_w) and padding smaller than k / 2.
   for (int64_t k : {3, 5, 7}) {
     c.push_back(geom(1, 5, 4, 16, 5, k, 1, k / 2, 1, 5));
@@ -66,6 +66,9 @@ std::vector<ConvGeometry> exact_cases() {
     c.push_back(geom(1, 5, 1, 16, 5, k, 1, k / 2, 1, 5));
     c.push_back(geom(2, 3, k + 2, 16, 3, k, 1, 0, 1, 3));
     c.push_back(geom(1, 4, 6, 11, 4, k, 1, 1, 1, 4));
+    // Rows of four vectors (MobileNetV3's 16x64 maps) and a ragged last vector.
+    c.push_back(geom(1, 3, 6, 64, 3, k, 1, k / 2, 1, 3));
+    c.push_back(geom(1, 3, 5, 57, 3, k, 1, 1, 1, 3));
   }
   c.push_back(geom(1, 5, 11, 20, 5, 3, 1, 2, 2, 5));
   c.push_back(geom(1, 4, 9, 40, 4, 3, 2, 0, 1, 4));
