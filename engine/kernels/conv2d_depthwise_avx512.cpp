@@ -23,12 +23,13 @@ struct VecAvx512 : VecOpsAvx512 {
     __m512i index;
     __mmask16 valid;
   };
-  // Lane i of the shifted row is lane i + s of the row: zero where i + s is outside [0, n_in) or i >= n_out.
-  static lane_shift make_lane_shift(int64_t s, int64_t n_in, int64_t n_out) {
+  // Lane i of the shifted row is lane stride * i + s of the row (of the pair of vectors, for stride 2): zero
+  // where that is outside [0, n_in) or i >= n_out.
+  static lane_shift make_lane_shift(int64_t s, int64_t stride, int64_t n_in, int64_t n_out) {
     alignas(64) int32_t index[16];
     unsigned valid = 0;
     for (int i = 0; i < 16; ++i) {
-      const int64_t src = i + s;
+      const int64_t src = stride * i + s;
       const bool ok = src >= 0 && src < n_in && i < n_out;
       index[i] = ok ? static_cast<int32_t>(src) : 0;
       if (ok) valid |= 1u << i;
@@ -37,6 +38,9 @@ struct VecAvx512 : VecOpsAvx512 {
   }
   static reg apply_lane_shift(reg row, const lane_shift& sh) {
     return _mm512_maskz_permutexvar_ps(sh.valid, sh.index, row);
+  }
+  static reg apply_lane_shift2(reg lo, reg hi, const lane_shift& sh) {
+    return _mm512_maskz_permutex2var_ps(sh.valid, lo, sh.index, hi);
   }
   static __mmask16 first_lanes(int64_t n) { return static_cast<__mmask16>((1u << n) - 1u); }
   static reg load_first(const float* p, int64_t n) { return _mm512_maskz_loadu_ps(first_lanes(n), p); }

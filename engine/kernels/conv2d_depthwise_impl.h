@@ -370,18 +370,35 @@ int64_t narrow_vectors(const ConvGeometry& g) {
   }
 }
 
-// The planes [p_begin, p_end) of a narrow layer with one vector per row: a one-source permute whose mask zeroes
-// the lanes outside the row, all K shifted rows first, then each output row's K FMAs (measured 1.1-1.2x faster
-// than the general form below with NV = 1).
-template <class V, int K>
+// Stride 2 onto a one-vector output row (MobileNetV3's and EfficientNetV2's last downsampling, 8x32 -> 4x16):
+// the input row is two vectors, and output lane i of tap kw is lane 2 i + kw - pad_w of the pair.
+template <class V>
+bool narrow_stride2_fits(const ConvGeometry& g) {
+  if constexpr (HasNarrowRows<V>) {
+    return g.stride_h == 2 && g.stride_w == 2 && g.dilation_h == 1 && g.dilation_w == 1 &&
+           g.kernel_h == g.kernel_w && (g.kernel_h == 3 || g.kernel_h == 5 || g.kernel_h == 7) &&
+           g.in_w <= 2 * V::width && g.out_w() <= V::width && g.pad_w < g.kernel_w && g.pad_h < g.kernel_h &&
+           narrow_max_vectors() >= 1;
+  } else {
+    (void)g;
+    return false;
+  }
+}
+
+// The planes [p_begin, p_end) of a narrow layer with one output vector per row, stride S (1 or 2): a permute
+// whose mask zeroes the lanes outside the row, all K shifted rows first, then each output row's K FMAs
+// (measured 1.1-1.2x faster than the general form below with NV = 1).
+template <class V, int K, int S = 1>
 void forward_narrow_row_planes(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
-                           ConvActivation act, int64_t p_begin, int64_t p_end) {
+                               ConvActivation act, int64_t p_begin, int64_t p_end) {
   using R = typename V::reg;
   constexpr int RB = 4;
+  constexpr int64_t W = V::width;
   const int64_t in_h = g.in_h, in_w = g.in_w, ho = g.out_h(), wo = g.out_w(), c_n = g.in_channels;
   const int64_t in_plane = in_h * in_w, out_plane = ho * wo;
   typename V::lane_shift shift[K];
-  for (int kw = 0; kw < K; ++kw) shift[kw] = V::make_lane_shift(kw - g.pad_w, in_w, wo);
+  for (int kw = 0; kw < K; ++kw) shift[kw] = V::make_lane_shift(kw - g.pad_w, S, in_w, wo);
+  const int64_t first_w = in_w < W ? in_w : W, second_w = in_w - first_w;
   for (int64_t p = p_begin; p < p_end; ++p) {
     const int64_t c = p % c_n;
     const float* xp = x + p * in_plane;
@@ -392,16 +409,22 @@ void forward_narrow_row_planes(const ConvGeometry& g, const float* x, const floa
       const int64_t rows = ho - oh0 < RB ? ho - oh0 : RB;
       R acc[RB];
       for (int r = 0; r < RB; ++r) acc[r] = vb;
-      // Output row oh reads input rows oh - pad_h .. oh - pad_h + K - 1 (kernel row = ih - oh + pad_h).
-      const int64_t ih_lo = oh0 - g.pad_h < 0 ? 0 : oh0 - g.pad_h;
-      const int64_t ih_end_block = oh0 + rows - g.pad_h + K - 1;
+      // Output row oh reads input rows S oh - pad_h .. S oh - pad_h + K - 1 (kernel row = ih - S oh + pad_h).
+      const int64_t ih_lo = S * oh0 - g.pad_h < 0 ? 0 : S * oh0 - g.pad_h;
+      const int64_t ih_end_block = S * (oh0 + rows - 1) - g.pad_h + K;
       const int64_t ih_end = ih_end_block < in_h ? ih_end_block : in_h;
       for (int64_t ih = ih_lo; ih < ih_end; ++ih) {
-        const R row = V::load_first(xp + ih * in_w, in_w);
         R xs[K];
-        for (int kw = 0; kw < K; ++kw) xs[kw] = V::apply_lane_shift(row, shift[kw]);
+        if constexpr (S == 1) {
+          const R row = V::load_first(xp + ih * in_w, in_w);
+          for (int kw = 0; kw < K; ++kw) xs[kw] = V::apply_lane_shift(row, shift[kw]);
+        } else {
+          const R lo = V::load_first(xp + ih * in_w, first_w);
+          const R hi = second_w > 0 ? V::load_first(xp + ih * in_w + W, second_w) : V::zero();
+          for (int kw = 0; kw < K; ++kw) xs[kw] = V::apply_lane_shift2(lo, hi, shift[kw]);
+        }
         for (int r = 0; r < RB; ++r) {
-          const int64_t kh = ih - (oh0 + r) + g.pad_h;
+          const int64_t kh = ih - S * (oh0 + r) + g.pad_h;
           if (r >= rows || kh < 0 || kh >= K) continue;
           const float* wr = wp + kh * K;
           for (int kw = 0; kw < K; ++kw) acc[r] = V::fmadd(V::set1(wr[kw]), xs[kw], acc[r]);
@@ -509,11 +532,15 @@ auto narrow_planes_fn(int64_t nv) {
                    : forward_narrow_planes<V, K, 4>;
 }
 
+// nv: vectors per row at stride 1 (narrow_vectors), 0 for the stride-2 kernel (narrow_stride2_fits).
 template <class V>
 void forward_narrow(const ConvGeometry& g, int64_t nv, const float* x, const float* w, const float* bias, float* y,
                     ConvActivation act, bool parallel) {
   void (*planes_fn)(const ConvGeometry&, const float*, const float*, const float*, float*, ConvActivation, int64_t,
-                    int64_t) = g.kernel_h == 3   ? narrow_planes_fn<V, 3>(nv)
+                    int64_t) = nv == 0 ? (g.kernel_h == 3   ? forward_narrow_row_planes<V, 3, 2>
+                                          : g.kernel_h == 5 ? forward_narrow_row_planes<V, 5, 2>
+                                                            : forward_narrow_row_planes<V, 7, 2>)
+                               : g.kernel_h == 3 ? narrow_planes_fn<V, 3>(nv)
                                : g.kernel_h == 5 ? narrow_planes_fn<V, 5>(nv)
                                                  : narrow_planes_fn<V, 7>(nv);
   const int64_t planes = g.batch * g.in_channels;
@@ -542,6 +569,10 @@ void forward(const ConvGeometry& g, const float* x, const float* w, const float*
   if constexpr (HasNarrowRows<V>) {
     if (const int64_t nv = narrow_vectors<V>(g); nv > 0) {
       forward_narrow<V>(g, nv, x, w, bias, y, act, parallel);
+      return;
+    }
+    if (narrow_stride2_fits<V>(g)) {
+      forward_narrow<V>(g, 0, x, w, bias, y, act, parallel);
       return;
     }
   }

@@ -66,6 +66,10 @@ std::vector<ConvGeometry> exact_cases() {
     c.push_back(geom(1, 5, 1, 16, 5, k, 1, k / 2, 1, 5));
     c.push_back(geom(2, 3, k + 2, 16, 3, k, 1, 0, 1, 3));
     c.push_back(geom(1, 4, 6, 11, 4, k, 1, 1, 1, 4));
+    // Stride 2 onto one output vector (8x32 -> 4x16), odd and ragged input widths, padding below k / 2.
+    c.push_back(geom(1, 4, 8, 32, 4, k, 2, k / 2, 1, 4));
+    c.push_back(geom(1, 4, 9, 27, 4, k, 2, k / 2, 1, 4));
+    c.push_back(geom(1, 4, 11, 13, 4, k, 2, 1, 1, 4));
     // Rows of four vectors (MobileNetV3's 16x64 maps) and a ragged last vector.
     c.push_back(geom(1, 3, 6, 64, 3, k, 1, k / 2, 1, 3));
     c.push_back(geom(1, 3, 5, 57, 3, k, 1, 1, 1, 3));
