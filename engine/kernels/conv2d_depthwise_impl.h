@@ -338,7 +338,8 @@ void forward_plane(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
 template <class V>
 concept HasNarrowRows = requires { V::narrow_rows; };
 
-// OMNILOC_DEPTHWISE_NARROW=0 sends the narrow maps through the padded-plane kernels too (A/B; same results);
+// OMNILOC_DEPTHWISE_NARROW=0 sends the narrow maps through the padded-plane kernels too (A/B; the same sums in
+// another order);
 // OMNILOC_DEPTHWISE_NARROW=N (1..4) takes rows of up to N vectors; by default kNarrowMaxVectors.
 constexpr int kNarrowMaxVectors = 4;
 inline int narrow_max_vectors() {
