@@ -386,6 +386,16 @@ bool narrow_stride2_fits(const ConvGeometry& g) {
   }
 }
 
+// The input rows [first, end) that output rows [oh0, oh0 + rows) of a K-row kernel at stride S read (row oh
+// reads S oh - pad_h .. S oh - pad_h + K - 1, kernel row ih - S oh + pad_h), clipped to the map.
+struct InputRows {
+  int64_t first, end;
+};
+inline InputRows narrow_input_rows(const ConvGeometry& g, int64_t oh0, int64_t rows, int64_t k, int64_t s) {
+  const int64_t first = s * oh0 - g.pad_h, end = s * (oh0 + rows - 1) - g.pad_h + k;
+  return {first < 0 ? 0 : first, end < g.in_h ? end : g.in_h};
+}
+
 // The planes [p_begin, p_end) of a narrow layer with one output vector per row, stride S (1 or 2): a permute
 // whose mask zeroes the lanes outside the row, all K shifted rows first, then each output row's K FMAs
 // (measured 1.1-1.2x faster than the general form below with NV = 1).
@@ -410,11 +420,8 @@ void forward_narrow_row_planes(const ConvGeometry& g, const float* x, const floa
       const int64_t rows = ho - oh0 < RB ? ho - oh0 : RB;
       R acc[RB];
       for (int r = 0; r < RB; ++r) acc[r] = vb;
-      // Output row oh reads input rows S oh - pad_h .. S oh - pad_h + K - 1 (kernel row = ih - S oh + pad_h).
-      const int64_t ih_lo = S * oh0 - g.pad_h < 0 ? 0 : S * oh0 - g.pad_h;
-      const int64_t ih_end_block = S * (oh0 + rows - 1) - g.pad_h + K;
-      const int64_t ih_end = ih_end_block < in_h ? ih_end_block : in_h;
-      for (int64_t ih = ih_lo; ih < ih_end; ++ih) {
+      const InputRows in_rows = narrow_input_rows(g, oh0, rows, K, S);
+      for (int64_t ih = in_rows.first; ih < in_rows.end; ++ih) {
         R xs[K];
         if constexpr (S == 1) {
           const R row = V::load_first(xp + ih * in_w, in_w);
@@ -469,11 +476,8 @@ void forward_narrow_planes(const ConvGeometry& g, const float* x, const float* w
       R acc[RB][NV];
       for (int r = 0; r < RB; ++r)
         for (int v = 0; v < NV; ++v) acc[r][v] = vb;
-      // Output row oh reads input rows oh - pad_h .. oh - pad_h + K - 1 (kernel row = ih - oh + pad_h).
-      const int64_t ih_lo = oh0 - g.pad_h < 0 ? 0 : oh0 - g.pad_h;
-      const int64_t ih_end_block = oh0 + rows - g.pad_h + K - 1;
-      const int64_t ih_end = ih_end_block < in_h ? ih_end_block : in_h;
-      for (int64_t ih = ih_lo; ih < ih_end; ++ih) {
+      const InputRows in_rows = narrow_input_rows(g, oh0, rows, K, 1);
+      for (int64_t ih = in_rows.first; ih < in_rows.end; ++ih) {
         // xv[0] and xv[NV + 1] are the zeros left and right of the row.
         R xv[NV + 2];
         xv[0] = V::zero();
