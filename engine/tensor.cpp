@@ -16,6 +16,7 @@
 #include "engine/autograd.h"
 #include "engine/page_memory.h"
 #include "engine/random.h"
+#include "engine/storage_arena.h"
 
 namespace omniloc {
 
@@ -183,6 +184,27 @@ struct StorageCache {
     const char* v = std::getenv(name);
     return v && *v ? static_cast<size_t>(std::strtoull(v, nullptr, 10)) : fallback;
   }
+
+  // Blocks from kMapThresholdBytes up come from the arena (storage_arena.h), unless OMNILOC_STORAGE_ARENA=0
+  // (the per-size cache above then keeps them, for A/B) or the reservation was refused. The cache's knobs
+  // above then apply to the small blocks only.
+  StorageArena* arena = make_arena();
+  // The arena's live and resident free bytes, published after every arena call (read without the mutex).
+  std::atomic<size_t> arena_bytes{0};
+  // Bytes of live storages (capacities), wherever they come from, and their peak since the last reset.
+  std::atomic<size_t> live_bytes{0};
+  std::atomic<size_t> live_peak{0};
+  static StorageArena* make_arena() {
+    if (env_size("OMNILOC_STORAGE_ARENA", 1) == 0) return nullptr;
+    // Address space only: a quarter of a TiB, less if the kernel (ulimit -v) refuses.
+    for (size_t reserve = size_t(256) << 30; reserve >= (size_t(1) << 30); reserve /= 4) {
+      auto* a = new StorageArena(reserve, !std::getenv("OMNILOC_NO_THP"));
+      if (a->valid()) return a;
+      delete a;
+    }
+    return nullptr;
+  }
+  void publish_arena() { arena_bytes.store(arena->live_bytes() + arena->resident_free_bytes()); }
 };
 
 StorageCache& cache() {
@@ -251,19 +273,40 @@ size_t bucket_capacity(size_t numel) {
   return (numel + step - 1) / step * step;
 }
 
+void raise_to(std::atomic<size_t>& peak, size_t now) {
+  size_t p = peak.load();
+  while (now > p && !peak.compare_exchange_weak(p, now)) {
+  }
+}
+
 void note_allocated(size_t bytes) {
   auto& c = cache();
-  const size_t now = c.bytes_in_use.fetch_add(bytes) + bytes;
-  size_t peak = c.bytes_peak.load();
-  while (now > peak && !c.bytes_peak.compare_exchange_weak(peak, now)) {
-  }
+  raise_to(c.bytes_peak, c.bytes_in_use.fetch_add(bytes) + bytes + c.arena_bytes.load());
+}
+
+void note_live(size_t bytes) {
+  auto& c = cache();
+  raise_to(c.live_peak, c.live_bytes.fetch_add(bytes) + bytes);
 }
 
 }  // namespace
 
 Storage::Storage(size_t numel) : numel_(numel) {
-  capacity_ = bucket_capacity(numel);
   auto& c = cache();
+  if (c.arena && numel * sizeof(float) >= kMapThresholdBytes) {
+    capacity_ = StorageArena::rounded(numel * sizeof(float)) / sizeof(float);
+    std::lock_guard<std::mutex> lock(c.mutex);
+    if (void* block = c.arena->allocate(capacity_ * sizeof(float))) {
+      data_ = static_cast<float*>(block);
+      c.publish_arena();
+      raise_to(c.bytes_peak, c.bytes_in_use.load() + c.arena_bytes.load());
+      note_live(capacity_ * sizeof(float));
+      return;
+    }
+    // The reservation is full: this block is mapped on its own, as without the arena.
+  }
+  capacity_ = bucket_capacity(numel);
+  note_live(capacity_ * sizeof(float));
   {
     std::lock_guard<std::mutex> lock(c.mutex);
     // The most recently freed block of this size: it is the likeliest to be still in cache, so a layer writes
@@ -291,7 +334,13 @@ Storage::Storage(size_t numel) : numel_(numel) {
 Storage::~Storage() {
   auto& c = cache();
   const size_t bytes = capacity_ * sizeof(float);
+  c.live_bytes -= bytes;
   std::lock_guard<std::mutex> lock(c.mutex);
+  if (c.arena && c.arena->contains(data_)) {
+    c.arena->deallocate(data_, bytes, uncached_);
+    c.publish_arena();
+    return;
+  }
   if (!uncached_ && c.cached_bytes + bytes <= c.max_cached_bytes) {
     c.push(capacity_, data_);
     c.cached_bytes += bytes;
@@ -312,16 +361,26 @@ void release_cached_storage() {
     }
   }
   c.cached_bytes = 0;
+  if (c.arena) {
+    c.arena->release_free_pages();
+    c.publish_arena();
+  }
 }
 
-size_t storage_bytes_in_use() { return cache().bytes_in_use.load(); }
+size_t storage_bytes_in_use() { return cache().bytes_in_use.load() + cache().arena_bytes.load(); }
 size_t storage_bytes_cached() {
   auto& c = cache();
   std::lock_guard<std::mutex> lock(c.mutex);
-  return c.cached_bytes;
+  return c.cached_bytes + (c.arena ? c.arena->resident_free_bytes() : 0);
 }
 size_t storage_bytes_peak() { return cache().bytes_peak.load(); }
-void reset_storage_peak() { cache().bytes_peak.store(cache().bytes_in_use.load()); }
+size_t storage_bytes_live() { return cache().live_bytes.load(); }
+size_t storage_bytes_live_peak() { return cache().live_peak.load(); }
+void reset_storage_peak() {
+  auto& c = cache();
+  c.bytes_peak.store(storage_bytes_in_use());
+  c.live_peak.store(c.live_bytes.load());
+}
 
 // ---- small-object pool: the shared_ptr blocks of tensors and storages --------------------------------------
 

@@ -133,8 +133,10 @@ Shape contiguous_strides(const Shape& shape);
 
 class Rng;
 
-// A float32 buffer aligned to 64 bytes (one cache line, one AVX-512 vector). Freed buffers go back to a
-// size-bucketed cache, so a warm inference loop allocates nothing from the system.
+// A float32 buffer aligned to 64 bytes (one cache line, one AVX-512 vector). Buffers from 64 KiB up come from
+// a best-fit arena whose freed ranges serve any later size (engine/storage_arena.h); smaller freed buffers go
+// back to a size-bucketed cache. Either way a warm inference loop or training step allocates nothing from the
+// system.
 class Storage {
  public:
   explicit Storage(size_t numel);
@@ -162,6 +164,10 @@ size_t storage_bytes_in_use();
 // The part of storage_bytes_in_use() that is freed buffers the cache keeps for reuse (not live tensors).
 size_t storage_bytes_cached();
 size_t storage_bytes_peak();
+// Bytes of live storages only (what tensors hold, not what the allocator keeps), and their peak since start or
+// the last reset_storage_peak(): the floor any allocator could reach.
+size_t storage_bytes_live();
+size_t storage_bytes_live_peak();
 void reset_storage_peak();
 
 struct TensorImpl;

@@ -34,7 +34,8 @@ const char* const kBenchTrainUsage =
     "  Times full training steps of backbone A with random weights, inputs and labels, as `omniloc train` runs\n"
     "  them: zero_grad, train-mode forward (batch statistics), cross-entropy, backward, SGD step (momentum 0.9,\n"
     "  lr 1e-3). Prints min / median / max seconds per step (wall) and the median process CPU seconds,\n"
-    "  images/s at the median, peak RSS (VmHWM) and the engine's storage peak over the timed steps.\n"
+    "  images/s at the median, peak RSS (VmHWM) and the engine's storage peak over the timed steps (live plus\n"
+    "  what the allocator keeps free, and live alone).\n"
     "  --profile: the median step split into forward / backward / optimizer, and the backward pass per tape\n"
     "  op: summed by op name, then the --top slowest ops (name and output shape; 0: all).";
 
@@ -165,6 +166,7 @@ int run_bench_train(const std::vector<std::string>& args) {
   const double images_per_s = static_cast<double>(batch) / median;
   const double rss = peak_rss_mib();
   const double storage_peak = static_cast<double>(storage_bytes_peak()) / (1024.0 * 1024.0);
+  const double live_peak = static_cast<double>(storage_bytes_live_peak()) / (1024.0 * 1024.0);
   const double fwd = median_of(column(&StepTimes::forward)), bwd = median_of(column(&StepTimes::backward));
   const double opt = median_of(column(&StepTimes::optimizer));
   const double after_forward = median_of(column(&StepTimes::storage_after_forward_mib));
@@ -196,6 +198,7 @@ int run_bench_train(const std::vector<std::string>& args) {
     j["weights_mb"] = weights_mib;
     j["peak_rss_mb"] = rss;
     j["storage_peak_mb"] = storage_peak;
+    j["storage_live_peak_mb"] = live_peak;
     if (p.flag("profile")) {
       j["forward_s"] = fwd;
       j["backward_s"] = bwd;
@@ -215,8 +218,9 @@ int run_bench_train(const std::vector<std::string>& args) {
               runs, lo, median, hi, cpu_median);
   std::printf("  %.1f images/s at the median; loss %.4f -> %.4f\n", images_per_s, steps.front().loss,
               steps.back().loss);
-  std::printf("  peak RSS %.1f MiB, engine storage peak %.1f MiB (live + cached buffers), weights %.1f MiB\n", rss,
-              storage_peak, weights_mib);
+  std::printf("  peak RSS %.1f MiB, engine storage peak %.1f MiB (live + cached buffers; live alone %.1f MiB),\n"
+              "  weights %.1f MiB\n",
+              rss, storage_peak, live_peak, weights_mib);
   if (!p.flag("profile")) return 0;
   const double total = fwd + bwd + opt;
   std::printf("\n  median phases: forward %.3f s (%.0f%%)  backward %.3f s (%.0f%%)  optimizer %.3f s (%.0f%%)\n", fwd,
