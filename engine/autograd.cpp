@@ -8,10 +8,17 @@
 
 namespace omniloc {
 
+// The buffer a shared recipe fills once for all its holders (every copy of the Recompute points to it).
+struct RecomputeMemo {
+  Shape shape;
+  Tensor value;
+};
+
 struct Recompute {
   Shape shape;
   int depth = 1;
   std::function<void(float*)> fill;
+  std::shared_ptr<RecomputeMemo> memo;  // set for a shared recipe
 };
 
 namespace {
@@ -35,6 +42,12 @@ bool recompute_from_environment() {
   return !(v && std::string(v) == "0");
 }
 std::atomic<bool> g_recompute{recompute_from_environment()};
+
+int conv_macs_from_environment() {
+  const char* v = std::getenv("OMNILOC_RECOMPUTE_CONV_MACS");
+  return v && *v ? std::atoi(v) : kDefaultConvRecomputeMaxMacs;
+}
+std::atomic<int> g_conv_recompute_macs{conv_macs_from_environment()};
 
 thread_local bool t_grad_enabled = true;
 thread_local std::vector<TapeEntry> t_tape;
@@ -107,12 +120,23 @@ int SavedTensor::depth() const { return recompute_ ? recompute_->depth : 0; }
 
 Tensor SavedTensor::values() const {
   if (!recompute_) return kept_;
+  if (RecomputeMemo* m = recompute_->memo.get()) {
+    if (!m->value.defined()) {
+      Tensor v = Tensor::empty(m->shape);
+      recompute_->fill(v.data());
+      m->value = std::move(v);
+    }
+    return m->value.view(recompute_->shape);
+  }
   Tensor out = Tensor::empty(recompute_->shape);
   recompute_->fill(out.data());
   return out;
 }
 
-void register_recompute(const Tensor& output, int depth, std::function<void(float*)> fill) {
+void set_conv_recompute_max_macs(int macs) { g_conv_recompute_macs.store(macs); }
+int conv_recompute_max_macs() { return g_recompute.load() ? g_conv_recompute_macs.load() : 0; }
+
+void register_recompute(const Tensor& output, int depth, std::function<void(float*)> fill, bool shared) {
   if (!t_grad_enabled || !g_recompute.load() || !output.defined() || !output.has_storage() || !output.is_contiguous() ||
       output.offset() != 0 || depth > kMaxRecomputeDepth)
     return;
@@ -120,6 +144,10 @@ void register_recompute(const Tensor& output, int depth, std::function<void(floa
   r->shape = output.shape();
   r->depth = depth;
   r->fill = std::move(fill);
+  if (shared) {
+    r->memo = std::make_shared<RecomputeMemo>();
+    r->memo->shape = output.shape();
+  }
   t_recompute[output.storage().get()] = RecomputeEntry{output.storage(), std::move(r)};
 }
 

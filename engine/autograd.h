@@ -103,7 +103,20 @@ bool saved_tensor_recompute();
 // Declares that `output` (a fresh contiguous buffer) can be refilled by `fill(float* out)`, which costs `depth`
 // element-wise passes over the inputs it captured (SavedTensors). Only while grad mode is on; the registry is
 // emptied when backward() or clear_tape() runs.
-void register_recompute(const Tensor& output, int depth, std::function<void(float*)> fill);
+//
+// With `shared`, the first values() call of any SavedTensor holding this recipe fills one buffer that every
+// other holder then reads, until the last holder is gone: for a recipe too costly to run once per reader (a
+// convolution), which then counts as `depth` passes however deep its own inputs' recipes are.
+void register_recompute(const Tensor& output, int depth, std::function<void(float*)> fill, bool shared = false);
+
+// Convolutions whose outputs are recomputed instead of kept: those costing at most this many multiply-adds per
+// output element (input channels per group x kernel height x kernel width), when their input is kept or
+// recomputable anyway (it is whenever the weight wants a gradient). A ResNet bottleneck's last 1x1 convolution
+// in the first two stages (64 or 128 inputs, 4x as many outputs) is the case it is for: the biggest buffer of
+// the block for 2 x 64-128 flops per element. 0 turns it off; OMNILOC_RECOMPUTE_CONV_MACS sets it at start.
+constexpr int kDefaultConvRecomputeMaxMacs = 128;
+void set_conv_recompute_max_macs(int macs);
+int conv_recompute_max_macs();
 
 // Marks `output` as requiring grad and appends the op to the tape: its output's GradTarget and the closure.
 // The closure must capture what its backward reads; nothing else is kept.

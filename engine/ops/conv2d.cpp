@@ -11,6 +11,8 @@ namespace omniloc::ops {
 
 namespace {
 
+constexpr int64_t kMinConvRecomputeMacs = 64;
+
 kernels::ConvGeometry conv_geometry(const Tensor& x, const Shape& weight, const Tensor& bias, const Conv2dOptions& o) {
   auto fail = [&](const std::string& why) {
     throw std::invalid_argument("conv2d: " + why + " (x " + shape_to_string(x.shape()) + ", weight " +
@@ -81,6 +83,20 @@ Tensor conv2d(const Tensor& x_in, const Tensor& weight_in, const Tensor& bias_in
         accumulate_grad_owned(tb, std::move(gb));
       }
     });
+    // y again from the kept (or recomputable) input when y is at least 4x bigger and cheap per element
+    // (autograd.h): y's consumer (a BatchNorm, which keeps its input) then need not keep it. Shared: run once
+    // per backward. Not below 64 multiply-adds per element: the GEMM's depth, far below its peak there.
+    const int64_t macs = g.in_channels / g.groups * g.kernel_h * g.kernel_w;
+    if (x_values.defined() && macs >= kMinConvRecomputeMacs && macs <= conv_recompute_max_macs() &&
+        y.numel() >= 4 * x.numel()) {
+      register_recompute(
+          y, 1,
+          [x_values, w = weight.detach(), b = bias.defined() ? bias.detach() : Tensor(), g](float* out) {
+            const Tensor xv = x_values.values();
+            kernels::conv2d_forward(g, xv.data(), w.data(), b.defined() ? b.data() : nullptr, out);
+          },
+          /*shared=*/true);
+    }
   }
   return y;
 }

@@ -171,5 +171,105 @@ TEST(AutogradMemory, NothingOutlivesTheStep) {
   EXPECT_EQ(tape_size(), 0u);
 }
 
+// A shared recipe (a convolution's) runs once however many saved tensors read it, serves them all the same
+// buffer, and lets it go with the last of them.
+TEST(AutogradMemory, SharedRecipeRunsOncePerBackwardAndFreesWithItsLastReader) {
+  RecomputeSetting on(true);
+  const Shape shape{4, 8192};  // 128 KiB
+  int fills = 0;
+  SavedTensor a, b;
+  {
+    Tensor y = Tensor::full(shape, 0.0f);
+    register_recompute(
+        y, 1,
+        [&fills](float* out) {
+          ++fills;
+          for (int i = 0; i < 4 * 8192; ++i) out[i] = static_cast<float>(i % 97);
+        },
+        /*shared=*/true);
+    a = SavedTensor(y);
+    b = SavedTensor(y.view({8192, 4}));  // a view of the same buffer: the same recipe, its own shape
+  }
+  clear_tape();  // the forward is over: the registry lets go of the recipe
+  ASSERT_TRUE(a.recomputed());
+  ASSERT_TRUE(b.recomputed());
+  release_cached_storage();
+  const size_t live_before = storage_bytes_live();
+  const Tensor va = a.values();
+  const Tensor vb = b.values();
+  EXPECT_EQ(fills, 1);
+  EXPECT_EQ(va.data(), vb.data());
+  EXPECT_EQ(vb.shape(), (Shape{8192, 4}));
+  EXPECT_EQ(va.data()[1000], static_cast<float>(1000 % 97));
+  EXPECT_EQ(storage_bytes_live() - live_before, 4u * 8192u * sizeof(float));
+  a = SavedTensor();
+  EXPECT_EQ(b.values().data(), va.data());  // still held by b
+  EXPECT_EQ(fills, 1);
+}
+
+// ResNet's bottleneck (1x1 256 -> 64, 3x3 64 -> 64, 1x1 64 -> 256, each with BatchNorm; residual sum, ReLU).
+// The last convolution costs 64 multiply-adds per output element and its output is 4x its input, so it is
+// recomputed (autograd.h conv_recompute_max_macs) instead of kept for the BatchNorm after it: the forward keeps
+// exactly one such output less per block, and no gradient bit changes.
+TEST(AutogradMemory, BottleneckRecomputesTheExpandingConvolutionBitForBit) {
+  constexpr int64_t kWide = 256, kNarrow = 64, kBatch = 2, kSide = 4;
+  constexpr int kBlocks = 3;
+  Rng rng(6);
+  struct Bn {
+    Tensor gamma, beta, mean, var;
+  };
+  auto make_bn = [&](int64_t c) {
+    return Bn{Tensor::uniform({c}, rng, 0.5f, 1.5f).set_requires_grad(true),
+              Tensor::uniform({c}, rng, -0.5f, 0.5f).set_requires_grad(true), Tensor::zeros({c}), Tensor::ones({c})};
+  };
+  struct Block {
+    Tensor w1, w2, w3;
+    Bn b1, b2, b3;
+  };
+  std::vector<Block> blocks;
+  std::vector<Tensor> params;
+  for (int i = 0; i < kBlocks; ++i) {
+    Block b{Tensor::randn({kNarrow, kWide, 1, 1}, rng, 0.0f, 0.1f).set_requires_grad(true),
+            Tensor::randn({kNarrow, kNarrow, 3, 3}, rng, 0.0f, 0.05f).set_requires_grad(true),
+            Tensor::randn({kWide, kNarrow, 1, 1}, rng, 0.0f, 0.1f).set_requires_grad(true), make_bn(kNarrow),
+            make_bn(kNarrow), make_bn(kWide)};
+    params.insert(params.end(), {b.w1, b.w2, b.w3, b.b1.gamma, b.b1.beta, b.b2.gamma, b.b2.beta, b.b3.gamma,
+                                 b.b3.beta});
+    blocks.push_back(b);
+  }
+  const Tensor input = Tensor::randn({kBatch, kWide, kSide, kSide}, rng);
+  auto bn = [](const Tensor& x, Bn& b) {
+    return ops::batch_norm(x, b.gamma, b.beta, b.mean, b.var, {.training = true});
+  };
+  auto step = [&](int max_macs) {
+    const int previous = conv_recompute_max_macs();
+    set_conv_recompute_max_macs(max_macs);
+    for (Tensor& p : params) p.zero_grad();
+    release_cached_storage();
+    const size_t before = storage_bytes_live();
+    Tensor x = input;
+    for (Block& b : blocks) {
+      Tensor y = ops::relu(bn(ops::conv2d(x, b.w1, Tensor(), {}), b.b1));
+      y = ops::relu(bn(ops::conv2d(y, b.w2, Tensor(), {.pad_h = 1, .pad_w = 1}), b.b2));
+      y = bn(ops::conv2d(y, b.w3, Tensor(), {}), b.b3);
+      x = ops::relu(ops::add(y, x));
+    }
+    Tensor loss = ops::mean(ops::mul(x, x));
+    x = Tensor();
+    StepResult r;
+    r.live_after_forward = static_cast<double>(storage_bytes_live() - before);
+    r.loss = loss.item();
+    loss.backward();
+    for (const Tensor& p : params) r.grads.push_back(p.grad().to_vector());
+    set_conv_recompute_max_macs(previous);
+    return r;
+  };
+  RecomputeSetting on(true);
+  const StepResult kept = step(0), recomputed = step(kDefaultConvRecomputeMaxMacs);
+  const double wide_bytes = kBatch * kWide * kSide * kSide * sizeof(float);
+  EXPECT_EQ(kept.live_after_forward - recomputed.live_after_forward, kBlocks * wide_bytes);
+  expect_same_bits(kept, recomputed);
+}
+
 }  // namespace
 }  // namespace omniloc
