@@ -306,7 +306,6 @@ Storage::Storage(size_t numel) : numel_(numel) {
     // The reservation is full: this block is mapped on its own, as without the arena.
   }
   capacity_ = bucket_capacity(numel);
-  note_live(capacity_ * sizeof(float));
   {
     std::lock_guard<std::mutex> lock(c.mutex);
     // The most recently freed block of this size: it is the likeliest to be still in cache, so a layer writes
@@ -314,6 +313,7 @@ Storage::Storage(size_t numel) : numel_(numel) {
     if (float* block = c.pop(capacity_)) {
       data_ = block;
       c.cached_bytes -= capacity_ * sizeof(float);
+      note_live(capacity_ * sizeof(float));
       return;
     }
     if (c.trim_on_miss && capacity_ * sizeof(float) >= kMapThresholdBytes) {
@@ -321,14 +321,16 @@ Storage::Storage(size_t numel) : numel_(numel) {
       if (float* block = c.take_larger(capacity_, &released)) {
         data_ = block;
         c.bytes_in_use -= released;
+        note_live(capacity_ * sizeof(float));
         return;
       }
       c.bytes_in_use -= c.evict(capacity_ * sizeof(float));
     }
   }
   const size_t bytes = capacity_ * sizeof(float);
-  data_ = allocate_block(bytes);
+  data_ = allocate_block(bytes);  // may throw: counted live only once it exists
   note_allocated(bytes);
+  note_live(bytes);
 }
 
 Storage::~Storage() {
