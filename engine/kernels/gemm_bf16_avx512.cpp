@@ -13,6 +13,15 @@ namespace {
 using gemm_detail::TileStore;
 constexpr int kNv = kNr / 16;
 
+// The general store (gemm_store_avx512.h) for clipped tiles, beta != 0, column bias or SiLU, out of line: inlined
+// into tile() its branches and temporaries leave GCC 12 short of zmm registers, and it spills accumulators inside
+// the K loop.
+template <bool kSilu>
+[[gnu::noinline]] void store_tile(__m512 (&acc)[kMr][kNv], float* c, int64_t ldc, int mr, int nr,
+                                  const TileStore& s) {
+  gemm_detail::store_tile_avx512<kMr, kNv, kSilu>(acc, c, ldc, mr, nr, s);
+}
+
 void tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ldc, int mr, int nr,
           const TileStore& s, bool silu) {
   __m512 acc[kMr][kNv];
@@ -26,7 +35,9 @@ void tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ld
 #pragma GCC unroll 2
   for (int64_t p = 0; p < kp; ++p) {
     _mm_prefetch(reinterpret_cast<const char*>(b + 16 * kNr), _MM_HINT_T0);
-    _mm_prefetch(reinterpret_cast<const char*>(a + 16 * kMr), _MM_HINT_T0);
+    // A 64 steps (3.5 KiB) ahead: the late 1x1 layers' weights come from memory, used for only 64 columns
+    // (EfficientNetV2-L's 4x16 maps); 16 steps ahead left them 6-10 % slower (2304 x 384 x 64, 50 layers' weights).
+    _mm_prefetch(reinterpret_cast<const char*>(a + 64 * kMr), _MM_HINT_T0);
     __m512bh bv[kNv];
 #pragma GCC unroll 4
     for (int v = 0; v < kNv; ++v) bv[v] = (__m512bh)_mm512_load_si512(b + 16 * v);
@@ -39,8 +50,35 @@ void tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ld
     a += kMr;
     b += kNr;
   }
-  if (silu) gemm_detail::store_tile_avx512<kMr, kNv, true>(acc, c, ldc, mr, nr, s);
-  else gemm_detail::store_tile_avx512<kMr, kNv>(acc, c, ldc, mr, nr, s);
+  // Full tiles without beta, column bias or SiLU (the Winograd products, most convolution tiles): the same
+  // operations as finish_avx512 in the same order, inline, on a local copy of the store (so C's stores cannot
+  // alias its fields and force them to be reloaded for every vector). A tile at 16 K pairs: 110 -> 70 ns.
+  if (!silu && mr == kMr && nr == kNr && s.beta == 0.0f && !s.col_bias) {
+    const TileStore st = s;
+    const __m512 alpha = _mm512_set1_ps(st.alpha);
+#pragma GCC unroll 16
+    for (int i = 0; i < kMr; ++i) {
+      const __m512 rb = st.row_bias ? _mm512_set1_ps(st.row_bias[i]) : _mm512_setzero_ps();
+#pragma GCC unroll 4
+      for (int v = 0; v < kNv; ++v) {
+        __m512 x = _mm512_mul_ps(alpha, acc[i][v]);
+        if (st.row_bias) x = _mm512_add_ps(x, rb);
+        if (st.residual) x = _mm512_add_ps(x, _mm512_loadu_ps(st.residual + i * st.ldr + 16 * v));
+        if (st.relu)  // a blend on x < 0: NaN stays NaN, as torch.relu
+          x = _mm512_mask_blend_ps(_mm512_cmp_ps_mask(x, _mm512_setzero_ps(), _CMP_LT_OQ), x, _mm512_setzero_ps());
+        _mm512_storeu_ps(c + i * ldc + 16 * v, x);
+      }
+    }
+    return;
+  }
+  // A copy for the out-of-line store, so that only this path puts the accumulators in memory.
+  __m512 out[kMr][kNv];
+#pragma GCC unroll 16
+  for (int i = 0; i < kMr; ++i)
+#pragma GCC unroll 4
+    for (int v = 0; v < kNv; ++v) out[i][v] = acc[i][v];
+  if (silu) store_tile<true>(out, c, ldc, mr, nr, s);
+  else store_tile<false>(out, c, ldc, mr, nr, s);
 }
 
 // Rows 2q and 2q+1 of the FP32 panel, 16 columns at a time: VCVTNE2PS2BF16 rounds both (row 2q into the low
