@@ -132,6 +132,8 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
   const ConvActivation act = relu ? ConvActivation::Relu : ConvActivation::None;
   if (!winograd_supports(g) || u.size() != 16 || u[0].m() != g.out_channels || u[0].k() != g.in_channels)
     throw std::invalid_argument("winograd_forward: weights that do not fit " + g.to_string());
+  if (winograd_bf16_direct_enabled() && winograd_bf16_direct_supports(u))
+    return winograd_forward_bf16(g, x, u, bias, y, relu, residual, transforms_for_active_isa());
   const int64_t tiles_h = (g.out_h() + 1) / 2, tiles_w = (g.out_w() + 1) / 2;
   const int64_t row_bytes = 16 * (g.in_channels + g.out_channels) * tiles_w * static_cast<int64_t>(sizeof(float));
   // As many tile rows as fit the budget but at least kMinTiles tiles (the GEMMs' N: a micro-tile is 32

@@ -58,4 +58,15 @@ WinogradTransforms winograd_transforms_scalar();
 WinogradTransforms winograd_transforms_avx2();
 WinogradTransforms winograd_transforms_avx512();
 
+// BF16 weights with Cin <= 1024 (U packed as one K block) run their own driver (conv2d_winograd_bf16.cpp):
+// V converted to bfloat16 pairs once per block, then the 16 products for 14 output channels at a time, output-
+// transformed while those products are in cache (no [16, Cout, tiles] FP32 buffer). winograd_forward sends them
+// there; the same sums as the sgemm_packed_a path, so the same output. On by default; OMNILOC_WINOGRAD_BF16_DIRECT=0
+// in the environment, or set_winograd_bf16_direct(false), keeps the GEMM path (the A/B switch).
+bool winograd_bf16_direct_enabled();
+void set_winograd_bf16_direct(bool enabled);
+bool winograd_bf16_direct_supports(const std::vector<PackedA>& u);
+void winograd_forward_bf16(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,
+                           float* y, bool relu, const float* residual, const WinogradTransforms& transforms);
+
 }  // namespace omniloc::kernels

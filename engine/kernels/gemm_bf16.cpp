@@ -276,6 +276,13 @@ PackedA pack_a_bf16(const PackAShape& shape, const float* a) {
   return PackedABf16Access::make(std::move(panels), shape.m, shape.k, kc_max, isa);
 }
 
+const Bf16MicroKernel& bf16_micro_kernel_for(const PackedA& a) { return micro_kernel_for(a.isa()); }
+
+const uint32_t* bf16_single_block_panels(const PackedA& a) {
+  if (a.precision() != Precision::Bf16 || PackedABf16Access::kc(a) < a.k()) return nullptr;
+  return PackedABf16Access::panels(a);
+}
+
 void sgemm_packed_a_bf16(const PackedA& a, int64_t n, const BPanelSource& b, float alpha, float beta, float* c,
                          int64_t ldc, const GemmEpilogue& epilogue) {
   Problem pr{&micro_kernel_for(a.isa()), a.m(), n, a.k(), PackedABf16Access::kc(a), alpha, beta,

@@ -30,4 +30,10 @@ struct Bf16MicroKernel {
 const Bf16MicroKernel& bf16_plain_micro_kernel();
 const Bf16MicroKernel& bf16_avx512_micro_kernel();
 
+// For a driver with its own blocking (the BF16 Winograd, conv2d_winograd_bf16.cpp): the kernel a BF16 PackedA
+// runs on, and its pair panels if they were cut as one K block (k <= 1024: the MR-row panel of rows r.. at
+// + r * ceil(k / 2)), else null.
+const Bf16MicroKernel& bf16_micro_kernel_for(const PackedA& a);
+const uint32_t* bf16_single_block_panels(const PackedA& a);
+
 }  // namespace omniloc::kernels::gemm_bf16_detail

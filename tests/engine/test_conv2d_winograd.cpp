@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <string>
 #include <vector>
 
@@ -130,6 +131,38 @@ TEST(Winograd, Bf16PackingEqualsTheReferenceExactlyOnSmallIntegers) {
       std::vector<float> y(ny, NAN);
       kernels::conv2d_forward_packed(g, x.data(), packed, nullptr, b.data(), y.data());
       EXPECT_EQ(y, y_ref) << g.to_string() << " threads " << threads;
+    }
+  }
+}
+
+// The BF16 driver (conv2d_winograd_bf16.cpp) computes each tile's sums as the sgemm_packed_a path does (one K
+// block, the same micro-kernel and store), so on random floats the two must give the same bits: every ISA
+// (VDPBF16PS and the plain tile), 1 and 2 threads, both threading schemes (the winograd_cases), ReLU and residual.
+TEST(Winograd, Bf16DriverGivesTheGemmPathsBitsOnRandomFloats) {
+  Rng rng(26);
+  std::vector<ConvGeometry> cases = winograd_cases();
+  cases.push_back(geom3x3(1, 64, 32, 128, 256, 1));  // EfficientNetV2-L's features.2 fused-MBConv 3x3
+  for (const ConvGeometry& g : cases) {
+    const int64_t ny = output_size(g);
+    std::vector<float> x(input_size(g)), w(weight_size(g)), b(g.out_channels), residual(ny);
+    for (auto* v : {&x, &w, &b, &residual})
+      for (float& f : *v) f = static_cast<float>(rng.uniform(-1.0, 1.0));
+    for (kernels::Isa isa : kernels::supported_isas()) {
+      kernels::ScopedIsa scoped(isa);
+      const std::vector<kernels::PackedA> u = kernels::winograd_pack_weights(g, w.data(), kernels::Precision::Bf16);
+      ASSERT_TRUE(kernels::winograd_bf16_direct_supports(u));
+      for (int threads : {1, 2}) {
+        ScopedNumThreads scoped_threads(threads);
+        SCOPED_TRACE(g.to_string() + " isa " + kernels::isa_name(isa) + " threads " + std::to_string(threads));
+        for (const float* res : std::vector<const float*>{nullptr, residual.data()}) {
+          std::vector<float> direct(ny, NAN), gemm(ny, NAN);
+          kernels::winograd_forward(g, x.data(), u, b.data(), direct.data(), res != nullptr, res);
+          kernels::set_winograd_bf16_direct(false);
+          kernels::winograd_forward(g, x.data(), u, b.data(), gemm.data(), res != nullptr, res);
+          kernels::set_winograd_bf16_direct(true);
+          ASSERT_EQ(0, std::memcmp(direct.data(), gemm.data(), sizeof(float) * ny));
+        }
+      }
     }
   }
 }
