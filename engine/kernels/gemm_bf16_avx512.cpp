@@ -16,17 +16,20 @@ constexpr int kNv = kNr / 16;
 // The general store (gemm_store_avx512.h) for clipped tiles, beta != 0, column bias or SiLU, out of line: inlined
 // into tile() its branches and temporaries leave GCC 12 short of zmm registers, and it spills accumulators inside
 // the K loop.
-template <bool kSilu>
-[[gnu::noinline]] void store_tile(__m512 (&acc)[kMr][kNv], float* c, int64_t ldc, int mr, int nr,
+template <int kRows, bool kSilu>
+[[gnu::noinline]] void store_tile(__m512 (&acc)[kRows][kNv], float* c, int64_t ldc, int mr, int nr,
                                   const TileStore& s) {
-  gemm_detail::store_tile_avx512<kMr, kNv, kSilu>(acc, c, ldc, mr, nr, s);
+  gemm_detail::store_tile_avx512<kRows, kNv, kSilu>(acc, c, ldc, mr, nr, s);
 }
 
-void tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ldc, int mr, int nr,
-          const TileStore& s, bool silu) {
-  __m512 acc[kMr][kNv];
+// The first kRows rows of the MR-row panels (A's pairs are still MR apart): the last row panel of an M that is not
+// a multiple of 14 (Cout 32 = 14 + 14 + 4, 64 = 4 x 14 + 8) then does not multiply its zero-padded rows.
+template <int kRows>
+void tile_rows(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ldc, int mr, int nr,
+               const TileStore& s, bool silu) {
+  __m512 acc[kRows][kNv];
 #pragma GCC unroll 16
-  for (int i = 0; i < kMr; ++i) {
+  for (int i = 0; i < kRows; ++i) {
 #pragma GCC unroll 4
     for (int v = 0; v < kNv; ++v) acc[i][v] = _mm512_setzero_ps();
     _mm_prefetch(reinterpret_cast<const char*>(c + i * ldc), _MM_HINT_T0);
@@ -42,7 +45,7 @@ void tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ld
 #pragma GCC unroll 4
     for (int v = 0; v < kNv; ++v) bv[v] = (__m512bh)_mm512_load_si512(b + 16 * v);
 #pragma GCC unroll 16
-    for (int i = 0; i < kMr; ++i) {
+    for (int i = 0; i < kRows; ++i) {
       const __m512bh av = (__m512bh)_mm512_set1_epi32(static_cast<int>(a[i]));
 #pragma GCC unroll 4
       for (int v = 0; v < kNv; ++v) acc[i][v] = _mm512_dpbf16_ps(acc[i][v], av, bv[v]);
@@ -53,11 +56,11 @@ void tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ld
   // Full tiles without beta, column bias or SiLU (the Winograd products, most convolution tiles): the same
   // operations as finish_avx512 in the same order, inline, on a local copy of the store (so C's stores cannot
   // alias its fields and force them to be reloaded for every vector). A tile at 16 K pairs: 110 -> 70 ns.
-  if (!silu && mr == kMr && nr == kNr && s.beta == 0.0f && !s.col_bias) {
+  if (!silu && mr == kRows && nr == kNr && s.beta == 0.0f && !s.col_bias) {
     const TileStore st = s;
     const __m512 alpha = _mm512_set1_ps(st.alpha);
 #pragma GCC unroll 16
-    for (int i = 0; i < kMr; ++i) {
+    for (int i = 0; i < kRows; ++i) {
       const __m512 rb = st.row_bias ? _mm512_set1_ps(st.row_bias[i]) : _mm512_setzero_ps();
 #pragma GCC unroll 4
       for (int v = 0; v < kNv; ++v) {
@@ -72,13 +75,20 @@ void tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ld
     return;
   }
   // A copy for the out-of-line store, so that only this path puts the accumulators in memory.
-  __m512 out[kMr][kNv];
+  __m512 out[kRows][kNv];
 #pragma GCC unroll 16
-  for (int i = 0; i < kMr; ++i)
+  for (int i = 0; i < kRows; ++i)
 #pragma GCC unroll 4
     for (int v = 0; v < kNv; ++v) out[i][v] = acc[i][v];
-  if (silu) store_tile<true>(out, c, ldc, mr, nr, s);
-  else store_tile<false>(out, c, ldc, mr, nr, s);
+  if (silu) store_tile<kRows, true>(out, c, ldc, mr, nr, s);
+  else store_tile<kRows, false>(out, c, ldc, mr, nr, s);
+}
+
+void tile(int64_t kp, const uint32_t* a, const uint32_t* b, float* c, int64_t ldc, int mr, int nr,
+          const TileStore& s, bool silu) {
+  if (mr <= 4) tile_rows<4>(kp, a, b, c, ldc, mr, nr, s, silu);
+  else if (mr <= 8) tile_rows<8>(kp, a, b, c, ldc, mr, nr, s, silu);
+  else tile_rows<kMr>(kp, a, b, c, ldc, mr, nr, s, silu);
 }
 
 // Rows 2q and 2q+1 of the FP32 panel, 16 columns at a time: VCVTNE2PS2BF16 rounds both (row 2q into the low

@@ -58,7 +58,7 @@ TEST(GemmBf16Tile, Avx512StoreEqualsThePlainTileForEveryEpilogue) {
         s.ldr = ldr;
       }
       s.relu = (terms & 32) != 0;
-      for (int mr : {kMr, 9, 1})
+      for (int mr : {kMr, 13, 9, 8, 5, 4, 1})  // the 14-, 8- and 4-row kernels, full and clipped
         for (int nr : {kNr, 17, 16, 1}) {
           std::vector<float> want = c0, got = c0;
           plain.run(kp, a.p, b.p, want.data(), ldc, mr, nr, s, false);
