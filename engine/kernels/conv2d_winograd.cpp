@@ -117,6 +117,8 @@ std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w
 
 void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,
                       float* y, ConvActivation act, const float* residual) {
+  if (winograd_bf16_direct_enabled() && winograd_bf16_direct_supports(u))
+    return winograd_forward_bf16(g, x, u, bias, y, act, residual, transforms_for_active_isa());
   winograd_forward(g, x, u, bias, y, act == ConvActivation::Relu, residual);
   // Hardswish and SiLU: one pass over the whole output after the blocks. (Per block, right after each plane's
   // rows were written, was slower: one unary_forward call per 2 rows of a plane, e.g. 256 floats on
@@ -133,7 +135,7 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
   if (!winograd_supports(g) || u.size() != 16 || u[0].m() != g.out_channels || u[0].k() != g.in_channels)
     throw std::invalid_argument("winograd_forward: weights that do not fit " + g.to_string());
   if (winograd_bf16_direct_enabled() && winograd_bf16_direct_supports(u))
-    return winograd_forward_bf16(g, x, u, bias, y, relu, residual, transforms_for_active_isa());
+    return winograd_forward_bf16(g, x, u, bias, y, act, residual, transforms_for_active_isa());
   const int64_t tiles_h = (g.out_h() + 1) / 2, tiles_w = (g.out_w() + 1) / 2;
   const int64_t row_bytes = 16 * (g.in_channels + g.out_channels) * tiles_w * static_cast<int64_t>(sizeof(float));
   // As many tile rows as fit the budget but at least kMinTiles tiles (the GEMMs' N: a micro-tile is 32

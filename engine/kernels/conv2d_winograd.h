@@ -66,7 +66,8 @@ WinogradTransforms winograd_transforms_avx512();
 bool winograd_bf16_direct_enabled();
 void set_winograd_bf16_direct(bool enabled);
 bool winograd_bf16_direct_supports(const std::vector<PackedA>& u);
+// Hardswish and SiLU run on each output channel's rows of a block right after its output transform.
 void winograd_forward_bf16(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,
-                           float* y, bool relu, const float* residual, const WinogradTransforms& transforms);
+                           float* y, ConvActivation act, const float* residual, const WinogradTransforms& transforms);
 
 }  // namespace omniloc::kernels

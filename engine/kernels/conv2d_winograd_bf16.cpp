@@ -18,6 +18,7 @@
 #include "engine/kernels/conv2d_winograd.h"
 #include "engine/kernels/gemm_bf16.h"
 #include "engine/kernels/gemm_bf16_microkernel.h"
+#include "engine/kernels/pointwise.h"
 #include "engine/kernels/scratch_buffer.h"
 #include "engine/threading.h"
 
@@ -45,7 +46,7 @@ struct Layer {
   const float* bias;
   const float* residual;
   float* y;
-  bool relu;
+  ConvActivation act;
   const WinogradTransforms& transforms;
   const gemm_bf16_detail::Bf16MicroKernel& kernel;
   const uint32_t* a[16];  // U_xi's pair panels
@@ -88,10 +89,17 @@ struct Layer {
         kernel.run(kp, a[xi] + co * kp, vp + (xi * np + p) * kp * kNr, m + xi * kMr * t + p * kNr, t, mr,
                    static_cast<int>(std::min<int64_t>(kNr, t - p * kNr)), store, false);
     const int64_t image = job / blocks_per_image;
+    // Hardswish and SiLU on each channel's rows of the block right after its output transform, while they are in
+    // L1 (the GEMM path makes one pass over the whole output afterwards, from L3 or memory).
+    const int64_t first = 2 * b.first_row * g.out_w();
+    const int64_t count = std::min(2 * b.rows, g.out_h() - 2 * b.first_row) * g.out_w();
     for (int i = 0; i < mr; ++i) {
       const int64_t off = (image * g.out_channels + co + i) * g.out_h() * g.out_w();
-      transforms.output(b, m + i * t, kMr * t, bias ? bias[co + i] : 0.0f, residual ? residual + off : nullptr, relu,
-                        y + off, tmp);
+      transforms.output(b, m + i * t, kMr * t, bias ? bias[co + i] : 0.0f, residual ? residual + off : nullptr,
+                        act == ConvActivation::Relu, y + off, tmp);
+      if (act == ConvActivation::Silu || act == ConvActivation::Hardswish)
+        unary_forward(act == ConvActivation::Silu ? Unary::Silu : Unary::Hardswish, y + off + first, y + off + first,
+                      count);
     }
   }
 };
@@ -109,7 +117,7 @@ bool winograd_bf16_direct_supports(const std::vector<PackedA>& u) {
 }
 
 void winograd_forward_bf16(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,
-                           float* y, bool relu, const float* residual, const WinogradTransforms& transforms) {
+                           float* y, ConvActivation act, const float* residual, const WinogradTransforms& transforms) {
   if (!winograd_supports(g) || !winograd_bf16_direct_supports(u) || u[0].m() != g.out_channels ||
       u[0].k() != g.in_channels)
     throw std::invalid_argument("winograd_forward_bf16: weights that do not fit " + g.to_string());
@@ -120,7 +128,7 @@ void winograd_forward_bf16(const ConvGeometry& g, const float* x, const std::vec
   const int64_t blocks = (tiles_h + rows_wanted - 1) / rows_wanted;
   const int64_t rows_per_block = (tiles_h + blocks - 1) / blocks;
   const int64_t blocks_per_image = (tiles_h + rows_per_block - 1) / rows_per_block;
-  Layer layer{g, x, u, bias, residual, y, relu, transforms, gemm_bf16_detail::bf16_micro_kernel_for(u[0]), {}, kp,
+  Layer layer{g, x, u, bias, residual, y, act, transforms, gemm_bf16_detail::bf16_micro_kernel_for(u[0]), {}, kp,
               tiles_h, tiles_w, rows_per_block, blocks_per_image, rows_per_block * tiles_w};
   for (int xi = 0; xi < 16; ++xi) layer.a[xi] = gemm_bf16_detail::bf16_single_block_panels(u[xi]);
   const int64_t jobs = g.batch * layer.blocks_per_image;

@@ -137,11 +137,13 @@ TEST(Winograd, Bf16PackingEqualsTheReferenceExactlyOnSmallIntegers) {
 
 // The BF16 driver (conv2d_winograd_bf16.cpp) computes each tile's sums as the sgemm_packed_a path does (one K
 // block, the same micro-kernel and store), so on random floats the two must give the same bits: every ISA
-// (VDPBF16PS and the plain tile), 1 and 2 threads, both threading schemes (the winograd_cases), ReLU and residual.
+// (VDPBF16PS and the plain tile), 1 and 2 threads, both threading schemes (the winograd_cases), ReLU and residual,
+// SiLU and Hardswish.
 TEST(Winograd, Bf16DriverGivesTheGemmPathsBitsOnRandomFloats) {
   Rng rng(26);
   std::vector<ConvGeometry> cases = winograd_cases();
   cases.push_back(geom3x3(1, 64, 32, 128, 256, 1));  // EfficientNetV2-L's features.2 fused-MBConv 3x3
+  cases.push_back(geom3x3(1, 20, 12, 40, 24, 1));    // rows a multiple of 8 wide, one block (threads share it)
   for (const ConvGeometry& g : cases) {
     const int64_t ny = output_size(g);
     std::vector<float> x(input_size(g)), w(weight_size(g)), b(g.out_channels), residual(ny);
@@ -161,6 +163,19 @@ TEST(Winograd, Bf16DriverGivesTheGemmPathsBitsOnRandomFloats) {
           kernels::winograd_forward(g, x.data(), u, b.data(), gemm.data(), res != nullptr, res);
           kernels::set_winograd_bf16_direct(true);
           ASSERT_EQ(0, std::memcmp(direct.data(), gemm.data(), sizeof(float) * ny));
+        }
+        // SiLU and Hardswish: the driver runs them per channel and block, the GEMM path in one pass; the element-
+        // wise kernel's vector lanes and its scalar tail differ, so the bits agree where no call has a tail (each
+        // block's rows a multiple of 16 floats). test_silu_fused.cpp bounds the rest.
+        if (g.out_w() % 8 != 0) continue;
+        for (kernels::ConvActivation act : {kernels::ConvActivation::Silu, kernels::ConvActivation::Hardswish}) {
+          std::vector<float> direct(ny, NAN), gemm(ny, NAN);
+          kernels::winograd_forward(g, x.data(), u, b.data(), direct.data(), act, nullptr);
+          kernels::set_winograd_bf16_direct(false);
+          kernels::winograd_forward(g, x.data(), u, b.data(), gemm.data(), act, nullptr);
+          kernels::set_winograd_bf16_direct(true);
+          ASSERT_EQ(0, std::memcmp(direct.data(), gemm.data(), sizeof(float) * ny))
+              << kernels::conv_activation_name(act);
         }
       }
     }
