@@ -9,6 +9,10 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdlib>
+#include <sstream>
+#include <string>
+#include <vector>
 
 #include "engine/autograd.h"
 #include "engine/kernels/gemm_bf16.h"
@@ -41,11 +45,23 @@ BackboneOutput run(Backbone& net, kernels::Precision precision, const Tensor& x)
   return net.forward(x);
 }
 
+// OMNILOC_BF16_ARCHS=resnet152,efficientnet_v2_l,... runs these instead (the figures docs/performance.md gives
+// for the paper's six and the big four come from it); unset, one network of each family.
+std::vector<std::string> archs() {
+  const char* env = std::getenv("OMNILOC_BF16_ARCHS");
+  if (!env || !*env)
+    return {"alexnet", "resnet50", "resnext50_32x4d", "mobilenet_v3_large", "efficientnet_v2_s", "convnext_tiny"};
+  std::vector<std::string> out;
+  std::stringstream list(env);
+  for (std::string a; std::getline(list, a, ',');)
+    if (!a.empty()) out.push_back(a);
+  return out;
+}
+
 TEST(Bf16Inference, OneOfEachFamilyStaysWithinCosine0999OfFp32) {
   Rng rng(8);
   const Tensor x = Tensor::uniform({1, 3, 64, 128}, rng, 0.0f, 1.0f);
-  for (const std::string arch :
-       {"alexnet", "resnet50", "resnext50_32x4d", "mobilenet_v3_large", "efficientnet_v2_s", "convnext_tiny"}) {
+  for (const std::string& arch : archs()) {
     SCOPED_TRACE(arch);
     auto net = create_backbone(arch, 9);
     net->reset_parameters(21);
