@@ -3,68 +3,10 @@
 #include <sys/mman.h>
 
 #include <algorithm>
-#include <mutex>
-#include <new>
 
 #include "engine/page_memory.h"
 
 namespace omniloc {
-
-namespace detail {
-
-namespace {
-
-// Free lists of nodes by size (16-byte classes). Map and set nodes are a few dozen bytes; a warm arena keeps
-// reusing the same few hundred of them.
-class NodePool {
- public:
-  void* take(size_t bytes) {
-    const size_t cls = (bytes + kGranule - 1) / kGranule;
-    if (cls >= kClasses) return ::operator new(bytes);
-    std::lock_guard<std::mutex> lock(mutex_);
-    if (!heads_[cls]) refill(cls);
-    Node* n = heads_[cls];
-    heads_[cls] = n->next;
-    return n;
-  }
-  void give(void* p, size_t bytes) {
-    const size_t cls = (bytes + kGranule - 1) / kGranule;
-    if (cls >= kClasses) return ::operator delete(p);
-    std::lock_guard<std::mutex> lock(mutex_);
-    auto* n = static_cast<Node*>(p);
-    n->next = heads_[cls];
-    heads_[cls] = n;
-  }
-
- private:
-  struct Node {
-    Node* next;
-  };
-  static constexpr size_t kGranule = 16, kClasses = 16, kChunkBytes = size_t(64) << 10;
-  void refill(size_t cls) {
-    char* chunk = static_cast<char*>(map_pages(kChunkBytes));  // never unmapped: nodes live as long as arenas
-    const size_t size = cls * kGranule;
-    for (size_t off = 0; off + size <= kChunkBytes; off += size) {
-      auto* n = reinterpret_cast<Node*>(chunk + off);
-      n->next = heads_[cls];
-      heads_[cls] = n;
-    }
-  }
-  std::mutex mutex_;
-  Node* heads_[kClasses] = {};
-};
-
-NodePool& node_pool() {
-  static NodePool* pool = new NodePool();  // leaked on purpose: arenas may die during static teardown
-  return *pool;
-}
-
-}  // namespace
-
-void* arena_node_take(size_t bytes) { return node_pool().take(bytes); }
-void arena_node_give(void* p, size_t bytes) { node_pool().give(p, bytes); }
-
-}  // namespace detail
 
 namespace {
 // Address space is made accessible in steps of this much, so that a growing span costs few mprotect calls.

@@ -10,44 +10,20 @@
 // every size and stay resident; the span grows only when no free range fits (the split / coalesce scheme of
 // PyTorch's CUDA caching allocator, on one contiguous span).
 //
-// Not thread-safe: the caller locks (Storage does). Bookkeeping nodes come from a private pool of mapped pages,
-// not from operator new, so a warm loop allocates nothing (tests/localization/test_localizer_alloc.cpp).
+// Not thread-safe: the caller locks (Storage does). The bookkeeping nodes come from the small-block pool
+// (engine/small_block_pool.h), which reuses freed ones, so a warm loop allocates nothing
+// (tests/localization/test_localizer_alloc.cpp).
 #pragma once
 
 #include <cstddef>
 #include <cstdint>
 #include <map>
-#include <memory>
 #include <set>
 #include <utility>
 
+#include "engine/small_block_pool.h"
+
 namespace omniloc {
-
-namespace detail {
-// Fixed-size nodes for the arena's maps, from a free list refilled with mapped pages (never returned).
-void* arena_node_take(size_t bytes);
-void arena_node_give(void* p, size_t bytes);
-
-template <class T>
-struct ArenaNodeAllocator {
-  using value_type = T;
-  ArenaNodeAllocator() = default;
-  template <class U>
-  ArenaNodeAllocator(const ArenaNodeAllocator<U>&) {}  // NOLINT: rebinding, as std::allocator
-  T* allocate(size_t n) {
-    if (n != 1) return std::allocator<T>().allocate(n);
-    return static_cast<T*>(arena_node_take(sizeof(T)));
-  }
-  void deallocate(T* p, size_t n) {
-    if (n != 1) return std::allocator<T>().deallocate(p, n);
-    arena_node_give(p, sizeof(T));
-  }
-  template <class U>
-  bool operator==(const ArenaNodeAllocator<U>&) const {
-    return true;
-  }
-};
-}  // namespace detail
 
 class StorageArena {
  public:
@@ -93,8 +69,8 @@ class StorageArena {
     size_t bytes;
     size_t resident;  // how many of its bytes may be backed by pages (<= bytes)
   };
-  using ByOffset = std::map<size_t, Range, std::less<>, detail::ArenaNodeAllocator<std::pair<const size_t, Range>>>;
-  using BySize = std::set<std::pair<size_t, size_t>, std::less<>, detail::ArenaNodeAllocator<std::pair<size_t, size_t>>>;
+  using ByOffset = std::map<size_t, Range, std::less<>, detail::PoolAllocator<std::pair<const size_t, Range>>>;
+  using BySize = std::set<std::pair<size_t, size_t>, std::less<>, detail::PoolAllocator<std::pair<size_t, size_t>>>;
 
   void add_free(size_t offset, Range r);  // merges with the neighbours
   void remove_free(ByOffset::iterator it);

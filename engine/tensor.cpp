@@ -16,6 +16,7 @@
 #include "engine/autograd.h"
 #include "engine/page_memory.h"
 #include "engine/random.h"
+#include "engine/small_block_pool.h"
 #include "engine/storage_arena.h"
 
 namespace omniloc {
@@ -384,80 +385,12 @@ void reset_storage_peak() {
   c.live_peak.store(c.live_bytes.load());
 }
 
-// ---- small-object pool: the shared_ptr blocks of tensors and storages --------------------------------------
-
-namespace {
-
-// Every tensor is a TensorImpl and (unless a view) a Storage behind shared_ptrs: two heap blocks per op
-// output. They come from per-size free lists instead, so a warm forward pass asks the system for nothing.
-class SmallBlockPool {
- public:
-  void* allocate(size_t bytes) {
-    const size_t cls = (bytes + kGranule - 1) / kGranule;
-    if (cls >= kClasses) return ::operator new(bytes);
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      if (Block* b = heads_[cls]) {
-        heads_[cls] = b->next;
-        --counts_[cls];
-        return b;
-      }
-    }
-    return ::operator new(cls * kGranule);
-  }
-  void deallocate(void* p, size_t bytes) {
-    const size_t cls = (bytes + kGranule - 1) / kGranule;
-    if (cls < kClasses) {
-      std::lock_guard<std::mutex> lock(mutex_);
-      if (counts_[cls] < kMaxFreePerClass) {
-        auto* b = static_cast<Block*>(p);
-        b->next = heads_[cls];
-        heads_[cls] = b;
-        ++counts_[cls];
-        return;
-      }
-    }
-    ::operator delete(p);
-  }
-
- private:
-  struct Block {
-    Block* next;
-  };
-  static constexpr size_t kGranule = 16, kClasses = 32;  // blocks up to 496 bytes
-  static constexpr size_t kMaxFreePerClass = size_t(1) << 16;
-  std::mutex mutex_;
-  Block* heads_[kClasses] = {};
-  size_t counts_[kClasses] = {};
-};
-
-SmallBlockPool& small_pool() {
-  static SmallBlockPool* pool = new SmallBlockPool();  // leaked on purpose, as the storage cache
-  return *pool;
-}
-
-template <class T>
-struct PoolAllocator {
-  using value_type = T;
-  PoolAllocator() = default;
-  template <class U>
-  PoolAllocator(const PoolAllocator<U>&) {}  // NOLINT: rebinding, as std::allocator
-  T* allocate(size_t n) { return static_cast<T*>(small_pool().allocate(n * sizeof(T))); }
-  void deallocate(T* p, size_t n) { small_pool().deallocate(p, n * sizeof(T)); }
-  template <class U>
-  bool operator==(const PoolAllocator<U>&) const {
-    return true;
-  }
-};
-
-}  // namespace
-
 // ---- tensor ----------------------------------------------------------------------------------------------
 
 Tensor Tensor::make(std::shared_ptr<Storage> storage, int64_t offset, Shape shape, Shape strides) {
   if (strides.size() != shape.size()) throw std::invalid_argument("Tensor::make: strides rank != shape rank");
   Tensor t;
-  t.impl_ = std::allocate_shared<TensorImpl>(PoolAllocator<TensorImpl>());
+  t.impl_ = std::allocate_shared<TensorImpl>(detail::PoolAllocator<TensorImpl>());
   t.impl_->storage = std::move(storage);
   t.impl_->offset = offset;
   t.impl_->shape = std::move(shape);
@@ -467,7 +400,7 @@ Tensor Tensor::make(std::shared_ptr<Storage> storage, int64_t offset, Shape shap
 
 Tensor Tensor::empty(const Shape& shape) {
   const int64_t n = shape_numel(shape);
-  return make(std::allocate_shared<Storage>(PoolAllocator<Storage>(), static_cast<size_t>(n)), 0, shape,
+  return make(std::allocate_shared<Storage>(detail::PoolAllocator<Storage>(), static_cast<size_t>(n)), 0, shape,
               contiguous_strides(shape));
 }
 
