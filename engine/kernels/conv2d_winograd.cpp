@@ -68,12 +68,50 @@ struct Plan {
     sgemm_packed_a(u[xi], PackedGemmShape{.n = t, .trans_b = false, .ldb = t, .ldc = t}, 1.0f,
                    v + xi * g.in_channels * t, 0.0f, m + xi * g.out_channels * t);
   }
+  void gemm_rows(const WinogradBlock& b, int xi, int64_t co0, int64_t co1, const float* v, float* m) const {
+    const int64_t t = b.tiles();
+    sgemm_packed_a_rows(u[xi], co0, co1, PackedGemmShape{.n = t, .trans_b = false, .ldb = t, .ldc = t}, 1.0f,
+                        v + xi * g.in_channels * t, 0.0f, m + xi * g.out_channels * t);
+  }
   void output(int64_t job, const WinogradBlock& b, int64_t co, const float* m, float* scratch) const {
     const int64_t off = output_offset(job, co);
     transforms.output(b, m + co * b.tiles(), g.out_channels * b.tiles(), bias ? bias[co] : 0.0f,
                       residual ? residual + off : nullptr, act == ConvActivation::Relu, y + off, scratch);
   }
 };
+
+// Two or three blocks on two threads (ResNet-152's layer3, 64 tiles): each thread takes a share of the output
+// channels for the whole map as one block, computing the input transform of the whole map itself. Redundant
+// work, yet faster than either alternative: one block per thread streams all of U past each thread for half the
+// tiles, and sharing one transformed input means each core reading what the other wrote. Idle machine, two
+// threads, the 35 layer3 3x3s: one block per thread 19.9-20.0 ms, channel split 18.9-19.2 ms; one shared input
+// transform (split by channels, a barrier) made the network 4 ms slower. One block only (layer4's 16 tiles)
+// stays on the shared scheme, which measured 6 % faster there.
+void forward_split_output_channels(const Plan& plan, int threads) {
+  const ConvGeometry& g = plan.g;
+  const Plan whole{g, plan.x, plan.u, plan.bias, plan.residual, plan.y, plan.act, plan.transforms,
+                   plan.tiles_h, plan.tiles_w, plan.tiles_h, 1};
+  const WinogradBlock b = whole.block(0);
+  const int64_t vm_floats = 16 * (g.in_channels + g.out_channels) * b.tiles();
+  const int64_t m_offset = 16 * g.in_channels * b.tiles();
+  const int64_t transform_floats = winograd_transform_scratch(b);
+  const int64_t mr = packed_a_row_panel(plan.u[0]), panels = (g.out_channels + mr - 1) / mr;
+#pragma omp parallel num_threads(threads)
+  {
+    static thread_local ScratchBuffer vm_scratch, transform_scratch;
+    float* vm = vm_scratch.get(vm_floats);
+    float* tmp = transform_scratch.get(transform_floats);
+    const int t = omp_get_thread_num(), nt = omp_get_num_threads();
+    const int64_t co0 = std::min(g.out_channels, t * panels / nt * mr);
+    const int64_t co1 = std::min(g.out_channels, (t + 1) * panels / nt * mr);
+    const int first_xi = 16 * t / nt;  // the threads start on different parts of U, as below
+    for (int64_t image = 0; image < g.batch; ++image) {
+      for (int64_t c = 0; c < g.in_channels; ++c) whole.input(image, b, c, vm, tmp);
+      for (int i = 0; i < 16; ++i) whole.gemm_rows(b, (first_xi + i) % 16, co0, co1, vm, vm + m_offset);
+      for (int64_t co = co0; co < co1; ++co) whole.output(image, b, co, vm + m_offset, tmp);
+    }
+  }
+}
 
 }  // namespace
 
@@ -152,12 +190,12 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
   WinogradBlock widest = plan.block(0);
   const int64_t transform_floats = winograd_transform_scratch(widest);
   const int threads = omp_in_parallel() ? 1 : std::max(1, num_threads());
-
-
+  if (threads > 1 && jobs > 1 && jobs < 2 * threads && u[0].precision() == Precision::Fp32)
+    return forward_split_output_channels(plan, threads);
   if (threads == 1 || jobs >= 2 * threads || jobs % threads == 0) {
-    // Enough blocks, or as many as threads: each thread transforms, multiplies and writes back whole blocks on
-    // its own scratch (each streams all of U, but no barriers; idle machine, two threads, ResNet-152 layer3:
-    // 455 us against 507 for the shared scheme below).
+    // Enough blocks: each thread transforms, multiplies and writes back whole blocks on its own scratch (each
+    // streams all of U, but no barriers), a fixed contiguous share of them: thread t keeps the part of the map
+    // it had in the layer before (see the GEMM driver's run_parallel).
 #pragma omp parallel num_threads(threads) if (threads > 1)
     {
       static thread_local ScratchBuffer vm_scratch, transform_scratch;
@@ -168,7 +206,7 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
       // of all waiting on the same lines. Idle machine, two threads, ResNet-152's layer3 3x3s (64 tiles, one
       // block per thread): 23.5 -> 21.0 ms in all, the whole network 80.1 -> 77.6 ms (three alternating runs).
       const int first_xi = 16 * omp_get_thread_num() / omp_get_num_threads();
-#pragma omp for schedule(dynamic, 1)
+#pragma omp for schedule(static)
       for (int64_t job = 0; job < jobs; ++job) {
         const WinogradBlock b = plan.block(job);
         for (int64_t c = 0; c < g.in_channels; ++c) plan.input(job, b, c, vm, tmp);

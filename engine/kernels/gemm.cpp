@@ -16,6 +16,7 @@
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/gemm.h"
 #include "engine/kernels/gemm_bf16.h"
+#include "engine/kernels/gemm_bf16_microkernel.h"
 #include "engine/kernels/gemm_microkernel.h"
 #include "engine/kernels/gemv.h"
 #include "engine/kernels/scratch_buffer.h"
@@ -255,20 +256,25 @@ void scale_only(const Problem& pr) {
 // about what 2^21 FMAs take on one core (measured with bench_gemm, docs/gemm.md).
 constexpr int64_t kSerialBelowMacs = int64_t(1) << 23;
 
-// Splits C over threads along one dimension, in chunks handed out dynamically (a thread the OS delays does
-// not hold the others up at the end). Along N when M <= N: A, which every chunk needs, is first packed once
-// for the whole problem (the threads share that work) and each chunk packs only its own columns of B. Along M
-// otherwise, with B packed once. Chunks are whole micro-tiles, so no tile straddles two threads.
-// A pre-packed A (conv weights) tips the choice to N whenever N gives every thread 4 micro-tiles: there is
-// then nothing to pack jointly and no barrier, each thread packing just its own B columns. (Two threads under
-// load, two alternating runs each: ResNet-152 81.1-83.6 -> 76.6-77.8 ms, ResNeXt-101 122-128 -> 116-122,
-// EfficientNetV2-L and ConvNeXt-L within noise; its 8x32 maps' 256->1024 and 768->3072 pointwise layers are the
-// ones that change side.)
+// Splits C over threads along one dimension, each thread taking a fixed, contiguous share (a static schedule):
+// consecutive layers then give a thread the same part of the image, whose activations are still in its own
+// L2. A dynamic hand-out let the threads swap halves from one layer to the next, every read then crossing to
+// the other core: ResNet-152 on two threads, idle machine, three alternating runs, 75.7-76.2 -> 73.0-75.1 ms.
+// Along N when M <= N: A, which every chunk needs, is first packed once for the whole problem (the threads
+// share that work) and each chunk packs only its own columns of B. Along M otherwise, with B packed once.
+// Chunks are whole micro-tiles, so no tile straddles two threads.
+// A pre-packed A (conv weights) splits along N whenever N gives every thread 4 micro-tiles and the layer does
+// not widen (M <= K): there is then nothing to pack jointly and no barrier, each thread packing just its own B
+// columns. A widening layer (M > K: ResNet's 256 -> 1024, ConvNeXt's 768 -> 3072) splits along M even then:
+// each thread's half of A is a single L2 block met by all of N, where along N the whole A streams past each
+// thread twice for half the columns (two threads, idle, static schedule: ResNet-152's 36 256 -> 1024 layers
+// 13.9 -> 12.6 ms, ConvNeXt-L 258 -> 248 ms, ResNeXt-101 and EfficientNetV2-L within noise).
 void run_parallel(const Problem& pr) {
   const MicroKernel& mk = *pr.kernel;
   int threads = 1;
   if (!omp_in_parallel() && pr.m * pr.n * pr.k >= kSerialBelowMacs) threads = num_threads();
-  const bool split_n = pr.m <= pr.n || (pr.a_packed && (pr.n + mk.nr - 1) / mk.nr >= 4 * threads);
+  const bool split_n =
+      pr.a_packed ? (pr.n + mk.nr - 1) / mk.nr >= 4 * threads && pr.m <= pr.k : pr.m <= pr.n;
   const int64_t unit = split_n ? mk.nr : mk.mr;
   const int64_t extent = split_n ? pr.n : pr.m;
   const int64_t units = (extent + unit - 1) / unit;
@@ -309,7 +315,7 @@ void run_parallel(const Problem& pr) {
           else pack_b(pr, pc, kc, first, rows, mk.nr, dst);
         }
     }  // the implicit barrier of the omp for: the shared panels are complete
-#pragma omp for schedule(dynamic, 1)
+#pragma omp for schedule(static)
     for (int64_t chunk = 0; chunk < chunks; ++chunk) {
       const int64_t lo = chunk * units / chunks * unit, hi = std::min(extent, (chunk + 1) * units / chunks * unit);
       if (split_n) run_tile_range(run, 0, pr.m, lo, hi);
@@ -413,6 +419,37 @@ void sgemm_packed_a(const PackedA& a, const PackedGemmShape& s, float alpha, con
   Problem pr{&mk,    a.m(), s.n,       a.k(), PackedAAccess::kc(a), alpha, beta, nullptr, false, 0,
              PackedAAccess::panels(a), b,     s.trans_b, s.ldb, nullptr, nullptr, c, s.ldc, epilogue};
   run(pr);
+}
+
+int64_t packed_a_row_panel(const PackedA& a) {
+  if (a.precision() == Precision::Bf16) return gemm_bf16_detail::kMr;
+  return micro_kernel_for(a.isa()).mr;
+}
+
+void sgemm_packed_a_rows(const PackedA& a, int64_t m_begin, int64_t m_end, const PackedGemmShape& s, float alpha,
+                         const float* b, float beta, float* c, const GemmEpilogue& epilogue) {
+  if (a.empty()) throw std::invalid_argument("sgemm_packed_a_rows: the PackedA is empty (default-constructed)");
+  if (a.precision() != Precision::Fp32) throw std::invalid_argument("sgemm_packed_a_rows: a BF16 PackedA");
+  const MicroKernel& mk = micro_kernel_for(a.isa());
+  if (m_begin < 0 || m_end > a.m() || m_begin > m_end || m_begin % mk.mr != 0)
+    throw std::invalid_argument("sgemm_packed_a_rows: rows [" + std::to_string(m_begin) + ", " +
+                                std::to_string(m_end) + ") of " + std::to_string(a.m()) +
+                                " (the first must be a multiple of " + std::to_string(mk.mr) + ")");
+  if (s.n < 0) throw std::invalid_argument("sgemm_packed_a_rows: negative n=" + std::to_string(s.n));
+  if (m_begin == m_end || s.n == 0) return;
+  if (a.k() > 0) check_operand("B", b, s.trans_b ? s.n : a.k(), s.trans_b ? a.k() : s.n, s.ldb);
+  check_operand("C", c, a.m(), s.n, s.ldc);
+  Problem pr{&mk,    a.m(), s.n,       a.k(), PackedAAccess::kc(a), alpha, beta, nullptr, false, 0,
+             PackedAAccess::panels(a), b,     s.trans_b, s.ldb, nullptr, nullptr, c, s.ldc, epilogue};
+  if (pr.k == 0) {
+    Problem rows = pr;
+    rows.m = m_end - m_begin;
+    rows.c = c + m_begin * s.ldc;
+    if (epilogue.row_bias) rows.epilogue.row_bias += m_begin;
+    if (epilogue.residual) rows.epilogue.residual += m_begin * epilogue.ldr;
+    return scale_only(rows);
+  }
+  run_tile_range(pr, m_begin, m_end, 0, s.n);
 }
 
 void sgemm_packed_a(const PackedA& a, int64_t n, const BPanelSource& b, float alpha, float beta, float* c,

@@ -94,6 +94,14 @@ struct PackedGemmShape {
 void sgemm_packed_a(const PackedA& a, const PackedGemmShape& s, float alpha, const float* b, float beta, float* c,
                     const GemmEpilogue& epilogue = {});
 
+// Rows [m_begin, m_end) of the same product, on the calling thread only (a caller that splits the rows between
+// its own threads: the Winograd driver's output channels). C, B and the epilogue are addressed as for the whole
+// product. m_begin must be a multiple of packed_a_row_panel(a) (m_end may be M); FP32 PackedA only.
+void sgemm_packed_a_rows(const PackedA& a, int64_t m_begin, int64_t m_end, const PackedGemmShape& s, float alpha,
+                         const float* b, float beta, float* c, const GemmEpilogue& epilogue = {});
+// The row count of one packed A panel (the micro-kernel's MR for the PackedA's ISA and precision).
+int64_t packed_a_row_panel(const PackedA& a);
+
 // op(B) produced on demand instead of read from memory: the driver asks for one block of B panels at a time,
 // where it would otherwise pack them from a matrix. Convolution uses it to gather the im2col panel of an image
 // straight into the micro-kernel's panel order (no intermediate column matrix). pack() fills

@@ -45,11 +45,14 @@ int64_t output_size(const ConvGeometry& g) { return g.batch * g.out_channels * g
 // Shapes for every leftover: odd output sizes (half-used tiles), padding 0, 1 and 2, a 1x1 output, batch 2,
 // channel counts off the GEMM tile; and for both threading schemes: many blocks per image (each thread its
 // own blocks: 17 -> 18 channels at 64x150 is 6 blocks of 6 tile rows) and few (all threads on one block: 64 ->
-// 48 at 6x40 is one block; 128 -> 128 at 10x64 is three, the last a single tile row).
+// 48 at 6x40 is one block; 128 -> 128 at 10x64 is three, the last a single tile row); and two or three blocks
+// on two threads, where each thread takes a share of the output channels (150 -> 151 at 8x32 and 12x32:
+// output channels not a multiple of the 14-row panels; batch 2 of 33 -> 17 at 3x3 is two one-block images).
 std::vector<ConvGeometry> winograd_cases() {
   return {geom3x3(1, 16, 5, 7, 16, 1),    geom3x3(2, 19, 9, 33, 21, 0),  geom3x3(1, 24, 11, 17, 40, 2),
           geom3x3(1, 16, 1, 1, 20, 1),    geom3x3(1, 3, 4, 6, 5, 1),     geom3x3(1, 17, 64, 150, 18, 1),
-          geom3x3(1, 64, 6, 40, 48, 1),   geom3x3(1, 128, 10, 64, 128, 1), geom3x3(2, 33, 3, 3, 17, 0)};
+          geom3x3(1, 64, 6, 40, 48, 1),   geom3x3(1, 128, 10, 64, 128, 1), geom3x3(2, 33, 3, 3, 17, 0),
+          geom3x3(1, 150, 8, 32, 151, 1), geom3x3(1, 150, 12, 32, 151, 1)};
 }
 
 TEST(Winograd, EqualsTheReferenceExactlyOnSmallIntegers) {

@@ -5,7 +5,9 @@
 #include <gtest/gtest.h>
 #include <omp.h>
 
+#include <algorithm>
 #include <cmath>
+#include <utility>
 #include <limits>
 #include <string>
 #include <vector>
@@ -144,6 +146,35 @@ TEST_P(GemmPerIsa, PackedAMatchesReferenceExactly) {
   }
 }
 
+// Rows of a pre-packed product, range by range (the Winograd driver's output-channel split): the ranges
+// together give exactly the whole product, the row bias and residual addressed by absolute row.
+TEST_P(GemmPerIsa, PackedARowRangesMatchReferenceExactly) {
+  ScopedIsa isa(GetParam());
+  Rng rng(15);
+  for (const Case& cs : integer_cases()) {
+    Operands o = make_operands(cs, rng, true);
+    const GemmShape& s = o.shape;
+    std::vector<float> bias(cs.m), residual(static_cast<size_t>(cs.m * cs.n));
+    for (float& v : bias) v = float(rng.uniform_int(9) - 4);
+    for (float& v : residual) v = float(rng.uniform_int(9) - 4);
+    std::vector<float> want = o.c;
+    gemm_reference<float>(s, cs.alpha, o.a.data(), o.b.data(), cs.beta, want.data());
+    for (int64_t i = 0; i < cs.m; ++i)
+      for (int64_t j = 0; j < cs.n; ++j)
+        want[i * s.ldc + j] = std::max(0.0f, want[i * s.ldc + j] + bias[i] + residual[i * cs.n + j]);
+    const PackedA packed = pack_a({.m = cs.m, .k = cs.k, .trans_a = cs.trans_a, .lda = s.lda}, o.a.data());
+    const int64_t mr = packed_a_row_panel(packed), panels = (cs.m + mr - 1) / mr;
+    const GemmEpilogue ep{.row_bias = bias.data(), .residual = residual.data(), .ldr = cs.n,
+                          .activation = GemmActivation::Relu};
+    // Three ranges (the first and last may be empty), cut at whole panels.
+    const int64_t cut1 = std::min(cs.m, panels / 3 * mr), cut2 = std::min(cs.m, 2 * panels / 3 * mr);
+    for (auto [lo, hi] : {std::pair{int64_t(0), cut1}, std::pair{cut1, cut2}, std::pair{cut2, cs.m}})
+      sgemm_packed_a_rows(packed, lo, hi, {.n = cs.n, .trans_b = cs.trans_b, .ldb = s.ldb, .ldc = s.ldc}, cs.alpha,
+                          o.b.data(), cs.beta, o.c.data(), ep);
+    ASSERT_TRUE(exactly_equal(o.c, want, s.ldc)) << describe(cs) << ", rows in ranges cut at " << cut1 << ", " << cut2;
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(Isas, GemmPerIsa, ::testing::ValuesIn(supported_isas()),
                          [](const ::testing::TestParamInfo<Isa>& info) { return std::string(isa_name(info.param)); });
 
@@ -209,6 +240,16 @@ TEST(Gemm, BadArgumentsThrowWithContext) {
                std::invalid_argument);
   EXPECT_THROW(sgemm_packed_a(PackedA{}, {.n = 2, .ldb = 2, .ldc = 2}, 1.0f, p, 0.0f, buf.data()),
                std::invalid_argument);
+  // Row ranges: past M, reversed, or not starting at a panel boundary.
+  const PackedA a = pack_a({.m = 4, .k = 2, .lda = 2}, p);
+  EXPECT_THROW(sgemm_packed_a_rows(a, 0, 5, {.n = 2, .ldb = 2, .ldc = 2}, 1.0f, p, 0.0f, buf.data()),
+               std::invalid_argument);
+  EXPECT_THROW(sgemm_packed_a_rows(a, 2, 1, {.n = 2, .ldb = 2, .ldc = 2}, 1.0f, p, 0.0f, buf.data()),
+               std::invalid_argument);
+  if (packed_a_row_panel(a) > 1) {
+    EXPECT_THROW(sgemm_packed_a_rows(a, 1, 4, {.n = 2, .ldb = 2, .ldc = 2}, 1.0f, p, 0.0f, buf.data()),
+                 std::invalid_argument);
+  }
   try {
     sgemm(GemmShape{2, 2, 3, false, false, 2, 3, 2}, 1.0f, p, p, 0.0f, buf.data());
     FAIL() << "no exception";
