@@ -138,7 +138,7 @@ void winograd_forward_bf16(const ConvGeometry& g, const float* x, const std::vec
   const int threads = omp_in_parallel() ? 1 : std::max(1, num_threads());
 
   if (threads == 1 || jobs >= 2 * threads || jobs % threads == 0) {
-    // Whole blocks per thread, as the FP32 driver; each thread starts at its own share of the output-channel
+    // Whole blocks per thread, a contiguous share (static, as the FP32 driver); each thread starts at its own share of the output-channel
     // panels so the threads pull different parts of U at the same time.
 #pragma omp parallel num_threads(threads) if (threads > 1)
     {
@@ -149,7 +149,7 @@ void winograd_forward_bf16(const ConvGeometry& g, const float* x, const std::vec
       float* m = m_scratch.get(m_floats);
       float* tmp = transform_scratch.get(transform_floats);
       const int64_t first = panels_m * omp_get_thread_num() / omp_get_num_threads();
-#pragma omp for schedule(dynamic, 1)
+#pragma omp for schedule(static)
       for (int64_t job = 0; job < jobs; ++job) {
         const WinogradBlock b = layer.block(job);
         for (int64_t q = 0; q < kp; ++q) layer.input_pair(job, b, q, vp, stage, tmp);

@@ -199,13 +199,15 @@ void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64
 // Below this many multiply-adds one thread (as the FP32 driver, halved: a BF16 step does twice the work).
 constexpr int64_t kSerialBelowMacs = int64_t(1) << 24;
 
-// Chunks of whole micro-tiles handed out dynamically, along N when M <= N (each chunk converts only its own B
+// Chunks of whole micro-tiles, a contiguous share per thread, along N when M <= N (each chunk converts only its own B
 // columns), along M otherwise (each chunk converts all of B: the late, small-N layers, where B is small).
 void run_parallel(const Problem& pr) {
   int threads = 1;
   if (!omp_in_parallel() && pr.m * pr.n * pr.k >= kSerialBelowMacs) threads = num_threads();
   // As the FP32 driver with its pre-packed A: along N too whenever N gives every thread 4 micro-tiles (a chunk
   // of rows would convert all of B again).
+  // (The FP32 driver's rule for widening layers, along M, made ResNet-152 slower here: 43.2 -> 47.9 ms on two
+  // threads.)
   const bool split_n = pr.m <= pr.n || (pr.n + kNr - 1) / kNr >= 4 * threads;
   const int64_t unit = split_n ? kNr : kMr, extent = split_n ? pr.n : pr.m;
   const int64_t units = (extent + unit - 1) / unit;
@@ -215,7 +217,9 @@ void run_parallel(const Problem& pr) {
   // sizes within one unit of each other.
   const int64_t per_thread = std::clamp<int64_t>(units / (4 * threads), 1, 3);
   const int64_t chunks = threads * per_thread;
-#pragma omp parallel for num_threads(threads) schedule(dynamic, 1)
+  // A static schedule, as the FP32 driver's: each thread keeps its part of the image from one layer to the next
+  // (two threads, idle: EfficientNetV2-L 62.8-63.6 -> 57.9-58.4 ms, ResNet-152 45.3-45.6 -> 43.2).
+#pragma omp parallel for num_threads(threads) schedule(static)
   for (int64_t chunk = 0; chunk < chunks; ++chunk) {
     const int64_t lo = chunk * units / chunks * unit, hi = std::min(extent, (chunk + 1) * units / chunks * unit);
     if (split_n) run_tile_range(pr, 0, pr.m, lo, hi);
