@@ -29,6 +29,18 @@ constexpr int64_t kTile = 256;
 // Rows with at least this many positions take the float, vectorised forward (one AVX-512 vector).
 constexpr int64_t kVectorPositions = 16;
 
+// Positions per tile for this shape: kTile, or less when the tiles would leave threads idle (ConvNeXt-L's
+// stage-3 maps are 8x32 = 256 positions, one kTile: on two threads one of them did the whole layer, reading
+// half its input from the other core, 2.5x the one-thread time). Whole vectors, so the float forward stays
+// vectorised.
+int64_t positions_per_tile(const kernels::NormShape& s) {
+  const int64_t threads = std::max(1, num_threads());
+  if (s.outer >= 2 * threads || s.inner <= kVectorPositions) return kTile;
+  const int64_t share = (s.inner * s.outer + threads - 1) / threads;
+  const int64_t rounded = (share + kVectorPositions - 1) / kVectorPositions * kVectorPositions;
+  return std::clamp<int64_t>(rounded, kVectorPositions, kTile);
+}
+
 void check_param(const Tensor& t, int64_t channels, const char* op, const char* what, const Shape& x_shape) {
   if (!t.defined()) return;
   if (t.dim() != 1 || t.size(0) != channels || !t.is_contiguous())
@@ -49,7 +61,8 @@ Tensor layer_norm_impl(const char* op, const Tensor& x_in, const kernels::NormSh
   const float* b = bias.defined() ? bias.data() : nullptr;
 
   // ---- forward
-  const int64_t tiles_per_row = (s.inner + kTile - 1) / kTile;
+  const int64_t tile = positions_per_tile(s);
+  const int64_t tiles_per_row = (s.inner + tile - 1) / tile;
   const int64_t tiles = s.outer * tiles_per_row;
   {
     const float* px = x.data();
@@ -59,18 +72,18 @@ Tensor layer_norm_impl(const char* op, const Tensor& x_in, const kernels::NormSh
     const bool vectorised = s.inner >= kVectorPositions;
 #pragma omp parallel for schedule(static) num_threads(num_threads()) if (x.numel() > (1 << 15))
     for (int64_t t = 0; t < tiles; ++t) {
-      const int64_t o = t / tiles_per_row, i0 = (t % tiles_per_row) * kTile;
+      const int64_t o = t / tiles_per_row, i0 = (t % tiles_per_row) * tile;
       if (vectorised)
-        kernels::layer_norm_tile_forward_float(s, px, w, b, eps, o, i0, std::min(s.inner, i0 + kTile), py, pm, pr);
+        kernels::layer_norm_tile_forward_float(s, px, w, b, eps, o, i0, std::min(s.inner, i0 + tile), py, pm, pr);
       else
-        kernels::layer_norm_tile_forward<float, double>(s, px, w, b, eps, o, i0, std::min(s.inner, i0 + kTile), py,
+        kernels::layer_norm_tile_forward<float, double>(s, px, w, b, eps, o, i0, std::min(s.inner, i0 + tile), py,
                                                         pm, pr);
     }
   }
 
   // ---- backward
   if (any_requires_grad({&x, &weight, &bias})) {
-    record_op(op, {x, weight, bias}, y, [x, weight, bias, mean, invstd, s, tiles_per_row](const Tensor& g) {
+    record_op(op, {x, weight, bias}, y, [x, weight, bias, mean, invstd, s, tile, tiles_per_row](const Tensor& g) {
       const Tensor gy = g.contiguous();
       const float* px = x.data();
       const float* pg = gy.data();
@@ -81,9 +94,9 @@ Tensor layer_norm_impl(const char* op, const Tensor& x_in, const kernels::NormSh
         const int64_t tiles = s.outer * tiles_per_row;
 #pragma omp parallel for schedule(static) num_threads(num_threads()) if (x.numel() > (1 << 15))
         for (int64_t t = 0; t < tiles; ++t) {
-          const int64_t o = t / tiles_per_row, i0 = (t % tiles_per_row) * kTile;
+          const int64_t o = t / tiles_per_row, i0 = (t % tiles_per_row) * tile;
           kernels::layer_norm_tile_backward_input<float, double>(s, px, w, mean.data(), invstd.data(), pg, o, i0,
-                                                                 std::min(s.inner, i0 + kTile), pgx);
+                                                                 std::min(s.inner, i0 + tile), pgx);
         }
         accumulate_grad(x, gx);
       }
