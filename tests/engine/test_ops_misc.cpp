@@ -15,6 +15,7 @@
 #include "engine/kernels/norm_reference.h"
 #include "engine/kernels/pointwise.h"
 #include "engine/ops.h"
+#include "engine/threading.h"
 #include "engine/ops/fold_batch_norm.h"
 #include "engine/random.h"
 
@@ -274,12 +275,17 @@ TEST(FastPath, LayerNormChannelsFloatMatchesDoubleReference) {
       }
       for (int64_t i = 0; i < n; ++i) ASSERT_LE(std::fabs(y[i] - yd[i]), 3e-6 * scale) << where << " y " << i;
     }
-    // Through the op (tiles, threads), when the shape is NCHW-like.
-    const Tensor y_op = ops::layer_norm_channels(Tensor::from_vector({sh.outer, sh.channels, 1, sh.inner}, x),
-                                                 Tensor::from_vector({sh.channels}, w),
-                                                 Tensor::from_vector({sh.channels}, b), 1e-6f);
-    const std::vector<float> yv = y_op.to_vector();
-    for (int64_t i = 0; i < n; ++i) ASSERT_LE(std::fabs(yv[i] - yd[i]), 3e-6 * scale) << "op, y " << i;
+    // Through the op (tiles, threads: on two threads a single row's positions are split into tiles), when the
+    // shape is NCHW-like.
+    for (int threads : {1, 2}) {
+      ScopedNumThreads scoped_threads(threads);
+      const Tensor y_op = ops::layer_norm_channels(Tensor::from_vector({sh.outer, sh.channels, 1, sh.inner}, x),
+                                                   Tensor::from_vector({sh.channels}, w),
+                                                   Tensor::from_vector({sh.channels}, b), 1e-6f);
+      const std::vector<float> yv = y_op.to_vector();
+      for (int64_t i = 0; i < n; ++i)
+        ASSERT_LE(std::fabs(yv[i] - yd[i]), 3e-6 * scale) << "op, y " << i << ", " << threads << " threads";
+    }
   }
 }
 
