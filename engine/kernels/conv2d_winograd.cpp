@@ -46,6 +46,13 @@ struct Plan {
   WinogradTransforms transforms;
   int64_t tiles_h, tiles_w, rows_per_block, blocks_per_image;
 
+  // The distance between the 16 matrices of V (and of M): the channels' rows of tiles, padded by a cache line
+  // so the transforms' 16 streams do not all fall in the same L1 set (ResNet-152's layer3: 256 channels x 32
+  // tiles is exactly 32 KiB, a multiple of the 4 KiB set stride). One thread, profile, two alternating runs:
+  // its 35 layer3 3x3s 31.4-31.6 -> 30.5-30.9 ms, the other 3x3s 1-7 % faster.
+  int64_t v_stride(const WinogradBlock& b) const { return padded_stride(g.in_channels * b.tiles()); }
+  int64_t m_stride(const WinogradBlock& b) const { return padded_stride(g.out_channels * b.tiles()); }
+  static int64_t padded_stride(int64_t floats) { return (floats + 15) / 16 * 16 + 16; }
   WinogradBlock block(int64_t job) const {
     WinogradBlock b;
     b.in_h = g.in_h, b.in_w = g.in_w, b.pad_h = g.pad_h, b.pad_w = g.pad_w;
@@ -61,21 +68,21 @@ struct Plan {
     return ((job / blocks_per_image) * g.out_channels + co) * g.out_h() * g.out_w();
   }
   void input(int64_t job, const WinogradBlock& b, int64_t c, float* v, float* scratch) const {
-    transforms.input(b, input_plane(job, c), v + c * b.tiles(), g.in_channels * b.tiles(), scratch);
+    transforms.input(b, input_plane(job, c), v + c * b.tiles(), v_stride(b), scratch);
   }
   void gemm(const WinogradBlock& b, int xi, const float* v, float* m) const {
     const int64_t t = b.tiles();
     sgemm_packed_a(u[xi], PackedGemmShape{.n = t, .trans_b = false, .ldb = t, .ldc = t}, 1.0f,
-                   v + xi * g.in_channels * t, 0.0f, m + xi * g.out_channels * t);
+                   v + xi * v_stride(b), 0.0f, m + xi * m_stride(b));
   }
   void gemm_rows(const WinogradBlock& b, int xi, int64_t co0, int64_t co1, const float* v, float* m) const {
     const int64_t t = b.tiles();
     sgemm_packed_a_rows(u[xi], co0, co1, PackedGemmShape{.n = t, .trans_b = false, .ldb = t, .ldc = t}, 1.0f,
-                        v + xi * g.in_channels * t, 0.0f, m + xi * g.out_channels * t);
+                        v + xi * v_stride(b), 0.0f, m + xi * m_stride(b));
   }
   void output(int64_t job, const WinogradBlock& b, int64_t co, const float* m, float* scratch) const {
     const int64_t off = output_offset(job, co);
-    transforms.output(b, m + co * b.tiles(), g.out_channels * b.tiles(), bias ? bias[co] : 0.0f,
+    transforms.output(b, m + co * b.tiles(), m_stride(b), bias ? bias[co] : 0.0f,
                       residual ? residual + off : nullptr, act == ConvActivation::Relu, y + off, scratch);
   }
 };
@@ -92,8 +99,8 @@ void forward_split_output_channels(const Plan& plan, int threads) {
   const Plan whole{g, plan.x, plan.u, plan.bias, plan.residual, plan.y, plan.act, plan.transforms,
                    plan.tiles_h, plan.tiles_w, plan.tiles_h, 1};
   const WinogradBlock b = whole.block(0);
-  const int64_t vm_floats = 16 * (g.in_channels + g.out_channels) * b.tiles();
-  const int64_t m_offset = 16 * g.in_channels * b.tiles();
+  const int64_t vm_floats = 16 * (whole.v_stride(b) + whole.m_stride(b));
+  const int64_t m_offset = 16 * whole.v_stride(b);
   const int64_t transform_floats = winograd_transform_scratch(b);
   const int64_t mr = packed_a_row_panel(plan.u[0]), panels = (g.out_channels + mr - 1) / mr;
 #pragma omp parallel num_threads(threads)
@@ -185,9 +192,9 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
   const Plan plan{g, x, u, bias, residual, y, act, transforms_for_active_isa(), tiles_h, tiles_w, rows_per_block,
                   (tiles_h + rows_per_block - 1) / rows_per_block};
   const int64_t jobs = g.batch * plan.blocks_per_image;
-  const int64_t block_floats = 16 * (g.in_channels + g.out_channels) * rows_per_block * tiles_w;
-  const int64_t vm_offset = 16 * g.in_channels * rows_per_block * tiles_w;  // M after V in one buffer
   WinogradBlock widest = plan.block(0);
+  const int64_t block_floats = 16 * (plan.v_stride(widest) + plan.m_stride(widest));
+  const int64_t vm_offset = 16 * plan.v_stride(widest);  // M after V in one buffer
   const int64_t transform_floats = winograd_transform_scratch(widest);
   const int threads = omp_in_parallel() ? 1 : std::max(1, num_threads());
   if (threads > 1 && jobs > 1 && jobs < 2 * threads && u[0].precision() == Precision::Fp32)
