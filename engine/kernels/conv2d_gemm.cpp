@@ -37,72 +37,111 @@ constexpr int64_t kGatherBelowPixels = 1024;
 
 bool gather_batch(const ConvGeometry& g) { return g.batch > 1 && g.out_h() * g.out_w() < kGatherBelowPixels; }
 
-// dst[r, n * hw + j] = grad_y[n, first + r, j] for r < rows: one group's output gradient, images side by side.
-void gather_grad_y(const ConvGeometry& g, const float* grad_y, int64_t first, int64_t rows, float* dst) {
-  const int64_t hw = g.out_h() * g.out_w(), cols = g.batch * hw;
-  for (int64_t n = 0; n < g.batch; ++n)
-    for (int64_t r = 0; r < rows; ++r)
-      std::memcpy(dst + r * cols + n * hw, grad_y + (n * g.out_channels + first + r) * hw, sizeof(float) * hw);
+// dst[r, n * hw + j] = src[n, first + r, j] for r < rows, where src has `channels` planes of hw per image: one
+// group's planes, images side by side. Rows in parallel (each a few KiB copied per image).
+void gather_planes(const float* src, int64_t batch, int64_t channels, int64_t hw, int64_t first, int64_t rows,
+                   float* dst) {
+  const int64_t cols = batch * hw;
+#pragma omp parallel for schedule(static) if (!omp_in_parallel() && rows * cols > (1 << 16))
+  for (int64_t r = 0; r < rows; ++r)
+    for (int64_t n = 0; n < batch; ++n)
+      std::memcpy(dst + r * cols + n * hw, src + (n * channels + first + r) * hw, sizeof(float) * hw);
 }
 
-// grad_W_g [Cout_g, K] = sum_n grad_Y_n,g x panel_n^T as one GEMM with a reduction over N x HoWo.
+// The adjoint of gather_planes for the direct (1x1) case: dst[n, first + r, j] = src[r, n * hw + j].
+void scatter_planes(const float* src, int64_t batch, int64_t channels, int64_t hw, int64_t first, int64_t rows,
+                    float* dst) {
+  const int64_t cols = batch * hw;
+#pragma omp parallel for schedule(static) if (!omp_in_parallel() && rows * cols > (1 << 16))
+  for (int64_t r = 0; r < rows; ++r)
+    for (int64_t n = 0; n < batch; ++n)
+      std::memcpy(dst + (n * channels + first + r) * hw, src + r * cols + n * hw, sizeof(float) * hw);
+}
+
+// grad_W_g [Cout_g, K] = sum_n grad_Y_n,g x panel_n^T as one GEMM with a reduction over N x HoWo. The images'
+// im2col panels are written side by side straight into the gathered matrix (its rows N x HoWo long).
 void backward_weight_gathered(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w) {
-  const int64_t hw = g.out_h() * g.out_w(), cols = g.batch * hw;
+  const int64_t hw = g.out_h() * g.out_w(), cols = g.batch * hw, in_plane = g.in_h * g.in_w;
   const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
   const bool direct = needs_no_panel(g);
   Storage panels(static_cast<size_t>(k * cols)), grads(static_cast<size_t>(cout_g * cols));
-  Storage col(direct ? 0 : static_cast<size_t>(k * hw));
   for (int64_t grp = 0; grp < g.groups; ++grp) {
-    for (int64_t n = 0; n < g.batch; ++n) {
-      const float* panel = input_panel(g, x, n, grp, direct, col.data());  // [K, HoWo]
-      for (int64_t r = 0; r < k; ++r)
-        std::memcpy(panels.data() + r * cols + n * hw, panel + r * hw, sizeof(float) * hw);
+    if (direct) {
+      gather_planes(x, g.batch, g.in_channels, in_plane, grp * cin_g, cin_g, panels.data());
+    } else {
+      for (int64_t n = 0; n < g.batch; ++n)
+        im2col(g, x + (n * g.in_channels + grp * cin_g) * in_plane, panels.data() + n * hw, cols);
     }
-    gather_grad_y(g, grad_y, grp * cout_g, cout_g, grads.data());
+    gather_planes(grad_y, g.batch, g.out_channels, hw, grp * cout_g, cout_g, grads.data());
     sgemm(GemmShape{cout_g, k, cols, false, true, cols, cols, k}, 1.0f, grads.data(), panels.data(), 0.0f,
           grad_w + grp * cout_g * k);
   }
 }
 
-// The panels of every image at once, [K, N x HoWo] = W_g^T x grad_Y_g (gathered), then scattered per image.
+// The panels of every image at once, [K, N x HoWo] = W_g^T x grad_Y_g (gathered), then scattered per image
+// (col2im reads each image's columns of the gathered matrix in place).
 void backward_input_gathered(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x) {
   const int64_t hw = g.out_h() * g.out_w(), cols = g.batch * hw, in_plane = g.in_h * g.in_w;
   const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
   const bool direct = needs_no_panel(g);
   Storage panels(static_cast<size_t>(k * cols)), grads(static_cast<size_t>(cout_g * cols));
-  Storage col(direct ? 0 : static_cast<size_t>(k * hw));
   if (!direct) std::memset(grad_x, 0, sizeof(float) * g.batch * g.in_channels * in_plane);
   for (int64_t grp = 0; grp < g.groups; ++grp) {
-    gather_grad_y(g, grad_y, grp * cout_g, cout_g, grads.data());
+    gather_planes(grad_y, g.batch, g.out_channels, hw, grp * cout_g, cout_g, grads.data());
     sgemm(GemmShape{k, cols, cout_g, true, false, k, cols, cols}, 1.0f, w + grp * cout_g * k, grads.data(), 0.0f,
           panels.data());
-    for (int64_t n = 0; n < g.batch; ++n) {
-      float* gx = grad_x + (n * g.in_channels + grp * cin_g) * in_plane;
-      float* panel = direct ? gx : col.data();  // [K, HoWo]; direct: K = Cin_g rows of in_plane = HoWo
-      for (int64_t r = 0; r < k; ++r)
-        std::memcpy(panel + r * hw, panels.data() + r * cols + n * hw, sizeof(float) * hw);
-      if (!direct) col2im_add(g, col.data(), gx);
+    if (direct) {
+      scatter_planes(panels.data(), g.batch, g.in_channels, in_plane, grp * cin_g, cin_g, grad_x);
+    } else {
+      for (int64_t n = 0; n < g.batch; ++n)
+        col2im_add(g, panels.data() + n * hw, grad_x + (n * g.in_channels + grp * cin_g) * in_plane, cols);
     }
   }
 }
 }  // namespace
 
+// Weights packed once per call for the whole batch when there is a batch to share them and the images have at
+// least one micro-tile of pixels (fewer, as the SE blocks' pooled vectors, stay on sgemm's vector path): per
+// image, sgemm would pack the same A again (ResNet-152's layer3 3x3s: 2.4 MB of weights, 16 times a step).
+bool pack_weights_once(const ConvGeometry& g) { return g.batch > 1 && g.out_h() * g.out_w() >= 32; }
+
 // Bias and activation ride in the GEMM's epilogue, applied while each output tile is still in registers.
 void conv2d_gemm_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, ConvActivation act,
                          float* y) {
-  const int64_t hw_out = g.out_h() * g.out_w();
+  const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
   const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();
   const bool direct = needs_no_panel(g);
+  auto epilogue_of = [&](int64_t grp) {
+    GemmEpilogue epilogue;
+    epilogue.row_bias = bias ? bias + grp * cout_g : nullptr;
+    epilogue.activation = act == ConvActivation::Relu ? GemmActivation::Relu : GemmActivation::None;
+    return epilogue;
+  };
+  if (pack_weights_once(g)) {
+    for (int64_t grp = 0; grp < g.groups; ++grp) {
+      const PackedA a = pack_a({.m = cout_g, .k = k, .trans_a = false, .lda = k}, w + grp * cout_g * k);
+      const GemmEpilogue epilogue = epilogue_of(grp);
+      for (int64_t n = 0; n < g.batch; ++n) {
+        const float* xg = x + (n * g.in_channels + grp * cin_g) * in_plane;
+        float* yg = y + (n * g.out_channels + grp * cout_g) * hw_out;
+        if (direct) {
+          sgemm_packed_a(a, PackedGemmShape{.n = hw_out, .trans_b = false, .ldb = hw_out, .ldc = hw_out}, 1.0f, xg,
+                         0.0f, yg, epilogue);
+        } else {
+          // The im2col panel gathered straight into the GEMM's B panels: no column matrix.
+          sgemm_packed_a(a, hw_out, Im2colPanels(g, xg), 1.0f, 0.0f, yg, hw_out, epilogue);
+        }
+      }
+    }
+    return;
+  }
   Storage col(direct ? 0 : static_cast<size_t>(k * hw_out));
   for (int64_t n = 0; n < g.batch; ++n)
     for (int64_t grp = 0; grp < g.groups; ++grp) {
       const float* panel = input_panel(g, x, n, grp, direct, col.data());
       // Y_g [Cout_g, HoWo] = act(W_g [Cout_g, K] x panel [K, HoWo] + bias_g)
-      GemmEpilogue epilogue;
-      epilogue.row_bias = bias ? bias + grp * cout_g : nullptr;
-      epilogue.activation = act == ConvActivation::Relu ? GemmActivation::Relu : GemmActivation::None;
       sgemm(GemmShape{cout_g, hw_out, k, false, false, k, hw_out, hw_out}, 1.0f, w + grp * cout_g * k, panel, 0.0f,
-            y + (n * g.out_channels + grp * cout_g) * hw_out, epilogue);
+            y + (n * g.out_channels + grp * cout_g) * hw_out, epilogue_of(grp));
     }
 }
 
@@ -113,14 +152,23 @@ void conv2d_gemm_backward_input(const ConvGeometry& g, const float* grad_y, cons
   const bool direct = needs_no_panel(g);
   Storage col(direct ? 0 : static_cast<size_t>(k * hw_out));
   if (!direct) std::memset(grad_x, 0, sizeof(float) * g.batch * g.in_channels * in_plane);
-  for (int64_t n = 0; n < g.batch; ++n)
-    for (int64_t grp = 0; grp < g.groups; ++grp) {
+  const bool packed = pack_weights_once(g);
+  for (int64_t grp = 0; grp < g.groups; ++grp) {
+    // op(A) = W_g^T [K, Cout_g] (W_g is stored [Cout_g, K], so trans_a with lda = K), packed once for the batch.
+    const float* wg = w + grp * cout_g * k;
+    const PackedA a = packed ? pack_a({.m = k, .k = cout_g, .trans_a = true, .lda = k}, wg) : PackedA{};
+    for (int64_t n = 0; n < g.batch; ++n) {
       float* gx = grad_x + (n * g.in_channels + grp * cin_g) * in_plane;
-      // panel [K, HoWo] = W_g^T x grad_Y_g   (W_g is stored [Cout_g, K], so op(A) = A^T with lda = K)
-      sgemm(GemmShape{k, hw_out, cout_g, true, false, k, hw_out, hw_out}, 1.0f, w + grp * cout_g * k,
-            grad_y + (n * g.out_channels + grp * cout_g) * hw_out, 0.0f, direct ? gx : col.data());
+      const float* gy = grad_y + (n * g.out_channels + grp * cout_g) * hw_out;
+      float* panel = direct ? gx : col.data();  // [K, HoWo] = W_g^T x grad_Y_g
+      if (packed)
+        sgemm_packed_a(a, PackedGemmShape{.n = hw_out, .trans_b = false, .ldb = hw_out, .ldc = hw_out}, 1.0f, gy,
+                       0.0f, panel);
+      else
+        sgemm(GemmShape{k, hw_out, cout_g, true, false, k, hw_out, hw_out}, 1.0f, wg, gy, 0.0f, panel);
       if (!direct) col2im_add(g, col.data(), gx);
     }
+  }
 }
 
 void conv2d_gemm_backward_weight(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w) {

@@ -24,15 +24,15 @@ void valid_range(int64_t out_w, int64_t in_w, int64_t stride, int64_t pad, int64
 }
 }  // namespace
 
-void im2col(const ConvGeometry& g, const float* x, float* col) {
+void im2col(const ConvGeometry& g, const float* x, float* col, int64_t col_ld) {
   const int64_t ho = g.out_h(), wo = g.out_w(), kk = g.kernel_area();
-  const int64_t rows = g.in_per_group() * kk;
+  const int64_t rows = g.in_per_group() * kk, ld = col_ld > 0 ? col_ld : ho * wo;
   // Rows are independent; threads only when not already inside the caller's parallel region.
 #pragma omp parallel for schedule(static) if (!omp_in_parallel() && rows * ho * wo > (1 << 16))
   for (int64_t r = 0; r < rows; ++r) {
     const int64_t c = r / kk, kh = (r % kk) / g.kernel_w, kw = r % g.kernel_w;
     const float* plane = x + c * g.in_h * g.in_w;
-    float* out = col + r * ho * wo;
+    float* out = col + r * ld;
     int64_t lo, hi;
     valid_range(wo, g.in_w, g.stride_w, g.pad_w, kw * g.dilation_w, &lo, &hi);
     for (int64_t oh = 0; oh < ho; ++oh) {
@@ -56,8 +56,8 @@ void im2col(const ConvGeometry& g, const float* x, float* col) {
   }
 }
 
-void col2im_add(const ConvGeometry& g, const float* col, float* grad_x) {
-  const int64_t ho = g.out_h(), wo = g.out_w(), kk = g.kernel_area();
+void col2im_add(const ConvGeometry& g, const float* col, float* grad_x, int64_t col_ld) {
+  const int64_t ho = g.out_h(), wo = g.out_w(), kk = g.kernel_area(), ld = col_ld > 0 ? col_ld : ho * wo;
   const int64_t channels = g.in_per_group();
   // Each channel's taps scatter only into that channel's plane: thread over channels, no races.
 #pragma omp parallel for schedule(static) if (!omp_in_parallel() && channels * kk * ho * wo > (1 << 16))
@@ -65,7 +65,7 @@ void col2im_add(const ConvGeometry& g, const float* col, float* grad_x) {
     float* plane = grad_x + c * g.in_h * g.in_w;
     for (int64_t t = 0; t < kk; ++t) {
       const int64_t kh = t / g.kernel_w, kw = t % g.kernel_w;
-      const float* in = col + (c * kk + t) * ho * wo;
+      const float* in = col + (c * kk + t) * ld;
       int64_t lo, hi;
       valid_range(wo, g.in_w, g.stride_w, g.pad_w, kw * g.dilation_w, &lo, &hi);
       for (int64_t oh = 0; oh < ho; ++oh) {

@@ -15,10 +15,11 @@
 
 namespace omniloc::kernels {
 
-// x points at channel 0 of the group in one image ([Cin_g, H, W] contiguous planes).
-void im2col(const ConvGeometry& g, const float* x, float* col);
-// grad_x += col scattered back (the adjoint of im2col); grad_x points like x above.
-void col2im_add(const ConvGeometry& g, const float* col, float* grad_x);
+// x points at channel 0 of the group in one image ([Cin_g, H, W] contiguous planes). col_ld is the distance
+// between col's rows (Ho * Wo when 0): a wider row puts the images of a batch side by side in one matrix.
+void im2col(const ConvGeometry& g, const float* x, float* col, int64_t col_ld = 0);
+// grad_x += col scattered back (the adjoint of im2col); grad_x points like x above, col_ld as for im2col.
+void col2im_add(const ConvGeometry& g, const float* col, float* grad_x, int64_t col_ld = 0);
 
 // The same panel for one image and group, gathered on demand straight into the GEMM's B panels (the
 // BPanelSource contract of gemm.h): the forward pass then never writes the [K, HoWo] matrix.

@@ -53,6 +53,9 @@ std::vector<ConvGeometry> exact_cases() {
       geom(1, 3, 23, 31, 4, 11, 4, 2),     geom(1, 3, 12, 16, 5, 4, 4, 0),    geom(1, 4, 6, 10, 6, 2, 2, 0),
       geom(1, 2, 3, 3, 3, 5, 1, 2),        geom(1, 1, 1, 1, 1, 1, 1, 0),      geom(1, 64, 6, 70, 64, 3, 1, 1, 1, 2),
       geom(2, 12, 7, 19, 21, 3, 2, 1, 1, 3), geom(1, 16, 5, 33, 16, 1, 1, 0, 1, 4),
+      // Batches of maps with >= 1024 output pixels: the training GEMMs per image on weights packed once
+      // (smaller maps gather the batch into one GEMM: the cases above with batch > 1).
+      geom(2, 6, 33, 40, 10, 3, 1, 1), geom(2, 5, 32, 33, 7, 1, 1, 0),
   };
   // Depthwise: kernel 3/5/7, strides 1..3, dilation 1..2, widths 1..70.
   for (int64_t k : {3, 5, 7})
