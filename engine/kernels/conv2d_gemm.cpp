@@ -145,7 +145,38 @@ void conv2d_gemm_forward(const ConvGeometry& g, const float* x, const float* w, 
     }
 }
 
+namespace {
+// A stride-1 convolution's input gradient is itself a stride-1 convolution: of grad_y, padded by K - 1 - pad,
+// with the weights' in and out channels swapped and their taps flipped. Run so, it is a forward GEMM with
+// K = Cout Kh Kw (the im2col panel gathered into the B panels as in the forward), where the col2im form is a
+// GEMM with K = Cout that writes a [Cin Kh Kw, HoWo] matrix (37.7 MB for a ResNet-152 layer3 3x3 at batch
+// 16) only to add it back into grad_x. Maps of at least 256 output pixels (below, the per-image GEMMs are too
+// narrow and the gathered form stays).
+bool backward_input_as_forward(const ConvGeometry& g) {
+  return g.groups == 1 && !needs_no_panel(g) && g.stride_h == 1 && g.stride_w == 1 && g.dilation_h == 1 &&
+         g.dilation_w == 1 && g.pad_h <= g.kernel_h - 1 && g.pad_w <= g.kernel_w - 1 &&
+         g.out_h() * g.out_w() >= 256;
+}
+
+void backward_input_transposed(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x) {
+  ConvGeometry t = g;
+  t.in_channels = g.out_channels, t.out_channels = g.in_channels;
+  t.in_h = g.out_h(), t.in_w = g.out_w();
+  t.pad_h = g.kernel_h - 1 - g.pad_h, t.pad_w = g.kernel_w - 1 - g.pad_w;
+  const int64_t kh = g.kernel_h, kw = g.kernel_w, cin = g.in_channels, cout = g.out_channels;
+  Storage flipped(static_cast<size_t>(cin * cout * kh * kw));  // [Cin][Cout][Kh][Kw], taps reversed
+  float* wt = flipped.data();
+  for (int64_t co = 0; co < cout; ++co)
+    for (int64_t ci = 0; ci < cin; ++ci)
+      for (int64_t a = 0; a < kh; ++a)
+        for (int64_t b = 0; b < kw; ++b)
+          wt[((ci * cout + co) * kh + a) * kw + b] = w[((co * cin + ci) * kh + (kh - 1 - a)) * kw + (kw - 1 - b)];
+  conv2d_gemm_forward(t, grad_y, wt, nullptr, ConvActivation::None, grad_x);
+}
+}  // namespace
+
 void conv2d_gemm_backward_input(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x) {
+  if (backward_input_as_forward(g)) return backward_input_transposed(g, grad_y, w, grad_x);
   if (gather_batch(g)) return backward_input_gathered(g, grad_y, w, grad_x);
   const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
   const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), k = cin_g * g.kernel_area();

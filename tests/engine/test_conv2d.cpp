@@ -56,6 +56,9 @@ std::vector<ConvGeometry> exact_cases() {
       // Batches of maps with >= 1024 output pixels: the training GEMMs per image on weights packed once
       // (smaller maps gather the batch into one GEMM: the cases above with batch > 1).
       geom(2, 6, 33, 40, 10, 3, 1, 1), geom(2, 5, 32, 33, 7, 1, 1, 0),
+      // Stride-1 maps of >= 256 output pixels, whose input gradient runs as the flipped-kernel forward: padding
+      // 0 (the transposed one K - 1) and K - 1 (the transposed one 0), a 5x5 kernel.
+      geom(1, 4, 20, 30, 5, 5, 1, 0), geom(1, 3, 17, 19, 2, 3, 1, 2),
   };
   // Depthwise: kernel 3/5/7, strides 1..3, dilation 1..2, widths 1..70.
   for (int64_t k : {3, 5, 7})
