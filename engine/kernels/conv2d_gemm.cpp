@@ -37,25 +37,20 @@ constexpr int64_t kGatherBelowPixels = 1024;
 
 bool gather_batch(const ConvGeometry& g) { return g.batch > 1 && g.out_h() * g.out_w() < kGatherBelowPixels; }
 
-// dst[r, n * hw + j] = src[n, first + r, j] for r < rows, where src has `channels` planes of hw per image: one
-// group's planes, images side by side. Rows in parallel (each a few KiB copied per image).
-void gather_planes(const float* src, int64_t batch, int64_t channels, int64_t hw, int64_t first, int64_t rows,
-                   float* dst) {
+// One group's planes of a batch (`channels` planes of hw per image, planes first..first+rows) and the same
+// planes side by side, [rows, N x hw]: Gather copies the planes into the side-by-side matrix, Scatter back (the
+// direct 1x1 input gradient). Rows in parallel (each a few KiB copied per image).
+enum class PlaneCopy { Gather, Scatter };
+void copy_planes(PlaneCopy direction, const float* src, int64_t batch, int64_t channels, int64_t hw, int64_t first,
+                 int64_t rows, float* dst) {
   const int64_t cols = batch * hw;
 #pragma omp parallel for schedule(static) if (!omp_in_parallel() && rows * cols > (1 << 16))
   for (int64_t r = 0; r < rows; ++r)
-    for (int64_t n = 0; n < batch; ++n)
-      std::memcpy(dst + r * cols + n * hw, src + (n * channels + first + r) * hw, sizeof(float) * hw);
-}
-
-// The adjoint of gather_planes for the direct (1x1) case: dst[n, first + r, j] = src[r, n * hw + j].
-void scatter_planes(const float* src, int64_t batch, int64_t channels, int64_t hw, int64_t first, int64_t rows,
-                    float* dst) {
-  const int64_t cols = batch * hw;
-#pragma omp parallel for schedule(static) if (!omp_in_parallel() && rows * cols > (1 << 16))
-  for (int64_t r = 0; r < rows; ++r)
-    for (int64_t n = 0; n < batch; ++n)
-      std::memcpy(dst + (n * channels + first + r) * hw, src + r * cols + n * hw, sizeof(float) * hw);
+    for (int64_t n = 0; n < batch; ++n) {
+      const int64_t side_by_side = r * cols + n * hw, plane = (n * channels + first + r) * hw;
+      if (direction == PlaneCopy::Gather) std::memcpy(dst + side_by_side, src + plane, sizeof(float) * hw);
+      else std::memcpy(dst + plane, src + side_by_side, sizeof(float) * hw);
+    }
 }
 
 // grad_W_g [Cout_g, K] = sum_n grad_Y_n,g x panel_n^T as one GEMM with a reduction over N x HoWo. The images'
@@ -67,12 +62,12 @@ void backward_weight_gathered(const ConvGeometry& g, const float* x, const float
   Storage panels(static_cast<size_t>(k * cols)), grads(static_cast<size_t>(cout_g * cols));
   for (int64_t grp = 0; grp < g.groups; ++grp) {
     if (direct) {
-      gather_planes(x, g.batch, g.in_channels, in_plane, grp * cin_g, cin_g, panels.data());
+      copy_planes(PlaneCopy::Gather, x, g.batch, g.in_channels, in_plane, grp * cin_g, cin_g, panels.data());
     } else {
       for (int64_t n = 0; n < g.batch; ++n)
         im2col(g, x + (n * g.in_channels + grp * cin_g) * in_plane, panels.data() + n * hw, cols);
     }
-    gather_planes(grad_y, g.batch, g.out_channels, hw, grp * cout_g, cout_g, grads.data());
+    copy_planes(PlaneCopy::Gather, grad_y, g.batch, g.out_channels, hw, grp * cout_g, cout_g, grads.data());
     sgemm(GemmShape{cout_g, k, cols, false, true, cols, cols, k}, 1.0f, grads.data(), panels.data(), 0.0f,
           grad_w + grp * cout_g * k);
   }
@@ -87,11 +82,11 @@ void backward_input_gathered(const ConvGeometry& g, const float* grad_y, const f
   Storage panels(static_cast<size_t>(k * cols)), grads(static_cast<size_t>(cout_g * cols));
   if (!direct) std::memset(grad_x, 0, sizeof(float) * g.batch * g.in_channels * in_plane);
   for (int64_t grp = 0; grp < g.groups; ++grp) {
-    gather_planes(grad_y, g.batch, g.out_channels, hw, grp * cout_g, cout_g, grads.data());
+    copy_planes(PlaneCopy::Gather, grad_y, g.batch, g.out_channels, hw, grp * cout_g, cout_g, grads.data());
     sgemm(GemmShape{k, cols, cout_g, true, false, k, cols, cols}, 1.0f, w + grp * cout_g * k, grads.data(), 0.0f,
           panels.data());
     if (direct) {
-      scatter_planes(panels.data(), g.batch, g.in_channels, in_plane, grp * cin_g, cin_g, grad_x);
+      copy_planes(PlaneCopy::Scatter, panels.data(), g.batch, g.in_channels, in_plane, grp * cin_g, cin_g, grad_x);
     } else {
       for (int64_t n = 0; n < g.batch; ++n)
         col2im_add(g, panels.data() + n * hw, grad_x + (n * g.in_channels + grp * cin_g) * in_plane, cols);
@@ -119,7 +114,10 @@ void conv2d_gemm_forward(const ConvGeometry& g, const float* x, const float* w, 
   };
   if (pack_weights_once(g)) {
     for (int64_t grp = 0; grp < g.groups; ++grp) {
-      const PackedA a = pack_a({.m = cout_g, .k = k, .trans_a = false, .lda = k}, w + grp * cout_g * k);
+      const PackAShape shape{.m = cout_g, .k = k, .trans_a = false, .lda = k};
+      const int64_t floats = pack_a_floats(shape);
+      Storage panels(static_cast<size_t>(floats));  // resident arena pages, not fresh ones to fault in
+      const PackedA a = pack_a_into(shape, w + grp * cout_g * k, panels.data(), floats);
       const GemmEpilogue epilogue = epilogue_of(grp);
       for (int64_t n = 0; n < g.batch; ++n) {
         const float* xg = x + (n * g.in_channels + grp * cin_g) * in_plane;
@@ -187,7 +185,10 @@ void conv2d_gemm_backward_input(const ConvGeometry& g, const float* grad_y, cons
   for (int64_t grp = 0; grp < g.groups; ++grp) {
     // op(A) = W_g^T [K, Cout_g] (W_g is stored [Cout_g, K], so trans_a with lda = K), packed once for the batch.
     const float* wg = w + grp * cout_g * k;
-    const PackedA a = packed ? pack_a({.m = k, .k = cout_g, .trans_a = true, .lda = k}, wg) : PackedA{};
+    const PackAShape shape{.m = k, .k = cout_g, .trans_a = true, .lda = k};
+    const int64_t floats = packed ? pack_a_floats(shape) : 0;
+    Storage panels(static_cast<size_t>(floats));
+    const PackedA a = packed ? pack_a_into(shape, wg, panels.data(), floats) : PackedA{};
     for (int64_t n = 0; n < g.batch; ++n) {
       float* gx = grad_x + (n * g.in_channels + grp * cin_g) * in_plane;
       const float* gy = grad_y + (n * g.out_channels + grp * cout_g) * hw_out;

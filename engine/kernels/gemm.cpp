@@ -31,6 +31,12 @@ using gemm_detail::TileStore;
 struct PackedAAccess {
   static const float* panels(const PackedA& p) { return p.panels_.get(); }
   static int64_t kc(const PackedA& p) { return p.kc_; }
+  static PackedA make(std::shared_ptr<const float> panels, int64_t m, int64_t k, int64_t kc, Isa isa) {
+    PackedA out;
+    out.panels_ = std::move(panels);
+    out.m_ = m, out.k_ = k, out.kc_ = kc, out.isa_ = isa;
+    return out;
+  }
 };
 
 namespace {
@@ -371,37 +377,62 @@ void sgemm(const GemmShape& s, float alpha, const float* a, const float* b, floa
 
 // Layout: for each K block pc (of kc, the last one shorter), every MR-row panel of the whole M, each kc x MR;
 // block pc starts at pc * round_up(M, MR), panel r of it at + r * MR * kc.
-PackedA pack_a(const PackAShape& shape, const float* a) {
+namespace {
+void check_pack_shape(const char* what, const PackAShape& shape, const float* a) {
   if (shape.m < 0 || shape.k < 0)
-    throw std::invalid_argument("pack_a: negative dimension (m=" + std::to_string(shape.m) + ", k=" +
+    throw std::invalid_argument(std::string(what) + ": negative dimension (m=" + std::to_string(shape.m) + ", k=" +
                                 std::to_string(shape.k) + ")");
   check_operand("A", a, shape.trans_a ? shape.k : shape.m, shape.trans_a ? shape.m : shape.k, shape.lda);
-  const Isa isa = active_isa();
+}
+
+int64_t packed_floats(const MicroKernel& mk, const PackAShape& shape) {
+  return round_up(std::max<int64_t>(1, round_up(shape.m, mk.mr) * shape.k), 16);
+}
+
+// The panels into `data`, panel by panel in parallel when there are many (a training step packs every
+// convolution's weights again: ResNet-152's are 222 MB).
+PackedA fill_packed_a(const PackAShape& shape, const float* a, Isa isa, std::shared_ptr<const float> panels) {
   const MicroKernel& mk = micro_kernel_for(isa);
-  const int64_t m_padded = round_up(shape.m, mk.mr);
-  const int64_t floats = std::max<int64_t>(1, m_padded * shape.k);
-  // Whole pages from the kernel (huge ones from 2 MiB up, page_memory.h): weights are the biggest buffers.
-  const size_t bytes = static_cast<size_t>(round_up(floats, 16)) * 4;
-  float* data = static_cast<float*>(map_pages(bytes));
-  PackedA out;
-  out.panels_ = std::shared_ptr<const float>(data, [bytes](const float* p) { unmap_pages(const_cast<float*>(p), bytes); });
-  out.m_ = shape.m;
-  out.k_ = shape.k;
-  out.kc_ = k_block(mk, shape.k);
-  out.isa_ = isa;
-  for (int64_t pc = 0; pc < shape.k; pc += out.kc_) {
-    const int64_t kc = std::min(out.kc_, shape.k - pc);
-    pack_a_panels(a, shape.trans_a, shape.lda, 0, shape.m, pc, kc, mk.mr, data + pc * m_padded);
-  }
+  const int64_t m_padded = round_up(shape.m, mk.mr), panels_m = m_padded / mk.mr;
+  float* data = const_cast<float*>(panels.get());
+  const int64_t kc_max = k_block(mk, shape.k), k_blocks = (shape.k + kc_max - 1) / kc_max;
+  PackedA out = PackedAAccess::make(std::move(panels), shape.m, shape.k, kc_max, isa);
+#pragma omp parallel for collapse(2) schedule(static) if (!omp_in_parallel() && m_padded * shape.k >= (1 << 18))
+  for (int64_t q = 0; q < k_blocks; ++q)
+    for (int64_t r = 0; r < panels_m; ++r) {
+      const int64_t pc = q * kc_max, kc = std::min(kc_max, shape.k - pc), i0 = r * mk.mr;
+      pack_a_panels(a, shape.trans_a, shape.lda, i0, std::min<int64_t>(mk.mr, shape.m - i0), pc, kc, mk.mr,
+                    data + pc * m_padded + i0 * kc);
+    }
   return out;
+}
+}  // namespace
+
+PackedA pack_a(const PackAShape& shape, const float* a) {
+  check_pack_shape("pack_a", shape, a);
+  const Isa isa = active_isa();
+  // Whole pages from the kernel (huge ones from 2 MiB up, page_memory.h): weights are the biggest buffers.
+  const size_t bytes = static_cast<size_t>(packed_floats(micro_kernel_for(isa), shape)) * 4;
+  float* data = static_cast<float*>(map_pages(bytes));
+  auto unmap = [bytes](const float* p) { unmap_pages(const_cast<float*>(p), bytes); };
+  return fill_packed_a(shape, a, isa, std::shared_ptr<const float>(data, unmap));
+}
+
+int64_t pack_a_floats(const PackAShape& shape) { return packed_floats(micro_kernel_for(active_isa()), shape); }
+
+PackedA pack_a_into(const PackAShape& shape, const float* a, float* buffer, int64_t buffer_floats) {
+  check_pack_shape("pack_a_into", shape, a);
+  const Isa isa = active_isa();
+  const int64_t need = packed_floats(micro_kernel_for(isa), shape);
+  if (!buffer || buffer_floats < need)
+    throw std::invalid_argument("pack_a_into: a buffer of " + std::to_string(buffer_floats) + " floats for " +
+                                std::to_string(need));
+  return fill_packed_a(shape, a, isa, std::shared_ptr<const float>(buffer, [](const float*) {}));
 }
 
 PackedA pack_a(const PackAShape& shape, const float* a, Precision precision) {
   if (precision == Precision::Fp32) return pack_a(shape, a);
-  if (shape.m < 0 || shape.k < 0)
-    throw std::invalid_argument("pack_a: negative dimension (m=" + std::to_string(shape.m) + ", k=" +
-                                std::to_string(shape.k) + ")");
-  check_operand("A", a, shape.trans_a ? shape.k : shape.m, shape.trans_a ? shape.m : shape.k, shape.lda);
+  check_pack_shape("pack_a", shape, a);
   return gemm_bf16_detail::pack_a_bf16(shape, a);
 }
 

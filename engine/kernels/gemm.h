@@ -83,6 +83,11 @@ class PackedA {
 
 PackedA pack_a(const PackAShape& shape, const float* a);
 PackedA pack_a(const PackAShape& shape, const float* a, Precision precision);
+// FP32 packing into the caller's memory (at least pack_a_floats(shape) floats, for the active ISA), which must
+// outlive every use of the PackedA: a training step's transient packs in the tensors' resident storage
+// instead of freshly mapped pages the kernel must zero.
+int64_t pack_a_floats(const PackAShape& shape);
+PackedA pack_a_into(const PackAShape& shape, const float* a, float* buffer, int64_t buffer_floats);
 
 // The rest of the problem for a packed A: op(B)[K, N] and C[M, N] (M, K come from the PackedA).
 struct PackedGemmShape {

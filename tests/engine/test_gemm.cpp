@@ -175,6 +175,34 @@ TEST_P(GemmPerIsa, PackedARowRangesMatchReferenceExactly) {
   }
 }
 
+// Packed into the caller's buffer (the training path's transient packs): the same products exactly, on 1 and 2
+// threads (the packing itself runs panel by panel in parallel for large A).
+TEST_P(GemmPerIsa, PackedIntoCallerBufferMatchesReferenceExactly) {
+  ScopedIsa isa(GetParam());
+  Rng rng(16);
+  // Plus two As large enough to be packed in parallel (>= 2^18 floats), one of them in three K blocks.
+  std::vector<Case> cases = integer_cases();
+  cases.push_back(Case{600, 40, 700});
+  cases.push_back(Case{300, 20, 2100, true, false});
+  for (int threads : {1, 2}) {
+    ScopedNumThreads nt(threads);
+    for (const Case& cs : cases) {
+      Operands o = make_operands(cs, rng, true);
+      const GemmShape& s = o.shape;
+      std::vector<float> want = o.c;
+      gemm_reference<float>(s, cs.alpha, o.a.data(), o.b.data(), cs.beta, want.data());
+      const PackAShape shape{.m = cs.m, .k = cs.k, .trans_a = cs.trans_a, .lda = s.lda};
+      std::vector<float> buffer(static_cast<size_t>(pack_a_floats(shape)));
+      const PackedA packed = pack_a_into(shape, o.a.data(), buffer.data(), static_cast<int64_t>(buffer.size()));
+      sgemm_packed_a(packed, {.n = cs.n, .trans_b = cs.trans_b, .ldb = s.ldb, .ldc = s.ldc}, cs.alpha, o.b.data(),
+                     cs.beta, o.c.data());
+      ASSERT_TRUE(exactly_equal(o.c, want, s.ldc)) << describe(cs) << ", packed into a buffer, " << threads << " threads";
+      EXPECT_THROW(pack_a_into(shape, o.a.data(), buffer.data(), static_cast<int64_t>(buffer.size()) - 1),
+                   std::invalid_argument);
+    }
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(Isas, GemmPerIsa, ::testing::ValuesIn(supported_isas()),
                          [](const ::testing::TestParamInfo<Isa>& info) { return std::string(isa_name(info.param)); });
 
