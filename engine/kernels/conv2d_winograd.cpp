@@ -44,7 +44,7 @@ struct Plan {
   float* y;
   ConvActivation act;
   WinogradTransforms transforms;
-  int64_t tiles_h, tiles_w, rows_per_block, blocks_per_image;
+  int64_t rows_per_block, blocks_per_image;
 
   // The distance between the 16 matrices of V (and of M): the channels' rows of tiles, padded by a cache line
   // so the transforms' 16 streams do not all fall in the same L1 set (ResNet-152's layer3: 256 channels x 32
@@ -53,14 +53,7 @@ struct Plan {
   int64_t v_stride(const WinogradBlock& b) const { return padded_stride(g.in_channels * b.tiles()); }
   int64_t m_stride(const WinogradBlock& b) const { return padded_stride(g.out_channels * b.tiles()); }
   static int64_t padded_stride(int64_t floats) { return (floats + 15) / 16 * 16 + 16; }
-  WinogradBlock block(int64_t job) const {
-    WinogradBlock b;
-    b.in_h = g.in_h, b.in_w = g.in_w, b.pad_h = g.pad_h, b.pad_w = g.pad_w;
-    b.out_h = g.out_h(), b.out_w = g.out_w(), b.tiles_w = tiles_w;
-    b.first_row = (job % blocks_per_image) * rows_per_block;
-    b.rows = std::min(rows_per_block, tiles_h - b.first_row);
-    return b;
-  }
+  WinogradBlock block(int64_t job) const { return winograd_block(g, rows_per_block, blocks_per_image, job); }
   const float* input_plane(int64_t job, int64_t c) const {
     return x + ((job / blocks_per_image) * g.in_channels + c) * g.in_h * g.in_w;
   }
@@ -97,7 +90,7 @@ struct Plan {
 void forward_split_output_channels(const Plan& plan, int threads) {
   const ConvGeometry& g = plan.g;
   const Plan whole{g, plan.x, plan.u, plan.bias, plan.residual, plan.y, plan.act, plan.transforms,
-                   plan.tiles_h, plan.tiles_w, plan.tiles_h, 1};
+                   (g.out_h() + 1) / 2, 1};  // all the tile rows in one block
   const WinogradBlock b = whole.block(0);
   const int64_t vm_floats = 16 * (whole.v_stride(b) + whole.m_stride(b));
   const int64_t m_offset = 16 * whole.v_stride(b);
@@ -121,6 +114,15 @@ void forward_split_output_channels(const Plan& plan, int threads) {
 }
 
 }  // namespace
+
+WinogradBlock winograd_block(const ConvGeometry& g, int64_t rows_per_block, int64_t blocks_per_image, int64_t job) {
+  WinogradBlock b;
+  b.in_h = g.in_h, b.in_w = g.in_w, b.pad_h = g.pad_h, b.pad_w = g.pad_w;
+  b.out_h = g.out_h(), b.out_w = g.out_w(), b.tiles_w = (g.out_w() + 1) / 2;
+  b.first_row = (job % blocks_per_image) * rows_per_block;
+  b.rows = std::min(rows_per_block, (g.out_h() + 1) / 2 - b.first_row);
+  return b;
+}
 
 WinogradTransforms winograd_transforms_scalar() {
   return {winograd_detail::input_transform, winograd_detail::output_transform};
@@ -189,7 +191,7 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
       std::clamp<int64_t>(std::max(kBlockBytes / row_bytes, (kMinTiles + tiles_w - 1) / tiles_w), 1, tiles_h);
   const int64_t blocks = (tiles_h + rows_wanted - 1) / rows_wanted;
   const int64_t rows_per_block = (tiles_h + blocks - 1) / blocks;
-  const Plan plan{g, x, u, bias, residual, y, act, transforms_for_active_isa(), tiles_h, tiles_w, rows_per_block,
+  const Plan plan{g, x, u, bias, residual, y, act, transforms_for_active_isa(), rows_per_block,
                   (tiles_h + rows_per_block - 1) / rows_per_block};
   const int64_t jobs = g.batch * plan.blocks_per_image;
   WinogradBlock widest = plan.block(0);

@@ -44,6 +44,10 @@ struct WinogradBlock {
   int64_t rows = 0;          // tile rows in the block; tile t = (ty - first_row) * tiles_w + tx
   int64_t tiles() const { return rows * tiles_w; }
 };
+// Block `job % blocks_per_image` of image `job / blocks_per_image`: its rows_per_block tile rows (the last block
+// of an image may have fewer) of g's map, whose tiles are ceil(out_h / 2) x ceil(out_w / 2). Both drivers, FP32
+// and BF16, cut their work this way.
+WinogradBlock winograd_block(const ConvGeometry& g, int64_t rows_per_block, int64_t blocks_per_image, int64_t job);
 struct WinogradTransforms {
   // V_xi[t] = (B^T d_t B)_xi for one input channel plane [in_h, in_w]: writes v[xi * xi_stride + t].
   void (*input)(const WinogradBlock& b, const float* plane, float* v, int64_t xi_stride, float* scratch);

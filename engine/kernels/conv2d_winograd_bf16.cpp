@@ -51,17 +51,10 @@ struct Layer {
   const gemm_bf16_detail::Bf16MicroKernel& kernel;
   const uint32_t* a[16];  // U_xi's pair panels
   int64_t kp;             // pairs along Cin
-  int64_t tiles_h, tiles_w, rows_per_block, blocks_per_image;
+  int64_t rows_per_block, blocks_per_image;
   int64_t max_tiles;      // of the widest block: the scratch strides
 
-  WinogradBlock block(int64_t job) const {
-    WinogradBlock b;
-    b.in_h = g.in_h, b.in_w = g.in_w, b.pad_h = g.pad_h, b.pad_w = g.pad_w;
-    b.out_h = g.out_h(), b.out_w = g.out_w(), b.tiles_w = tiles_w;
-    b.first_row = (job % blocks_per_image) * rows_per_block;
-    b.rows = std::min(rows_per_block, tiles_h - b.first_row);
-    return b;
-  }
+  WinogradBlock block(int64_t job) const { return winograd_block(g, rows_per_block, blocks_per_image, job); }
   int64_t panels(const WinogradBlock& b) const { return (b.tiles() + kNr - 1) / kNr; }
   // Vp floats' worth of uint32 for a block: 16 x panels x kp x NR.
   int64_t vp_words() const { return 16 * ((max_tiles + kNr - 1) / kNr) * kp * kNr; }
@@ -129,7 +122,7 @@ void winograd_forward_bf16(const ConvGeometry& g, const float* x, const std::vec
   const int64_t rows_per_block = (tiles_h + blocks - 1) / blocks;
   const int64_t blocks_per_image = (tiles_h + rows_per_block - 1) / rows_per_block;
   Layer layer{g, x, u, bias, residual, y, act, transforms, gemm_bf16_detail::bf16_micro_kernel_for(u[0]), {}, kp,
-              tiles_h, tiles_w, rows_per_block, blocks_per_image, rows_per_block * tiles_w};
+              rows_per_block, blocks_per_image, rows_per_block * tiles_w};
   for (int xi = 0; xi < 16; ++xi) layer.a[xi] = gemm_bf16_detail::bf16_single_block_panels(u[xi]);
   const int64_t jobs = g.batch * layer.blocks_per_image;
   const int64_t panels_m = (g.out_channels + kMr - 1) / kMr;
