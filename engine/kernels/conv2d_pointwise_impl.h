@@ -78,13 +78,16 @@ inline void row_tile_over_blocks(const Plane& pl, const float* xp, int64_t ldx, 
   for (int64_t b = 0; b < blocks; ++b) tile<V, MR, NV>(pl, xp + b * B, ldx, i, j0 + b * B, cols);
 }
 
+// Output channels i_begin .. i_end - 1 (i_begin a multiple of V::pointwise_rows) of `blocks` consecutive blocks
+// of NV vectors of pixels from j0 (x columns from xp, rows ldx apart), in tiles of V::pointwise_rows channels
+// (the last one shorter).
 template <class V, int NV>
-inline void column_blocks(const Plane& pl, int64_t m, const float* xp, int64_t ldx, int64_t j0, int64_t blocks,
-                          int64_t cols) {
+inline void column_blocks(const Plane& pl, int64_t i_begin, int64_t i_end, const float* xp, int64_t ldx, int64_t j0,
+                          int64_t blocks, int64_t cols) {
   constexpr int MR = V::pointwise_rows;
-  int64_t i = 0;
-  for (; i + MR <= m; i += MR) row_tile_over_blocks<V, NV, MR>(pl, xp, ldx, i, j0, blocks, cols);
-  const int64_t rest = m - i;
+  int64_t i = i_begin;
+  for (; i + MR <= i_end; i += MR) row_tile_over_blocks<V, NV, MR>(pl, xp, ldx, i, j0, blocks, cols);
+  const int64_t rest = i_end - i;
   // MR <= 8 for every V: the leftover rows as one shorter tile.
   if constexpr (MR > 1) if (rest == 1) row_tile_over_blocks<V, NV, 1>(pl, xp, ldx, i, j0, blocks, cols);
   if constexpr (MR > 2) if (rest == 2) row_tile_over_blocks<V, NV, 2>(pl, xp, ldx, i, j0, blocks, cols);
@@ -116,28 +119,50 @@ void forward(const PointwiseDirectArgs& a) {
   const int64_t chunk = kChunkFloats / (k * BLOCK) > 1 ? kChunkFloats / (k * BLOCK) : 1;
   const int64_t chunks = (full_blocks + chunk - 1) / chunk;
   const int64_t per_image = chunks + (single + (tail > 0 ? 1 : 0) > 0 ? 1 : 0);
+  if (k > kMaxK) throw std::invalid_argument("pointwise_direct: more than 512 input channels");
+  const int64_t pixel_items = a.batch * per_image;
+  const int threads = omp_in_parallel() || a.batch * m * k * n_px < kParallelMinMacs ? 1 : omp_get_max_threads();
+  // Too few pixel items to share evenly (a 4x16 map is a single block of 64 pixels on AVX-512): the output
+  // channels are cut into groups too, each a whole number of row tiles, so that every thread gets the same
+  // number of items. Each thread then writes its own channels of the whole map, which is also how the
+  // depthwise convolution after an expansion splits its work.
+  int64_t groups = 1;
+  if (threads > 1 && pixel_items < 4 * threads) {
+    int64_t a_ = pixel_items, b_ = threads;
+    while (b_ != 0) {
+      const int64_t r = a_ % b_;
+      a_ = b_;
+      b_ = r;
+    }
+    groups = threads / a_;  // threads / gcd(pixel_items, threads), by hand: no std:: templates here (top)
+    const int64_t max_groups = m / (2 * V::pointwise_rows);
+    if (groups > max_groups) groups = max_groups > 1 ? max_groups : 1;
+  }
+  const int64_t group_rows = ((m + groups - 1) / groups + V::pointwise_rows - 1) / V::pointwise_rows *
+                             V::pointwise_rows;
   auto run = [&](int64_t item, float* xbuf) {
-    const int64_t n = item / per_image, c = item % per_image;
+    const int64_t pixel_item = item / groups, grp = item % groups;
+    const int64_t i_begin = grp * group_rows, i_end = i_begin + group_rows < m ? i_begin + group_rows : m;
+    if (i_begin >= m) return;
+    const int64_t n = pixel_item / per_image, c = pixel_item % per_image;
     const Plane pl{k, n_px, n_px, a.x + n * k * n_px, a.w, a.bias,
                    a.residual ? a.residual + n * m * n_px : nullptr, a.y + n * m * n_px, a.activation};
     if (c < chunks) {
       const int64_t b0 = c * chunk, blocks = full_blocks - b0 < chunk ? full_blocks - b0 : chunk;
-      column_blocks<V, NV>(pl, m, pl.x + b0 * BLOCK, n_px, b0 * BLOCK, blocks, BLOCK);
+      column_blocks<V, NV>(pl, i_begin, i_end, pl.x + b0 * BLOCK, n_px, b0 * BLOCK, blocks, BLOCK);
       return;
     }
     const int64_t j0 = full_blocks * BLOCK;
-    if (single > 0) column_blocks<V, 1>(pl, m, pl.x + j0, n_px, j0, single, W);
+    if (single > 0) column_blocks<V, 1>(pl, i_begin, i_end, pl.x + j0, n_px, j0, single, W);
     if (tail > 0) {
       const int64_t jt = j0 + single * W;
       for (int64_t p = 0; p < k; ++p)
         for (int64_t j = 0; j < W; ++j) xbuf[p * W + j] = j < tail ? pl.x[p * n_px + jt + j] : 0.0f;
-      column_blocks<V, 1>(pl, m, xbuf, W, jt, 1, tail);
+      column_blocks<V, 1>(pl, i_begin, i_end, xbuf, W, jt, 1, tail);
     }
   };
-  const int64_t items = a.batch * per_image;
-  // The partial vector's x columns: K x width floats, on the stack.
-  if (k > kMaxK) throw std::invalid_argument("pointwise_direct: more than 512 input channels");
-  if (omp_in_parallel() || items < 2 || a.batch * m * k * n_px < kParallelMinMacs) {
+  const int64_t items = pixel_items * groups;
+  if (threads == 1 || items < 2) {
     alignas(64) float xbuf[kMaxK * W];
     for (int64_t i = 0; i < items; ++i) run(i, xbuf);
     return;

@@ -259,8 +259,9 @@ void scale_only(const Problem& pr) {
 }
 
 // Below this many multiply-adds a problem runs on one thread: waking a second costs a few microseconds,
-// about what 2^21 FMAs take on one core (measured with bench_gemm, docs/gemm.md).
-constexpr int64_t kSerialBelowMacs = int64_t(1) << 23;
+// about what 2^21 FMAs take on one core (measured with bench_gemm, docs/gemm.md). (At 2^23, MobileNetV3-L's
+// 672 -> 160 projection on its 4x16 map, 6.9 M, ran on one thread: 0.09 ms, 0.05 ms on two.)
+constexpr int64_t kSerialBelowMacs = int64_t(1) << 21;
 
 // Splits C over threads along one dimension, each thread taking a fixed, contiguous share (a static schedule):
 // consecutive layers then give a thread the same part of the image, whose activations are still in its own

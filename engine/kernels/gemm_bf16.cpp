@@ -196,8 +196,9 @@ void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64
   }
 }
 
-// Below this many multiply-adds one thread (as the FP32 driver, halved: a BF16 step does twice the work).
-constexpr int64_t kSerialBelowMacs = int64_t(1) << 24;
+// Below this many multiply-adds one thread: twice the FP32 driver's threshold, a BF16 multiply-add taking about
+// half the time (MobileNetV3-L, BF16, two threads, alternating: 2.75 -> 2.1-2.4 ms when it was lowered from 2^24).
+constexpr int64_t kSerialBelowMacs = int64_t(1) << 22;
 
 // Chunks of whole micro-tiles, a contiguous share per thread, along N when M <= N (each chunk converts only its own B
 // columns), along M otherwise (each chunk converts all of B: the late, small-N layers, where B is small).

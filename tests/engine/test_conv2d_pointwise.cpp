@@ -62,12 +62,15 @@ std::vector<float> expected(const ConvGeometry& g, const std::vector<float>& x, 
 
 // Pixel counts around the vector widths (8, 16) and the 4-vector blocks (64), one pixel, odd channel counts,
 // output channel counts that leave every remainder of the 6-row tile, K from 1 to the kernel's 512, enough
-// work for two threads.
+// work for two threads; and maps with too few pixel blocks to share, where two threads split the output
+// channels too (MobileNetV3-L's 4x16 expansion 160 -> 960: one block; 150 pixels: three items, 130 channels in
+// groups of 66 and 64).
 std::vector<ConvGeometry> pointwise_cases() {
   return {geom(1, 16, 5, 37, 64), geom(1, 3, 1, 1, 5),     geom(2, 24, 4, 33, 72),  geom(1, 1, 1, 17, 1),
           geom(1, 40, 3, 7, 120), geom(1, 128, 2, 70, 24), geom(3, 7, 3, 11, 13),   geom(1, 72, 16, 64, 40),
           geom(1, 512, 2, 9, 9),  geom(1, 16, 64, 64, 16), geom(2, 5, 1, 8, 11),    geom(1, 9, 1, 15, 7),
-          geom(1, 33, 2, 24, 2),  geom(1, 6, 1, 63, 3),    geom(1, 20, 1, 80, 10),  geom(1, 129, 3, 5, 8)};
+          geom(1, 33, 2, 24, 2),  geom(1, 6, 1, 63, 3),    geom(1, 20, 1, 80, 10),  geom(1, 129, 3, 5, 8),
+          geom(1, 160, 4, 16, 960), geom(1, 64, 3, 50, 130)};
 }
 
 TEST(ConvPointwiseDirect, EqualsTheReferenceExactlyOnSmallIntegersForEveryIsa) {
