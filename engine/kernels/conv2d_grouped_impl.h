@@ -71,9 +71,10 @@ void grouped_block(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
   }
 }
 
+// Output rows oh_begin .. oh_end - 1 of OCB channels.
 template <class V, int OCB>
 void grouped_rows(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* scratch,
-                  const float* w_oc, const float* bias, bool relu, float* y_oc) {
+                  const float* w_oc, const float* bias, bool relu, float* y_oc, int64_t oh_begin, int64_t oh_end) {
   constexpr int64_t W = V::width;
   constexpr int NV = V::grouped_vectors;
   const int64_t ho = g.out_h(), wo = g.out_w(), wsize = g.in_per_group() * g.kernel_area();
@@ -81,15 +82,15 @@ void grouped_rows(const ConvGeometry& g, const PaddedLayout& l, const int64_t* t
   float* out[OCB];  // output channel o's plane
   for (int o = 0; o < OCB; ++o) wrow[o] = w_oc + o * wsize, out[o] = y_oc + o * ho * wo;
   const int64_t vectors_per_row = (wo + W - 1) / W;
-  int64_t oh = 0;
+  int64_t oh = oh_begin;
   // Narrow maps: blocks of NV / vpr whole rows (vpr = the vectors a row needs, when it divides NV).
   if (vectors_per_row < NV && NV % vectors_per_row == 0) {
     const int vpr = static_cast<int>(vectors_per_row);
     const int64_t rows = NV / vpr;
-    for (; oh + rows <= ho; oh += rows)
+    for (; oh + rows <= oh_end; oh += rows)
       grouped_block<V, OCB, NV>(g, l, tap_off, scratch, wrow, bias, relu, out, GroupedSpan{oh, 0, vpr});
   }
-  for (; oh < ho; ++oh) {
+  for (; oh < oh_end; ++oh) {
     int64_t ow = 0;
     for (; ow + NV * W <= wo; ow += NV * W)
       grouped_block<V, OCB, NV>(g, l, tap_off, scratch, wrow, bias, relu, out, GroupedSpan{oh, ow, NV});
@@ -107,6 +108,44 @@ void grouped_forward(const ConvGeometry& g, const float* x, const float* w, cons
   const int64_t tasks = g.batch * g.groups;
   const TapOffsets<V> taps_of(g, l);
   const int64_t* tap_off = taps_of.off;
+  // Every output channel of task (n, grp), output rows oh_begin .. oh_end - 1, from its padded input planes.
+  auto task_rows = [&](int64_t n, int64_t grp, const float* scratch, int64_t oh_begin, int64_t oh_end) {
+    int64_t oc = 0;
+    auto run = [&](auto ocb) {
+      constexpr int OCB = decltype(ocb)::value;
+      const int64_t c = grp * cout_g + oc;
+      grouped_rows<V, OCB>(g, l, tap_off, scratch, w + c * cin_g * taps, bias ? bias + c : nullptr, relu,
+                           y + (n * g.out_channels + c) * out_plane, oh_begin, oh_end);
+      oc += OCB;
+    };
+    while (oc + 4 <= cout_g) run(std::integral_constant<int, 4>{});
+    if (oc + 2 <= cout_g) run(std::integral_constant<int, 2>{});
+    if (oc < cout_g) run(std::integral_constant<int, 1>{});
+  };
+  // Fewer tasks than threads (a stem such as MobileNetV3-L's 3 -> 16: one group of one image, one thread's
+  // work): the threads share each task by rows. Each fills a contiguous band of the padded input rows and then
+  // computes the output rows that read that band, so what a thread reads is, but for a halo row, what it wrote.
+  const int threads = omp_in_parallel() ? 1 : omp_get_max_threads();
+  const int64_t ho = g.out_h(), macs = tasks * cout_g * out_plane * cin_g * taps;
+  if (tasks < threads && ho >= 2 * threads && macs >= (int64_t(1) << 21)) {
+    Buffer<V> scratch(cin_g * l.size());
+    for (int64_t task = 0; task < tasks; ++task) {
+      const int64_t n = task / g.groups, grp = task % g.groups;
+      const float* xg = x + (n * g.in_channels + grp * cin_g) * in_plane;
+#pragma omp parallel num_threads(threads)
+      {
+#pragma omp for schedule(static)
+        for (int64_t ih = 0; ih < g.in_h; ++ih)
+          for (int64_t ic = 0; ic < cin_g; ++ic)
+            fill_padded_row<V>(g, l, xg + ic * in_plane + ih * g.in_w,
+                               scratch.data + ic * l.size() + (ih + g.pad_h) * l.row_len());
+        // (the omp for's barrier: every row is filled)
+#pragma omp for schedule(static)
+        for (int t = 0; t < threads; ++t) task_rows(n, grp, scratch.data, t * ho / threads, (t + 1) * ho / threads);
+      }
+    }
+    return;
+  }
 #pragma omp parallel if (!omp_in_parallel() && tasks > 1)
   {
     Buffer<V> scratch(cin_g * l.size());
@@ -115,17 +154,7 @@ void grouped_forward(const ConvGeometry& g, const float* x, const float* w, cons
       const int64_t n = task / g.groups, grp = task % g.groups;
       for (int64_t ic = 0; ic < cin_g; ++ic)
         fill_padded<V>(g, l, x + (n * g.in_channels + grp * cin_g + ic) * in_plane, scratch.data + ic * l.size());
-      int64_t oc = 0;
-      auto run = [&](auto ocb) {
-        constexpr int OCB = decltype(ocb)::value;
-        const int64_t c = grp * cout_g + oc;
-        grouped_rows<V, OCB>(g, l, tap_off, scratch.data, w + c * cin_g * taps, bias ? bias + c : nullptr, relu,
-                             y + (n * g.out_channels + c) * out_plane);
-        oc += OCB;
-      };
-      while (oc + 4 <= cout_g) run(std::integral_constant<int, 4>{});
-      if (oc + 2 <= cout_g) run(std::integral_constant<int, 2>{});
-      if (oc < cout_g) run(std::integral_constant<int, 1>{});
+      task_rows(n, grp, scratch.data, 0, g.out_h());
     }
   }
 }

@@ -80,6 +80,9 @@ std::vector<ConvGeometry> exact_cases() {
     c.push_back(geom(1, 3, 6, 64, 3, k, 1, k / 2, 1, 3));
     c.push_back(geom(1, 3, 5, 57, 3, k, 1, 1, 1, 3));
   }
+  // A stem (3 -> 14, 3x3 stride 2, one group of one image, 2.4 M multiply-adds): two threads share the
+  // grouped kernel's single task by rows (33 output rows: 16 and 17), with a ragged block of two channels.
+  c.push_back(geom(1, 3, 66, 384, 14, 3, 2, 1));
   c.push_back(geom(1, 5, 11, 20, 5, 3, 1, 2, 2, 5));
   c.push_back(geom(1, 4, 9, 40, 4, 3, 2, 0, 1, 4));
   c.push_back(geom(1, 6, 8, 25, 6, 7, 1, 3, 1, 6));
