@@ -425,14 +425,14 @@ Tensor Tensor::from_vector(const Shape& shape, const std::vector<float>& values)
 Tensor Tensor::randn(const Shape& shape, Rng& rng, float mean, float stddev) {
   Tensor t = empty(shape);
   float* p = t.data();
-  for (int64_t i = 0; i < t.numel(); ++i) p[i] = rng.normal(mean, stddev);
+  for (int64_t i = 0, n = t.numel(); i < n; ++i) p[i] = rng.normal(mean, stddev);
   return t;
 }
 
 Tensor Tensor::uniform(const Shape& shape, Rng& rng, float low, float high) {
   Tensor t = empty(shape);
   float* p = t.data();
-  for (int64_t i = 0; i < t.numel(); ++i) p[i] = rng.uniform(low, high);
+  for (int64_t i = 0, n = t.numel(); i < n; ++i) p[i] = rng.uniform(low, high);
   return t;
 }
 

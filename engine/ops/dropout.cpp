@@ -26,7 +26,7 @@ Tensor dropout(const Tensor& x, float p, bool training, Rng& rng) {
   float* m = multiplier.data();
   const float keep_scale = p == 1.0f ? 0.0f : 1.0f / (1.0f - p);
   const double keep = 1.0 - static_cast<double>(p);
-  for (int64_t i = 0; i < multiplier.numel(); ++i) m[i] = rng.bernoulli(keep) ? keep_scale : 0.0f;
+  for (int64_t i = 0, n = multiplier.numel(); i < n; ++i) m[i] = rng.bernoulli(keep) ? keep_scale : 0.0f;
   return mul(x, multiplier);
 }
 

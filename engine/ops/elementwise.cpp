@@ -149,7 +149,7 @@ Tensor reduce_to_shape(const Tensor& g, const Shape& shape) {
     const float* pg = g.data();
     std::vector<int64_t> idx(gs.size(), 0);
     int64_t off = 0;
-    for (int64_t i = 0; i < g.numel(); ++i) {
+    for (int64_t i = 0, n = g.numel(); i < n; ++i) {
       acc[static_cast<size_t>(off)] += pg[i];
       for (size_t d = gs.size(); d-- > 0;) {
         if (++idx[d] < gs[d]) {
