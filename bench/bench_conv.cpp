@@ -324,7 +324,7 @@ const int kRegistered = [] {
       })->Unit(benchmark::kMicrosecond)->UseRealTime();
     // The direct grouped kernel on the stems' few input channels (groups 1).
     if (chosen == ConvAlgorithm::Im2colGemm && layer.g.groups == 1 && layer.g.in_channels <= 4 &&
-        layer.g.out_channels <= 32)
+        layer.g.out_channels <= 192)
       benchmark::RegisterBenchmark((layer.name + "/grouped").c_str(),
                                    [&layer](benchmark::State& s) { run_layer(s, layer, ConvAlgorithm::Grouped); })
           ->Unit(benchmark::kMicrosecond)

@@ -276,12 +276,19 @@ constexpr int64_t kSerialBelowMacs = int64_t(1) << 21;
 // each thread's half of A is a single L2 block met by all of N, where along N the whole A streams past each
 // thread twice for half the columns (two threads, idle, static schedule: ResNet-152's 36 256 -> 1024 layers
 // 13.9 -> 12.6 ms, ConvNeXt-L 258 -> 248 ms, ResNeXt-101 and EfficientNetV2-L within noise).
+// A pre-packed A this small (floats) splits along N even when it widens: the stems (3 input channels, K of
+// 27 to 363, M of 32 to 192, tens of thousands of output pixels) fit whole in each core's L1 or L2, where the
+// M split shared one B packed by both threads, half of it read across cores (EfficientNetV2-L's 3 -> 32 stem,
+// two threads, bench_conv: slower than one thread, 304-322 against 254 us).
+constexpr int64_t kSmallPackedA = 64 * 1024;
+
 void run_parallel(const Problem& pr) {
   const MicroKernel& mk = *pr.kernel;
   int threads = 1;
   if (!omp_in_parallel() && pr.m * pr.n * pr.k >= kSerialBelowMacs) threads = num_threads();
-  const bool split_n =
-      pr.a_packed ? (pr.n + mk.nr - 1) / mk.nr >= 4 * threads && pr.m <= pr.k : pr.m <= pr.n;
+  const bool split_n = pr.a_packed ? (pr.n + mk.nr - 1) / mk.nr >= 4 * threads &&
+                                         (pr.m <= pr.k || pr.m * pr.k <= kSmallPackedA)
+                                   : pr.m <= pr.n;
   const int64_t unit = split_n ? mk.nr : mk.mr;
   const int64_t extent = split_n ? pr.n : pr.m;
   const int64_t units = (extent + unit - 1) / unit;
