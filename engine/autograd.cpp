@@ -6,6 +6,8 @@
 #include <stdexcept>
 #include <unordered_map>
 
+#include "engine/kernels/pointwise.h"
+
 namespace omniloc {
 
 // The buffer a shared recipe fills once for all its holders (every copy of the Recompute points to it).
@@ -179,10 +181,17 @@ void accumulate_grad(const GradTarget& t, const Tensor& g) {
     return;
   }
   const Tensor src = g.is_contiguous() ? g : g.clone();
-  float* dst = current.data();
-  const float* s = src.data();
-  const int64_t n = current.numel();
-  for (int64_t i = 0; i < n; ++i) dst[i] += s[i];
+  // Vectorised and threaded: a ResNet block's input collects its two gradients here (16 MB at batch 16).
+  kernels::add_same_shape(current.data(), src.data(), current.data(), current.numel());
+}
+
+void accumulate_grad_passed_on(const GradTarget& t, const Tensor& g) {
+  if (!t.requires_grad() || !g.defined()) return;
+  if (t.grad().defined() || !g.is_contiguous() || !g.has_storage() || t.shape() != g.shape()) {
+    accumulate_grad(t, g);
+    return;
+  }
+  t.set_grad(g);
 }
 
 void accumulate_grad_owned(const Tensor& t, Tensor&& g) { accumulate_grad_owned(GradTarget(t), std::move(g)); }

@@ -135,6 +135,13 @@ void accumulate_grad(const Tensor& t, const Tensor& g);
 void accumulate_grad_owned(const GradTarget& t, Tensor&& g);
 void accumulate_grad_owned(const Tensor& t, Tensor&& g);
 
+// accumulate_grad for an op that passes its output's gradient on unchanged (add): on t's first gradient t.grad
+// shares g's buffer, no copy. Only for g = the gradient backward() handed the closure, passed to one operand:
+// the tape drops the output's gradient right after the closure (non-leaf tensors keep none), so t.grad is then
+// the buffer's only owner; any other operand must take a copy (accumulate_grad), which reads g before t.grad
+// is next updated in place (an op on x + x: t.grad doubles in place, still right).
+void accumulate_grad_passed_on(const GradTarget& t, const Tensor& g);
+
 // Runs the tape backwards from `root`. With no `grad_root`, root must hold one element and is seeded with 1.
 void backward(const Tensor& root, const Tensor& grad_root = Tensor());
 

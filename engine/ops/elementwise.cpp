@@ -178,7 +178,8 @@ Tensor add(const Tensor& a_in, const Tensor& b_in) {
     const GradTarget ta(a), tb(b);
     record_op("add", y, [ta, tb](const Tensor& grad_output) {
       const Tensor gy = grad_output.contiguous();
-      if (ta.requires_grad()) accumulate_grad(ta, reduce_to_shape(gy, ta.shape()));
+      // The first operand's gradient is gy itself (no copy of it, see accumulate_grad_passed_on), the second's a copy.
+      if (ta.requires_grad()) accumulate_grad_passed_on(ta, reduce_to_shape(gy, ta.shape()));
       if (tb.requires_grad()) accumulate_grad(tb, reduce_to_shape(gy, tb.shape()));
     });
     // The sum again from its operands (kept or recomputable): a residual block's output need not be kept.

@@ -156,6 +156,25 @@ TEST(Activations, InPlaceMatchesOutOfPlaceAndRefusesTensorsThatNeedGrad) {
   EXPECT_NO_THROW(ops::relu_(g));
 }
 
+// add's backward hands its output's gradient to the first operand without a copy (accumulate_grad_passed_on):
+// the gradients must stay right when that buffer is then doubled in place (z + z), passed on again (y + a),
+// and added into (a's second path), and the caller's grad_root must not change.
+TEST(Add, GradientPassedOnWithoutACopyStaysRight) {
+  Tensor a = Tensor::from_vector({2, 3}, {1, 2, 3, 4, 5, 6}).set_requires_grad(true);
+  Tensor b = Tensor::from_vector({2, 3}, {-1, 0, 1, 2, 3, 4}).set_requires_grad(true);
+  const std::vector<float> g = {0.5f, -1, 2, 3, -4, 0.25f};
+  const Tensor grad_root = Tensor::from_vector({2, 3}, g);
+  Tensor y = ops::add(a, b);
+  Tensor z = ops::add(y, a);
+  Tensor w = ops::add(z, z);  // dw/dz = 2, dz/da = 1 + dy/da = 2, so da = 4 g and db = 2 g
+  backward(w, grad_root);
+  std::vector<float> four_g, two_g;
+  for (float v : g) four_g.push_back(4 * v), two_g.push_back(2 * v);
+  EXPECT_EQ(a.grad().to_vector(), four_g);
+  EXPECT_EQ(b.grad().to_vector(), two_g);
+  EXPECT_EQ(grad_root.to_vector(), g);
+}
+
 TEST(Activations, NonContiguousInputGetsItsGradient) {
   Tensor base = Tensor::from_vector({2, 3}, {-1, 2, -3, 4, -5, 6}).set_requires_grad(true);
   // The transpose as a strided view that shares base's gradient slot through contiguous().
