@@ -218,7 +218,11 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
   }
   if (p.algorithm == ConvAlgorithm::Im2colGemm && winograd_pays(g) && conv_winograd_enabled()) {
     p.algorithm = ConvAlgorithm::Winograd;
-    p.winograd = winograd_pack_weights(g, w, packing_precision());
+    // F(4x4, 3x3) where the maps are large (the packing sees no map: few input channels stand for it in these
+    // backbones, conv2d_winograd.h); BF16 keeps F(2x2), whose transforms its direct driver fuses.
+    const bool f4 = packing_precision() == Precision::Fp32 && winograd_f4_enabled() &&
+                    g.in_channels <= kWinogradF4MaxInChannels;
+    p.winograd = winograd_pack_weights(g, w, packing_precision(), f4 ? 4 : 2);
     return p;
   }
   if (p.algorithm != ConvAlgorithm::Pointwise && p.algorithm != ConvAlgorithm::Im2colGemm) return p;

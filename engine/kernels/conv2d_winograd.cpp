@@ -5,6 +5,8 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <atomic>
+#include <cstdlib>
 #include <stdexcept>
 
 #include "engine/kernels/conv2d_winograd_impl.h"
@@ -45,6 +47,8 @@ struct Plan {
   ConvActivation act;
   WinogradTransforms transforms;
   int64_t rows_per_block, blocks_per_image;
+  int64_t tile = 2;     // F(tile x tile, 3x3)
+  int positions = 16;   // (tile + 2)^2 matrices U_xi, V_xi, M_xi
 
   // The distance between the 16 matrices of V (and of M): the channels' rows of tiles, padded by a cache line
   // so the transforms' 16 streams do not all fall in the same L1 set (ResNet-152's layer3: 256 channels x 32
@@ -53,7 +57,7 @@ struct Plan {
   int64_t v_stride(const WinogradBlock& b) const { return padded_stride(g.in_channels * b.tiles()); }
   int64_t m_stride(const WinogradBlock& b) const { return padded_stride(g.out_channels * b.tiles()); }
   static int64_t padded_stride(int64_t floats) { return (floats + 15) / 16 * 16 + 16; }
-  WinogradBlock block(int64_t job) const { return winograd_block(g, rows_per_block, blocks_per_image, job); }
+  WinogradBlock block(int64_t job) const { return winograd_block(g, rows_per_block, blocks_per_image, job, tile); }
   const float* input_plane(int64_t job, int64_t c) const {
     return x + ((job / blocks_per_image) * g.in_channels + c) * g.in_h * g.in_w;
   }
@@ -61,7 +65,8 @@ struct Plan {
     return ((job / blocks_per_image) * g.out_channels + co) * g.out_h() * g.out_w();
   }
   void input(int64_t job, const WinogradBlock& b, int64_t c, float* v, float* scratch) const {
-    transforms.input(b, input_plane(job, c), v + c * b.tiles(), v_stride(b), scratch);
+    (tile == 4 ? transforms.input4 : transforms.input)(b, input_plane(job, c), v + c * b.tiles(), v_stride(b),
+                                                       scratch);
   }
   void gemm(const WinogradBlock& b, int xi, const float* v, float* m) const {
     const int64_t t = b.tiles();
@@ -75,8 +80,9 @@ struct Plan {
   }
   void output(int64_t job, const WinogradBlock& b, int64_t co, const float* m, float* scratch) const {
     const int64_t off = output_offset(job, co);
-    transforms.output(b, m + co * b.tiles(), m_stride(b), bias ? bias[co] : 0.0f,
-                      residual ? residual + off : nullptr, act == ConvActivation::Relu, y + off, scratch);
+    (tile == 4 ? transforms.output4 : transforms.output)(b, m + co * b.tiles(), m_stride(b), bias ? bias[co] : 0.0f,
+                                                         residual ? residual + off : nullptr,
+                                                         act == ConvActivation::Relu, y + off, scratch);
   }
 };
 
@@ -89,11 +95,12 @@ struct Plan {
 // stays on the shared scheme, which measured 6 % faster there.
 void forward_split_output_channels(const Plan& plan, int threads) {
   const ConvGeometry& g = plan.g;
-  const Plan whole{g, plan.x, plan.u, plan.bias, plan.residual, plan.y, plan.act, plan.transforms,
-                   (g.out_h() + 1) / 2, 1};  // all the tile rows in one block
+  const int P = plan.positions;
+  const Plan whole{g,         plan.x, plan.u, plan.bias, plan.residual, plan.y, plan.act, plan.transforms,
+                   (g.out_h() + plan.tile - 1) / plan.tile, 1, plan.tile, P};  // all the tile rows in one block
   const WinogradBlock b = whole.block(0);
-  const int64_t vm_floats = 16 * (whole.v_stride(b) + whole.m_stride(b));
-  const int64_t m_offset = 16 * whole.v_stride(b);
+  const int64_t vm_floats = P * (whole.v_stride(b) + whole.m_stride(b));
+  const int64_t m_offset = P * whole.v_stride(b);
   const int64_t transform_floats = winograd_transform_scratch(b);
   const int64_t mr = packed_a_row_panel(plan.u[0]), panels = (g.out_channels + mr - 1) / mr;
 #pragma omp parallel num_threads(threads)
@@ -104,40 +111,91 @@ void forward_split_output_channels(const Plan& plan, int threads) {
     const int t = omp_get_thread_num(), nt = omp_get_num_threads();
     const int64_t co0 = std::min(g.out_channels, t * panels / nt * mr);
     const int64_t co1 = std::min(g.out_channels, (t + 1) * panels / nt * mr);
-    const int first_xi = 16 * t / nt;  // the threads start on different parts of U, as below
+    const int first_xi = P * t / nt;  // the threads start on different parts of U, as below
     for (int64_t image = 0; image < g.batch; ++image) {
       for (int64_t c = 0; c < g.in_channels; ++c) whole.input(image, b, c, vm, tmp);
-      for (int i = 0; i < 16; ++i) whole.gemm_rows(b, (first_xi + i) % 16, co0, co1, vm, vm + m_offset);
+      for (int i = 0; i < P; ++i) whole.gemm_rows(b, (first_xi + i) % P, co0, co1, vm, vm + m_offset);
       for (int64_t co = co0; co < co1; ++co) whole.output(image, b, co, vm + m_offset, tmp);
     }
   }
 }
 
+// U_xi = (G g G^T)_xi for F(4x4, 3x3), G = [1/4 0 0; -1/6 -1/6 -1/6; -1/6 1/6 -1/6; 1/24 1/12 1/6;
+// 1/24 -1/12 1/6; 0 0 1], each [Cout, Cin], packed FP32. Computed in double, rounded once.
+std::vector<PackedA> pack_weights_f4(const ConvGeometry& g, const float* w) {
+  static constexpr double G[6][3] = {{1.0 / 4, 0, 0},
+                                     {-1.0 / 6, -1.0 / 6, -1.0 / 6},
+                                     {-1.0 / 6, 1.0 / 6, -1.0 / 6},
+                                     {1.0 / 24, 1.0 / 12, 1.0 / 6},
+                                     {1.0 / 24, -1.0 / 12, 1.0 / 6},
+                                     {0, 0, 1}};
+  const int64_t cout = g.out_channels, cin = g.in_channels, pairs = cout * cin;
+  std::vector<float> u(static_cast<size_t>(36 * pairs));
+  for (int64_t p = 0; p < pairs; ++p) {
+    const float* k = w + 9 * p;  // [3][3] of (co, ci) = p
+    double h[6][3];              // G g
+    for (int i = 0; i < 6; ++i)
+      for (int s = 0; s < 3; ++s) h[i][s] = G[i][0] * k[s] + G[i][1] * k[3 + s] + G[i][2] * k[6 + s];
+    for (int i = 0; i < 6; ++i)  // (G g) G^T
+      for (int j = 0; j < 6; ++j)
+        u[(6 * i + j) * pairs + p] = static_cast<float>(h[i][0] * G[j][0] + h[i][1] * G[j][1] + h[i][2] * G[j][2]);
+  }
+  std::vector<PackedA> packed;
+  packed.reserve(36);
+  for (int xi = 0; xi < 36; ++xi)
+    packed.push_back(pack_a({.m = cout, .k = cin, .trans_a = false, .lda = cin}, u.data() + xi * pairs));
+  return packed;
+}
+
 }  // namespace
 
-WinogradBlock winograd_block(const ConvGeometry& g, int64_t rows_per_block, int64_t blocks_per_image, int64_t job) {
+WinogradBlock winograd_block(const ConvGeometry& g, int64_t rows_per_block, int64_t blocks_per_image, int64_t job,
+                             int64_t tile) {
   WinogradBlock b;
   b.in_h = g.in_h, b.in_w = g.in_w, b.pad_h = g.pad_h, b.pad_w = g.pad_w;
-  b.out_h = g.out_h(), b.out_w = g.out_w(), b.tiles_w = (g.out_w() + 1) / 2;
+  b.out_h = g.out_h(), b.out_w = g.out_w(), b.tile = tile, b.tiles_w = (g.out_w() + tile - 1) / tile;
   b.first_row = (job % blocks_per_image) * rows_per_block;
-  b.rows = std::min(rows_per_block, (g.out_h() + 1) / 2 - b.first_row);
+  b.rows = std::min(rows_per_block, (g.out_h() + tile - 1) / tile - b.first_row);
   return b;
 }
 
 WinogradTransforms winograd_transforms_scalar() {
-  return {winograd_detail::input_transform, winograd_detail::output_transform};
+  return {winograd_detail::input_transform, winograd_detail::output_transform, winograd_detail::input_transform4,
+          winograd_detail::output_transform4};
 }
 
-int64_t winograd_transform_scratch(const WinogradBlock& b) { return 10 * (b.tiles_w + 1) + 32; }
+// F(2x2): a padded row and 4 rows' even and odd halves (input), 4 output vectors and a row (output). F(4x4): a
+// padded row, 6 rows' four phases and 36 intermediate rows (input); 16 output vectors, a row and 24
+// intermediate rows (output).
+int64_t winograd_transform_scratch(const WinogradBlock& b) {
+  return (b.tile == 4 ? 64 : 10) * (b.tiles_w + 1) + 32;
+}
+
+namespace {
+std::atomic<bool> f4_enabled{[] {
+  const char* env = std::getenv("OMNILOC_WINOGRAD_F4");
+  return !(env && env[0] == '0' && env[1] == '\0');
+}()};
+}  // namespace
+
+bool winograd_f4_enabled() { return f4_enabled.load(); }
+void set_winograd_f4(bool enabled) { f4_enabled.store(enabled); }
+
+int winograd_tile(const std::vector<PackedA>& u) { return u.size() == 36 ? 4 : 2; }
 
 bool winograd_supports(const ConvGeometry& g) {
   return g.kernel_h == 3 && g.kernel_w == 3 && g.stride_h == 1 && g.stride_w == 1 && g.dilation_h == 1 &&
          g.dilation_w == 1 && g.groups == 1 && g.pad_h <= 2 && g.pad_w <= 2;
 }
 
-std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w, Precision precision) {
+std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w, Precision precision, int tile) {
   if (!winograd_supports(g)) throw std::invalid_argument("winograd_pack_weights: cannot run " + g.to_string());
+  if (tile != 2 && tile != 4)
+    throw std::invalid_argument("winograd_pack_weights: tile must be 2 or 4, got " + std::to_string(tile));
+  if (tile == 4 && precision != Precision::Fp32)
+    throw std::invalid_argument("winograd_pack_weights: F(4x4, 3x3) is FP32 only");
   const int64_t cout = g.out_channels, cin = g.in_channels, pairs = cout * cin;
+  if (tile == 4) return pack_weights_f4(g, w);
   std::vector<float> u(static_cast<size_t>(16 * pairs));
   for (int64_t p = 0; p < pairs; ++p) {
     const float* k = w + 9 * p;  // [3][3] of (co, ci) = p
@@ -179,24 +237,37 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
 void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,
                       float* y, bool relu, const float* residual) {
   const ConvActivation act = relu ? ConvActivation::Relu : ConvActivation::None;
-  if (!winograd_supports(g) || u.size() != 16 || u[0].m() != g.out_channels || u[0].k() != g.in_channels)
+  if (!winograd_supports(g) || (u.size() != 16 && u.size() != 36) || u[0].m() != g.out_channels ||
+      u[0].k() != g.in_channels)
     throw std::invalid_argument("winograd_forward: weights that do not fit " + g.to_string());
   if (winograd_bf16_direct_enabled() && winograd_bf16_direct_supports(u))
     return winograd_forward_bf16(g, x, u, bias, y, act, residual, transforms_for_active_isa());
-  const int64_t tiles_h = (g.out_h() + 1) / 2, tiles_w = (g.out_w() + 1) / 2;
-  const int64_t row_bytes = 16 * (g.in_channels + g.out_channels) * tiles_w * static_cast<int64_t>(sizeof(float));
+  const int tile = winograd_tile(u), P = static_cast<int>(u.size());
+  const int64_t tiles_h = (g.out_h() + tile - 1) / tile, tiles_w = (g.out_w() + tile - 1) / tile;
+  const int64_t row_bytes = P * (g.in_channels + g.out_channels) * tiles_w * static_cast<int64_t>(sizeof(float));
   // As many tile rows as fit the budget but at least kMinTiles tiles (the GEMMs' N: a micro-tile is 32
   // wide), then evened out so the last block is not a sliver.
+  // (F(4x4) measured the same way, EfficientNetV2-L, one thread: 32 tiles best, 64-256 up to 1.3x slower.)
   const int64_t rows_wanted =
       std::clamp<int64_t>(std::max(kBlockBytes / row_bytes, (kMinTiles + tiles_w - 1) / tiles_w), 1, tiles_h);
   const int64_t blocks = (tiles_h + rows_wanted - 1) / rows_wanted;
   const int64_t rows_per_block = (tiles_h + blocks - 1) / blocks;
-  const Plan plan{g, x, u, bias, residual, y, act, transforms_for_active_isa(), rows_per_block,
-                  (tiles_h + rows_per_block - 1) / rows_per_block};
+  const Plan plan{g,
+                  x,
+                  u,
+                  bias,
+                  residual,
+                  y,
+                  act,
+                  transforms_for_active_isa(),
+                  rows_per_block,
+                  (tiles_h + rows_per_block - 1) / rows_per_block,
+                  tile,
+                  P};
   const int64_t jobs = g.batch * plan.blocks_per_image;
   WinogradBlock widest = plan.block(0);
-  const int64_t block_floats = 16 * (plan.v_stride(widest) + plan.m_stride(widest));
-  const int64_t vm_offset = 16 * plan.v_stride(widest);  // M after V in one buffer
+  const int64_t block_floats = P * (plan.v_stride(widest) + plan.m_stride(widest));
+  const int64_t vm_offset = P * plan.v_stride(widest);  // M after V in one buffer
   const int64_t transform_floats = winograd_transform_scratch(widest);
   const int threads = omp_in_parallel() ? 1 : std::max(1, num_threads());
   if (threads > 1 && jobs > 1 && jobs < 2 * threads && u[0].precision() == Precision::Fp32)
@@ -214,12 +285,12 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
       // pull different parts of U from memory at the same time and find the rest in the shared cache, instead
       // of all waiting on the same lines. Idle machine, two threads, ResNet-152's layer3 3x3s (64 tiles, one
       // block per thread): 23.5 -> 21.0 ms in all, the whole network 80.1 -> 77.6 ms (three alternating runs).
-      const int first_xi = 16 * omp_get_thread_num() / omp_get_num_threads();
+      const int first_xi = P * omp_get_thread_num() / omp_get_num_threads();
 #pragma omp for schedule(static)
       for (int64_t job = 0; job < jobs; ++job) {
         const WinogradBlock b = plan.block(job);
         for (int64_t c = 0; c < g.in_channels; ++c) plan.input(job, b, c, vm, tmp);
-        for (int i = 0; i < 16; ++i) plan.gemm(b, (first_xi + i) % 16, vm, vm + vm_offset);
+        for (int i = 0; i < P; ++i) plan.gemm(b, (first_xi + i) % P, vm, vm + vm_offset);
         for (int64_t co = 0; co < g.out_channels; ++co) plan.output(job, b, co, vm + vm_offset, tmp);
       }
     }
@@ -238,7 +309,7 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
 #pragma omp for schedule(static)
       for (int64_t c = 0; c < g.in_channels; ++c) plan.input(job, b, c, vm, tmp);
 #pragma omp for schedule(static)
-      for (int xi = 0; xi < 16; ++xi) plan.gemm(b, xi, vm, vm + vm_offset);
+      for (int xi = 0; xi < P; ++xi) plan.gemm(b, xi, vm, vm + vm_offset);
 #pragma omp for schedule(static)
       for (int64_t co = 0; co < g.out_channels; ++co) plan.output(job, b, co, vm + vm_offset, tmp);
     }

@@ -24,8 +24,35 @@ bool winograd_supports(const ConvGeometry& g);
 // The 16 transformed weight matrices U_xi = (G g G^T)_xi, each [Cout, Cin], packed for sgemm_packed_a in
 // `precision` (Bf16: U rounded to bfloat16 once, the transformed input V rounded as the GEMM packs it, FP32
 // sums and transforms; on small integers U and V are exact in bfloat16 too).
+//
+// With tile = 4, F(4x4, 3x3) instead (FP32 only): 6x6 input blocks give 4x4 outputs with 36 multiplies per
+// channel pair, 2.25 per output where F(2x2, 3x3) has 4 (1.78x fewer), so 36 matrices U_xi (4x the plain 3x3
+// weights). Its transforms have entries up to 8 and G's are 1/4, 1/6, 1/12, 1/24, so it is not exact on small
+// integers and rounds more than F(2x2): on O(1) random layers with 32-96 input channels its largest error is
+// 3.5-8.8e-6 of the largest output, 6-10x the im2col GEMM's (F(2x2): below the GEMM's);
+// tests/engine/test_conv2d_winograd.cpp bounds it against the reference in double. It needs 4x4 output blocks
+// to be worth its transforms: pack_conv_weights takes it for layers with at most kWinogradF4MaxInChannels input
+// channels, in these backbones the layers with large maps.
 std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w,
-                                           Precision precision = Precision::Fp32);
+                                           Precision precision = Precision::Fp32, int tile = 2);
+// The output tile (2 or 4) packed weights `u` are for: 16 matrices F(2x2, 3x3), 36 F(4x4, 3x3).
+int winograd_tile(const std::vector<PackedA>& u);
+constexpr int64_t kWinogradF4MaxInChannels = 128;
+// F(4x4, 3x3) for the layers it pays on (FP32): on by default; OMNILOC_WINOGRAD_F4=0 in the environment, or
+// set_winograd_f4(false), keeps F(2x2, 3x3) everywhere (the A/B switch).
+bool winograd_f4_enabled();
+void set_winograd_f4(bool enabled);
+// Sets the switch for a scope (tests that rely on F(2x2)'s exactness on small integers).
+class ScopedWinogradF4 {
+ public:
+  explicit ScopedWinogradF4(bool enabled) : previous_(winograd_f4_enabled()) { set_winograd_f4(enabled); }
+  ~ScopedWinogradF4() { set_winograd_f4(previous_); }
+  ScopedWinogradF4(const ScopedWinogradF4&) = delete;
+  ScopedWinogradF4& operator=(const ScopedWinogradF4&) = delete;
+
+ private:
+  bool previous_;
+};
 
 // y [N, Cout, Ho, Wo] = act(conv(x) + bias + residual); bias and residual may be null; residual must not alias y.
 // ReLU runs in the output transform; Hardswish and SiLU in one pass over y afterwards, with the element-wise
@@ -39,22 +66,30 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
 // The transforms, one set per ISA (plain loops compiled with each ISA's flags: conv2d_winograd_impl.h).
 struct WinogradBlock {
   int64_t in_h = 0, in_w = 0, pad_h = 0, pad_w = 0, out_h = 0, out_w = 0;
-  int64_t tiles_w = 0;       // ceil(out_w / 2)
+  int64_t tile = 2;          // outputs per tile side: 2 for F(2x2, 3x3), 4 for F(4x4, 3x3)
+  int64_t tiles_w = 0;       // ceil(out_w / tile)
   int64_t first_row = 0;     // the block's first tile row
   int64_t rows = 0;          // tile rows in the block; tile t = (ty - first_row) * tiles_w + tx
   int64_t tiles() const { return rows * tiles_w; }
 };
 // Block `job % blocks_per_image` of image `job / blocks_per_image`: its rows_per_block tile rows (the last block
-// of an image may have fewer) of g's map, whose tiles are ceil(out_h / 2) x ceil(out_w / 2). Both drivers, FP32
-// and BF16, cut their work this way.
-WinogradBlock winograd_block(const ConvGeometry& g, int64_t rows_per_block, int64_t blocks_per_image, int64_t job);
+// of an image may have fewer) of g's map, whose tiles are ceil(out_h / tile) x ceil(out_w / tile). Both
+// drivers, FP32 and BF16, cut their work this way.
+WinogradBlock winograd_block(const ConvGeometry& g, int64_t rows_per_block, int64_t blocks_per_image, int64_t job,
+                             int64_t tile = 2);
+using WinogradInputFn = void (*)(const WinogradBlock& b, const float* plane, float* v, int64_t xi_stride,
+                                 float* scratch);
+using WinogradOutputFn = void (*)(const WinogradBlock& b, const float* m, int64_t xi_stride, float bias,
+                                  const float* residual_plane, bool relu, float* y_plane, float* scratch);
 struct WinogradTransforms {
   // V_xi[t] = (B^T d_t B)_xi for one input channel plane [in_h, in_w]: writes v[xi * xi_stride + t].
-  void (*input)(const WinogradBlock& b, const float* plane, float* v, int64_t xi_stride, float* scratch);
+  WinogradInputFn input;
   // One output channel: y_plane [out_h, out_w] = act((A^T m_t A) + bias + residual) for the block's tiles,
   // reading m[xi * xi_stride + t]; residual_plane may be null.
-  void (*output)(const WinogradBlock& b, const float* m, int64_t xi_stride, float bias, const float* residual_plane,
-                 bool relu, float* y_plane, float* scratch);
+  WinogradOutputFn output;
+  // The same for F(4x4, 3x3) blocks (36 positions).
+  WinogradInputFn input4;
+  WinogradOutputFn output4;
 };
 // Floats of scratch either transform needs for a block of this width.
 int64_t winograd_transform_scratch(const WinogradBlock& b);

@@ -3,6 +3,7 @@
 
 namespace omniloc::kernels {
 WinogradTransforms winograd_transforms_avx512() {
-  return {winograd_detail::input_transform, winograd_detail::output_transform};
+  return {winograd_detail::input_transform, winograd_detail::output_transform, winograd_detail::input_transform4,
+          winograd_detail::output_transform4};
 }
 }  // namespace omniloc::kernels

@@ -1,4 +1,4 @@
-// The Winograd F(2x2, 3x3) input and output transforms as plain loops over a row of tiles, written so the
+// The Winograd F(2x2, 3x3) and F(4x4, 3x3) input and output transforms as plain loops over a row of tiles, written so the
 // compiler vectorises them along the tiles with each ISA's flags (conv2d_winograd.cpp, _avx2.cpp,
 // _avx512.cpp include this once each, inside their own namespace). Tile (ty, tx) covers outputs
 // [2ty, 2ty + 2) x [2tx, 2tx + 2) and reads inputs [2ty - pad_h, 2ty - pad_h + 4) x [2tx - pad_w, ...).
@@ -122,6 +122,149 @@ void output_transform(const WinogradBlock& b, const float* m, int64_t xi_stride,
       for (int64_t tx = 0; tx < tw; ++tx) {
         row[2 * tx] = ye[tx];
         row[2 * tx + 1] = yo[tx];
+      }
+      float* __restrict out = y_plane + oy * b.out_w;
+      const int64_t wo = b.out_w;
+      if (residual_plane) {
+        const float* __restrict res = residual_plane + oy * b.out_w;
+        for (int64_t ox = 0; ox < wo; ++ox) out[ox] = (row[ox] + bias) + res[ox];
+      } else {
+        for (int64_t ox = 0; ox < wo; ++ox) out[ox] = row[ox] + bias;
+      }
+      if (relu)
+        for (int64_t ox = 0; ox < wo; ++ox) out[ox] = out[ox] > 0.0f ? out[ox] : 0.0f;
+    }
+  }
+}
+
+// ---- F(4x4, 3x3) ----------------------------------------------------------------------------------------------
+// Tile (ty, tx) covers outputs [4ty, 4ty + 4) x [4tx, 4tx + 4) and reads the 6x6 inputs from (4ty - pad_h,
+// 4tx - pad_w); 36 positions xi = 6 i + j. The matrices (Lavin and Gray's, points 0, +-1, +-2, infinity):
+//   B^T = [4  0 -5  0  1  0]     A^T = [1  1  1  1  1  0]
+//         [0 -4 -4  1  1  0]           [0  1 -1  2 -2  0]
+//         [0  4 -4 -1  1  0]           [0  1  1  4  4  0]
+//         [0 -2 -1  2  1  0]           [0  1 -1  8 -8  1]
+//         [0  2 -1 -2  1  0]
+//         [0  4  0 -5  0  1]
+
+// Input row iy, zero-padded, split into its four column phases: padded column q (input column q - pad_w) is
+// ph[(q % 4) * quarter + q / 4], so tile tx's six columns are phases 0..3 at tx and phases 0, 1 at tx + 1.
+void split_padded_row4(const WinogradBlock& b, const float* plane, int64_t iy, float* padded, float* ph) {
+  const int64_t quarter = b.tiles_w + 1, len = 4 * quarter;
+  if (iy < 0 || iy >= b.in_h) {
+    std::memset(ph, 0, sizeof(float) * len);
+    return;
+  }
+  const float* row = plane + iy * b.in_w;
+  const int64_t lead = std::min(b.pad_w, len), copy = std::clamp<int64_t>(b.in_w, 0, len - lead);
+  std::memset(padded, 0, sizeof(float) * lead);
+  std::memcpy(padded + lead, row, sizeof(float) * copy);
+  std::memset(padded + lead + copy, 0, sizeof(float) * (len - lead - copy));
+  for (int p = 0; p < 4; ++p) {
+    float* __restrict dst = ph + p * quarter;
+    const float* __restrict src = padded + p;
+    for (int64_t k = 0; k < quarter; ++k) dst[k] = src[4 * k];
+  }
+}
+
+// The six B^T combinations of six values (a row or a column of a patch) and the four A^T combinations, by
+// value: inside the `omp simd` loops a local whose address escapes (an array passed by pointer) becomes a
+// per-lane array in memory and the loop stays scalar.
+struct Six {
+  float v0, v1, v2, v3, v4, v5;
+};
+struct Four {
+  float v0, v1, v2, v3;
+};
+inline Six bt6(float d0, float d1, float d2, float d3, float d4, float d5) {
+  return {4.0f * d0 - 5.0f * d2 + d4,       -4.0f * d1 - 4.0f * d2 + d3 + d4, 4.0f * d1 - 4.0f * d2 - d3 + d4,
+          -2.0f * d1 - d2 + 2.0f * d3 + d4, 2.0f * d1 - d2 - 2.0f * d3 + d4,  4.0f * d1 - 5.0f * d3 + d5};
+}
+inline Four at6(float m0, float m1, float m2, float m3, float m4, float m5) {
+  return {m0 + m1 + m2 + m3 + m4, m1 - m2 + 2.0f * (m3 - m4), m1 + m2 + 4.0f * (m3 + m4),
+          m1 - m2 + 8.0f * (m3 - m4) + m5};
+}
+
+// Both F(4x4) transforms run as two passes over the row of tiles, each a loop along the tiles with a handful
+// of values live: all 36 values of a tile at once (as the F(2x2) transforms hold 16) do not fit the registers,
+// and the compiler then leaves the loop scalar. The first pass's 6 x 6 (input) or 4 x 6 (output) intermediate
+// rows go through `tmp`, tw floats each, which stays in L1.
+void input_transform4(const WinogradBlock& b, const float* plane, float* v, int64_t xi_stride, float* scratch) {
+  const int64_t tw = b.tiles_w, quarter = tw + 1;
+  float* padded = scratch;
+  float* rows = scratch + 4 * quarter;  // row q's phase p at rows + (4 q + p) * quarter
+  float* tmp = rows + 24 * quarter;     // (d B)[q][s] of tile tx at tmp[(6 q + s) * tw + tx]
+  for (int64_t r = 0; r < b.rows; ++r) {
+    const int64_t ty = b.first_row + r;
+    for (int q = 0; q < 6; ++q) split_padded_row4(b, plane, 4 * ty - b.pad_h + q, padded, rows + 4 * q * quarter);
+    // d B: each input row's six columns (phase s % 4 at tx + s / 4) combined.
+    for (int q = 0; q < 6; ++q) {
+      const float* __restrict p0 = rows + 4 * q * quarter;
+      const float* __restrict p1 = p0 + quarter;
+      const float* __restrict p2 = p1 + quarter;
+      const float* __restrict p3 = p2 + quarter;
+      float* __restrict t = tmp + 6 * q * tw;
+#pragma omp simd
+      for (int64_t tx = 0; tx < tw; ++tx) {
+        const Six c = bt6(p0[tx], p1[tx], p2[tx], p3[tx], p0[tx + 1], p1[tx + 1]);
+        t[tx] = c.v0, t[tw + tx] = c.v1, t[2 * tw + tx] = c.v2;
+        t[3 * tw + tx] = c.v3, t[4 * tw + tx] = c.v4, t[5 * tw + tx] = c.v5;
+      }
+    }
+    // B^T (d B): the six rows combined, column by column.
+    float* __restrict out = v + r * tw;
+    for (int s = 0; s < 6; ++s) {
+      const float* __restrict t = tmp + s * tw;
+#pragma omp simd
+      for (int64_t tx = 0; tx < tw; ++tx) {
+        const Six c = bt6(t[tx], t[6 * tw + tx], t[12 * tw + tx], t[18 * tw + tx], t[24 * tw + tx], t[30 * tw + tx]);
+        out[s * xi_stride + tx] = c.v0, out[(6 + s) * xi_stride + tx] = c.v1;
+        out[(12 + s) * xi_stride + tx] = c.v2, out[(18 + s) * xi_stride + tx] = c.v3;
+        out[(24 + s) * xi_stride + tx] = c.v4, out[(30 + s) * xi_stride + tx] = c.v5;
+      }
+    }
+  }
+}
+
+void output_transform4(const WinogradBlock& b, const float* m, int64_t xi_stride, float bias,
+                       const float* residual_plane, bool relu, float* y_plane, float* scratch) {
+  const int64_t tw = b.tiles_w;
+  float* __restrict ys = scratch;              // output (4ty + a, 4tx + c) of tile tx at ys[(4 a + c) * tw + tx]
+  float* __restrict row = scratch + 16 * tw;   // one output row, 4 * tw wide
+  float* __restrict tmp = scratch + 20 * tw;   // (A^T m)[a][j] of tile tx at tmp[(6 a + j) * tw + tx]
+  for (int64_t r = 0; r < b.rows; ++r) {
+    const int64_t ty = b.first_row + r;
+    const float* __restrict mr = m + r * tw;
+    // A^T m: the six rows of each column j combined into four.
+    for (int j = 0; j < 6; ++j) {
+#pragma omp simd
+      for (int64_t tx = 0; tx < tw; ++tx) {
+        const Four c = at6(mr[j * xi_stride + tx], mr[(6 + j) * xi_stride + tx], mr[(12 + j) * xi_stride + tx],
+                           mr[(18 + j) * xi_stride + tx], mr[(24 + j) * xi_stride + tx], mr[(30 + j) * xi_stride + tx]);
+        tmp[j * tw + tx] = c.v0, tmp[(6 + j) * tw + tx] = c.v1;
+        tmp[(12 + j) * tw + tx] = c.v2, tmp[(18 + j) * tw + tx] = c.v3;
+      }
+    }
+    // (A^T m) A: each of the four rows' six columns combined into four outputs.
+    for (int a = 0; a < 4; ++a) {
+      const float* __restrict t = tmp + 6 * a * tw;
+      float* __restrict ya = ys + 4 * a * tw;
+#pragma omp simd
+      for (int64_t tx = 0; tx < tw; ++tx) {
+        const Four o = at6(t[tx], t[tw + tx], t[2 * tw + tx], t[3 * tw + tx], t[4 * tw + tx], t[5 * tw + tx]);
+        ya[tx] = o.v0, ya[tw + tx] = o.v1, ya[2 * tw + tx] = o.v2, ya[3 * tw + tx] = o.v3;
+      }
+    }
+    for (int a = 0; a < 4; ++a) {
+      const int64_t oy = 4 * ty + a;
+      if (oy >= b.out_h) break;
+      const float* __restrict ya = ys + 4 * a * tw;
+#pragma omp simd
+      for (int64_t tx = 0; tx < tw; ++tx) {
+        row[4 * tx] = ya[tx];
+        row[4 * tx + 1] = ya[tw + tx];
+        row[4 * tx + 2] = ya[2 * tw + tx];
+        row[4 * tx + 3] = ya[3 * tw + tx];
       }
       float* __restrict out = y_plane + oy * b.out_w;
       const int64_t wo = b.out_w;

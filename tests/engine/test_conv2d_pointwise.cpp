@@ -12,6 +12,7 @@
 #include "engine/kernels/conv2d.h"
 #include "engine/kernels/conv2d_pointwise.h"
 #include "engine/kernels/conv2d_reference.h"
+#include "engine/kernels/conv2d_winograd.h"
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/pointwise.h"
 #include "engine/random.h"
@@ -136,6 +137,7 @@ TEST(ConvPointwiseDirect, PackedInferencePathChoosesItAndEqualsTheReference) {
 // Hardswish on every algorithm, fused or as a pass after the store: conv2d_forward with each algorithm that can
 // run the shape, and the packed inference path with and without a residual.
 TEST(ConvActivations, HardswishOnEveryAlgorithmEqualsTheReferenceExactlyOnSmallIntegers) {
+  const kernels::ScopedWinogradF4 f2_only(false);  // exactness is F(2x2)'s (test_conv2d_winograd.cpp)
   Rng rng(23);
   const std::vector<ConvGeometry> cases = {
       geom(1, 3, 13, 37, 16, 3, 2, 1),     // the stem: im2col + GEMM

@@ -1,6 +1,7 @@
 // Winograd F(2x2, 3x3) (engine/kernels/conv2d_winograd.h) against the scalar reference: exactly on small
 // integers (every intermediate is a multiple of 1/4, see the header) for every ISA, 1 and 2 threads and both
 // threading schemes, and within a measured bound on random floats; plus which layers pack_conv_weights gives it.
+// F(4x4, 3x3), whose transforms are not exact, within bounds on small integers and on random floats.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -91,6 +92,9 @@ TEST(Winograd, EqualsTheReferenceExactlyOnSmallIntegers) {
 // The inference path: pack_conv_weights picks Winograd for 3x3 stride-1 layers with >= 16 channels in and
 // out (FP32 packing, not switched off), and conv2d_forward_packed runs it, epilogue included.
 TEST(Winograd, PackedInferencePathChoosesItAndEqualsTheReference) {
+  // Exactness is F(2x2, 3x3)'s: F(4x4), which the packing would take for up to 128 input channels, has its own
+  // bounded-error tests below.
+  const kernels::ScopedWinogradF4 f2_only(false);
   Rng rng(22);
   for (const ConvGeometry& g : winograd_cases()) {
     const bool expected = g.in_channels >= 16 && g.out_channels >= 16;
@@ -246,6 +250,106 @@ TEST(Winograd, RandomFloatsWithinAFewTimesTheGemmError) {
     EXPECT_LE(winograd, 4.0 * gemm);
     EXPECT_LE(winograd, 2e-6 * scale);
   }
+}
+
+// F(4x4, 3x3) on every shape above (every leftover of its 4x4 tiles: outputs of 1 to 150 columns, padding 0-2,
+// both threading schemes), every ISA, 1 and 2 threads, with bias, residual and ReLU, on small integers. Not
+// exact (G's 1/6, 1/12, 1/24 round, and B^T / A^T scale by up to 5 and 8), so each output must be within
+// 1e-5 of the sum of its terms' magnitudes (sum |x| |w| + |b| + |residual|) of the reference: float32 rounding
+// through transforms that amplify by ~10^2-10^3 is ~1e-5 of that sum at worst, and the largest ratio seen here
+// is printed (measured: ~1e-7); a wrong tap or tile would miss by whole terms.
+TEST(Winograd, F4WithinItsRoundingOfTheReferenceOnSmallIntegers) {
+  Rng rng(25);
+  double worst = 0;
+  for (const ConvGeometry& g : winograd_cases()) {
+    const int64_t ny = output_size(g);
+    const auto x = small_ints(input_size(g), rng), w = small_ints(weight_size(g), rng);
+    const auto b = small_ints(g.out_channels, rng), residual = small_ints(ny, rng);
+    std::vector<double> xd(x.begin(), x.end()), wd(w.begin(), w.end()), bd(b.begin(), b.end()), ref(ny), mag(ny);
+    kernels::conv2d_forward_reference<double>(g, xd.data(), wd.data(), bd.data(), ref.data());
+    for (auto& v : xd) v = std::abs(v);
+    for (auto& v : wd) v = std::abs(v);
+    for (auto& v : bd) v = std::abs(v);
+    kernels::conv2d_forward_reference<double>(g, xd.data(), wd.data(), bd.data(), mag.data());
+    for (int64_t i = 0; i < ny; ++i) {
+      ref[i] = std::max(0.0, ref[i] + residual[i]);
+      mag[i] += std::abs(residual[i]);
+    }
+    const std::vector<kernels::PackedA> u = kernels::winograd_pack_weights(g, w.data(), kernels::Precision::Fp32, 4);
+    ASSERT_EQ(u.size(), 36u);
+    EXPECT_EQ(kernels::winograd_tile(u), 4);
+    for (kernels::Isa isa : kernels::supported_isas()) {
+      kernels::ScopedIsa scoped(isa);
+      for (int threads : {1, 2}) {
+        ScopedNumThreads scoped_threads(threads);
+        std::vector<float> y(ny, NAN);
+        kernels::winograd_forward(g, x.data(), u, b.data(), y.data(), true, residual.data());
+        double case_worst = 0;
+        for (int64_t i = 0; i < ny; ++i) case_worst = std::max(case_worst, std::abs(y[i] - ref[i]) / mag[i]);
+        EXPECT_LE(case_worst, 1e-5) << g.to_string() << " isa " << kernels::isa_name(isa) << " threads " << threads;
+        worst = std::max(worst, case_worst);
+      }
+    }
+  }
+  std::printf("  F(4x4, 3x3) on small integers: largest |error| / sum of |terms| %.3g\n", worst);
+}
+
+// Random floats, as the F(2x2) test above: F(4x4)'s error against the reference in double, relative to the
+// largest |output|, within 16x the im2col GEMM's on the same data and below 2.5e-5 on EfficientNetV2-L's and
+// ResNet-152's large-map 3x3 shapes. F(4x4) rounds more than F(2x2): measured 3.5-8.8e-6 of the largest output
+// here, 6-10x the GEMM's error (the printout), where F(2x2) is below the GEMM's.
+TEST(Winograd, F4RandomFloatsWithinItsBound) {
+  Rng rng(26);
+  for (const ConvGeometry& g : {geom3x3(1, 64, 32, 128, 64, 1), geom3x3(1, 96, 16, 64, 128, 1),
+                                geom3x3(2, 32, 18, 30, 24, 1)}) {
+    const int64_t nx = input_size(g), nw = weight_size(g), ny = output_size(g);
+    std::vector<float> x(nx), w(nw), b(g.out_channels);
+    for (auto& v : x) v = static_cast<float>(rng.uniform(-1.0, 1.0));
+    const double bound = 1.0 / std::sqrt(9.0 * g.in_channels);  // keeps the outputs O(1)
+    for (auto& v : w) v = static_cast<float>(rng.uniform(-bound, bound));
+    for (auto& v : b) v = static_cast<float>(rng.uniform(-0.1, 0.1));
+    std::vector<double> xd(x.begin(), x.end()), wd(w.begin(), w.end()), bd(b.begin(), b.end()), yd(ny);
+    kernels::conv2d_forward_reference<double>(g, xd.data(), wd.data(), bd.data(), yd.data());
+    double scale = 0;
+    for (double v : yd) scale = std::max(scale, std::abs(v));
+    auto max_error = [&](const std::vector<float>& y) {
+      double e = 0;
+      for (int64_t i = 0; i < ny; ++i) e = std::max(e, std::abs(y[i] - yd[i]));
+      return e;
+    };
+    std::vector<float> y4(ny), yg(ny);
+    kernels::winograd_forward(g, x.data(), kernels::winograd_pack_weights(g, w.data(), kernels::Precision::Fp32, 4),
+                              b.data(), y4.data(), false, nullptr);
+    kernels::conv2d_forward(g, x.data(), w.data(), b.data(), yg.data(), ConvAlgorithm::Im2colGemm);
+    const double f4 = max_error(y4), gemm = max_error(yg);
+    std::printf("  %s: max |error| F(4x4) %.3g, im2col gemm %.3g (ratio %.2f), max |y| %.3g\n", g.to_string().c_str(),
+                f4, gemm, f4 / gemm, scale);
+    EXPECT_GT(scale, 0.5);
+    EXPECT_LE(f4, 16.0 * gemm) << g.to_string();
+    EXPECT_LE(f4, 2.5e-5 * scale) << g.to_string();
+  }
+}
+
+// Which tile the packing takes: F(4x4) for FP32 layers with up to 128 input channels while switched on,
+// F(2x2) beyond, in BF16, and when switched off; bad tiles throw.
+TEST(Winograd, F4ChosenForFewInputChannelsInFp32) {
+  Rng rng(27);
+  const ConvGeometry narrow = geom3x3(1, 64, 16, 64, 64, 1), wide = geom3x3(1, 256, 8, 32, 256, 1);
+  const auto wn = small_ints(weight_size(narrow), rng), ww = small_ints(weight_size(wide), rng);
+  EXPECT_EQ(kernels::pack_conv_weights(narrow, wn.data()).winograd.size(), kernels::winograd_f4_enabled() ? 36u : 16u);
+  {
+    const kernels::ScopedWinogradF4 on(true);
+    EXPECT_EQ(kernels::pack_conv_weights(narrow, wn.data()).winograd.size(), 36u);
+    EXPECT_EQ(kernels::pack_conv_weights(wide, ww.data()).winograd.size(), 16u);
+    const kernels::ScopedPackingPrecision bf16(kernels::Precision::Bf16);
+    EXPECT_EQ(kernels::pack_conv_weights(narrow, wn.data()).winograd.size(), 16u);
+  }
+  {
+    const kernels::ScopedWinogradF4 off(false);
+    EXPECT_EQ(kernels::pack_conv_weights(narrow, wn.data()).winograd.size(), 16u);
+  }
+  EXPECT_THROW(kernels::winograd_pack_weights(narrow, wn.data(), kernels::Precision::Fp32, 3), std::invalid_argument);
+  EXPECT_THROW(kernels::winograd_pack_weights(narrow, wn.data(), kernels::Precision::Bf16, 4), std::invalid_argument);
 }
 
 }  // namespace

@@ -19,6 +19,7 @@
 #include "engine/kernels/conv2d.h"
 #include "engine/kernels/conv2d_pointwise.h"
 #include "engine/kernels/conv2d_reference.h"
+#include "engine/kernels/conv2d_winograd.h"
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/gemm.h"
 #include "engine/kernels/gemm_bf16.h"
@@ -159,6 +160,8 @@ ConvGeometry geom(int64_t n, int64_t cin, int64_t h, int64_t w, int64_t cout, in
 // im2col GEMM (3x3 stride 2, the stem), Winograd (3x3 stride 1, odd output sizes: partial tiles and blocks),
 // depthwise; with a residual too; one and two threads.
 TEST(SiluFused, ConvInferencePathsWithinTheUlpBoundOfTheReference) {
+  // The bound needs exact pre-activations: F(2x2) Winograd's on small integers (F(4x4) rounds them).
+  const kernels::ScopedWinogradF4 f2_only(false);
   const std::vector<ConvGeometry> cases = {
       geom(1, 24, 5, 37, 40, 1, 1, 0),   geom(2, 300, 3, 11, 20, 1, 1, 0), geom(1, 3, 17, 33, 32, 3, 2, 1),
       geom(1, 16, 9, 13, 24, 3, 1, 1),   geom(1, 32, 20, 40, 32, 3, 1, 1), geom(2, 48, 7, 19, 48, 3, 1, 1, 48),
