@@ -199,13 +199,16 @@ TEST(ConvKernels, AutoPicksTheDirectKernelsForTheirShapes) {
 // than its 64 groups: the kernels treat every group alike, and the reference is slow), stride 1 and 2, exactly
 // against the reference on small integers, every ISA, 1 and 2 threads. The maps reach both tilings of the weight
 // gradient: whole images per pass, with a last chunk of fewer images (16-wide groups on 8x30, batch 6: chunks of
-// 5 with AVX-512), and bands of rows of one image (4-wide groups on a 40x70 map).
+// 5 with AVX-512), and bands of rows of one image (4-wide groups on a 40x70 map); and single images big enough
+// for two threads: 4-wide groups on 16x64, 8-wide at stride 2 (17 output rows), dilation 2 with padding 2.
 TEST(ConvKernels, GroupedKernelsOnResNeXtGroupWidthsEqualTheReferenceExactly) {
   Rng rng(13);
   const std::vector<ConvGeometry> cases = {
       geom(2, 16, 40, 70, 16, 3, 1, 1, 1, 4),   geom(5, 64, 9, 21, 64, 3, 2, 1, 1, 8),
       geom(6, 64, 8, 30, 64, 3, 1, 1, 1, 4),    geom(3, 128, 4, 16, 128, 3, 1, 1, 1, 4),
       geom(2, 128, 7, 9, 128, 3, 2, 1, 1, 4),   geom(1, 256, 5, 9, 256, 3, 1, 1, 1, 64),
+      geom(1, 128, 16, 64, 128, 3, 1, 1, 1, 32), geom(1, 128, 33, 40, 128, 3, 2, 1, 1, 16),
+      geom(1, 64, 20, 64, 64, 3, 1, 2, 2, 16),
   };
   for (const ConvGeometry& g : cases) {
     ASSERT_EQ(kernels::choose_conv_algorithm(g), ConvAlgorithm::Grouped) << g.to_string();
