@@ -87,6 +87,19 @@ void input_transform(const WinogradBlock& b, const float* plane, float* v, int64
   }
 }
 
+// One output row of either transform, its tiles' values already in order in `row`: out = act(row + bias +
+// residual), residual may be null.
+inline void store_output_row(const float* __restrict row, int64_t wo, float bias, const float* __restrict res,
+                             bool relu, float* __restrict out) {
+  if (res) {
+    for (int64_t ox = 0; ox < wo; ++ox) out[ox] = (row[ox] + bias) + res[ox];
+  } else {
+    for (int64_t ox = 0; ox < wo; ++ox) out[ox] = row[ox] + bias;
+  }
+  if (relu)
+    for (int64_t ox = 0; ox < wo; ++ox) out[ox] = out[ox] > 0.0f ? out[ox] : 0.0f;
+}
+
 void output_transform(const WinogradBlock& b, const float* m, int64_t xi_stride, float bias,
                              const float* residual_plane, bool relu, float* y_plane, float* scratch) {
   const int64_t tw = b.tiles_w;
@@ -123,16 +136,8 @@ void output_transform(const WinogradBlock& b, const float* m, int64_t xi_stride,
         row[2 * tx] = ye[tx];
         row[2 * tx + 1] = yo[tx];
       }
-      float* __restrict out = y_plane + oy * b.out_w;
-      const int64_t wo = b.out_w;
-      if (residual_plane) {
-        const float* __restrict res = residual_plane + oy * b.out_w;
-        for (int64_t ox = 0; ox < wo; ++ox) out[ox] = (row[ox] + bias) + res[ox];
-      } else {
-        for (int64_t ox = 0; ox < wo; ++ox) out[ox] = row[ox] + bias;
-      }
-      if (relu)
-        for (int64_t ox = 0; ox < wo; ++ox) out[ox] = out[ox] > 0.0f ? out[ox] : 0.0f;
+      store_output_row(row, b.out_w, bias, residual_plane ? residual_plane + oy * b.out_w : nullptr, relu,
+                       y_plane + oy * b.out_w);
     }
   }
 }
@@ -266,16 +271,8 @@ void output_transform4(const WinogradBlock& b, const float* m, int64_t xi_stride
         row[4 * tx + 2] = ya[2 * tw + tx];
         row[4 * tx + 3] = ya[3 * tw + tx];
       }
-      float* __restrict out = y_plane + oy * b.out_w;
-      const int64_t wo = b.out_w;
-      if (residual_plane) {
-        const float* __restrict res = residual_plane + oy * b.out_w;
-        for (int64_t ox = 0; ox < wo; ++ox) out[ox] = (row[ox] + bias) + res[ox];
-      } else {
-        for (int64_t ox = 0; ox < wo; ++ox) out[ox] = row[ox] + bias;
-      }
-      if (relu)
-        for (int64_t ox = 0; ox < wo; ++ox) out[ox] = out[ox] > 0.0f ? out[ox] : 0.0f;
+      store_output_row(row, b.out_w, bias, residual_plane ? residual_plane + oy * b.out_w : nullptr, relu,
+                       y_plane + oy * b.out_w);
     }
   }
 }

@@ -43,6 +43,34 @@ int64_t input_size(const ConvGeometry& g) { return g.batch * g.in_channels * g.i
 int64_t weight_size(const ConvGeometry& g) { return g.out_channels * g.in_channels * 9; }
 int64_t output_size(const ConvGeometry& g) { return g.batch * g.out_channels * g.out_h() * g.out_w(); }
 
+// A layer of random floats whose outputs are O(1) (x in [-1, 1], w scaled by 1 / sqrt(9 Cin), b in +-0.1), its
+// output in double by the reference, and the largest |output|.
+struct RandomLayer {
+  std::vector<float> x, w, b;
+  std::vector<double> y;
+  double scale = 0;
+  double max_error(const std::vector<float>& out) const {
+    double e = 0;
+    for (size_t i = 0; i < y.size(); ++i) e = std::max(e, std::abs(out[i] - y[i]));
+    return e;
+  }
+};
+RandomLayer random_layer(const ConvGeometry& g, Rng& rng) {
+  RandomLayer r;
+  r.x.resize(static_cast<size_t>(input_size(g)));
+  r.w.resize(static_cast<size_t>(weight_size(g)));
+  r.b.resize(static_cast<size_t>(g.out_channels));
+  for (auto& v : r.x) v = static_cast<float>(rng.uniform(-1.0, 1.0));
+  const double bound = 1.0 / std::sqrt(9.0 * g.in_channels);
+  for (auto& v : r.w) v = static_cast<float>(rng.uniform(-bound, bound));
+  for (auto& v : r.b) v = static_cast<float>(rng.uniform(-0.1, 0.1));
+  std::vector<double> xd(r.x.begin(), r.x.end()), wd(r.w.begin(), r.w.end()), bd(r.b.begin(), r.b.end());
+  r.y.resize(static_cast<size_t>(output_size(g)));
+  kernels::conv2d_forward_reference<double>(g, xd.data(), wd.data(), bd.data(), r.y.data());
+  for (double v : r.y) r.scale = std::max(r.scale, std::abs(v));
+  return r;
+}
+
 // Shapes for every leftover: odd output sizes (half-used tiles), padding 0, 1 and 2, a 1x1 output, batch 2,
 // channel counts off the GEMM tile; and for both threading schemes: many blocks per image (each thread its
 // own blocks: 17 -> 18 channels at 64x150 is 6 blocks of 6 tile rows) and few (all threads on one block: 64 ->
@@ -224,22 +252,15 @@ TEST(Winograd, NotChosenWhenSwitchedOffOrForOtherShapes) {
 TEST(Winograd, RandomFloatsWithinAFewTimesTheGemmError) {
   Rng rng(24);
   for (const ConvGeometry& g : {geom3x3(1, 64, 16, 64, 64, 1), geom3x3(1, 256, 8, 32, 256, 1)}) {
-    const int64_t nx = input_size(g), nw = weight_size(g), ny = output_size(g);
-    std::vector<float> x(nx), w(nw), b(g.out_channels);
-    for (auto& v : x) v = static_cast<float>(rng.uniform(-1.0, 1.0));
-    const double bound = 1.0 / std::sqrt(9.0 * g.in_channels);  // keeps the outputs O(1)
-    for (auto& v : w) v = static_cast<float>(rng.uniform(-bound, bound));
-    for (auto& v : b) v = static_cast<float>(rng.uniform(-0.1, 0.1));
-    std::vector<double> xd(x.begin(), x.end()), wd(w.begin(), w.end()), bd(b.begin(), b.end()), yd(ny);
-    kernels::conv2d_forward_reference<double>(g, xd.data(), wd.data(), bd.data(), yd.data());
-    double scale = 0;
-    for (double v : yd) scale = std::max(scale, std::abs(v));
+    const RandomLayer r = random_layer(g, rng);
+    const std::vector<float>& x = r.x;
+    const std::vector<float>& w = r.w;
+    const std::vector<float>& b = r.b;
+    const double scale = r.scale;
     auto max_error = [&](ConvAlgorithm algo) {
-      std::vector<float> y(ny);
+      std::vector<float> y(output_size(g));
       kernels::conv2d_forward(g, x.data(), w.data(), b.data(), y.data(), algo);
-      double e = 0;
-      for (int64_t i = 0; i < ny; ++i) e = std::max(e, std::abs(y[i] - yd[i]));
-      return e;
+      return r.max_error(y);
     };
     const double winograd = max_error(ConvAlgorithm::Winograd), gemm = max_error(ConvAlgorithm::Im2colGemm);
     SCOPED_TRACE(g.to_string() + ": max |error| winograd " + std::to_string(winograd) + ", im2col gemm " +
@@ -302,26 +323,13 @@ TEST(Winograd, F4RandomFloatsWithinItsBound) {
   Rng rng(26);
   for (const ConvGeometry& g : {geom3x3(1, 64, 32, 128, 64, 1), geom3x3(1, 96, 16, 64, 128, 1),
                                 geom3x3(2, 32, 18, 30, 24, 1)}) {
-    const int64_t nx = input_size(g), nw = weight_size(g), ny = output_size(g);
-    std::vector<float> x(nx), w(nw), b(g.out_channels);
-    for (auto& v : x) v = static_cast<float>(rng.uniform(-1.0, 1.0));
-    const double bound = 1.0 / std::sqrt(9.0 * g.in_channels);  // keeps the outputs O(1)
-    for (auto& v : w) v = static_cast<float>(rng.uniform(-bound, bound));
-    for (auto& v : b) v = static_cast<float>(rng.uniform(-0.1, 0.1));
-    std::vector<double> xd(x.begin(), x.end()), wd(w.begin(), w.end()), bd(b.begin(), b.end()), yd(ny);
-    kernels::conv2d_forward_reference<double>(g, xd.data(), wd.data(), bd.data(), yd.data());
-    double scale = 0;
-    for (double v : yd) scale = std::max(scale, std::abs(v));
-    auto max_error = [&](const std::vector<float>& y) {
-      double e = 0;
-      for (int64_t i = 0; i < ny; ++i) e = std::max(e, std::abs(y[i] - yd[i]));
-      return e;
-    };
-    std::vector<float> y4(ny), yg(ny);
-    kernels::winograd_forward(g, x.data(), kernels::winograd_pack_weights(g, w.data(), kernels::Precision::Fp32, 4),
-                              b.data(), y4.data(), false, nullptr);
-    kernels::conv2d_forward(g, x.data(), w.data(), b.data(), yg.data(), ConvAlgorithm::Im2colGemm);
-    const double f4 = max_error(y4), gemm = max_error(yg);
+    const RandomLayer r = random_layer(g, rng);
+    const double scale = r.scale;
+    std::vector<float> y4(output_size(g)), yg(output_size(g));
+    kernels::winograd_forward(g, r.x.data(), kernels::winograd_pack_weights(g, r.w.data(), kernels::Precision::Fp32, 4),
+                              r.b.data(), y4.data(), false, nullptr);
+    kernels::conv2d_forward(g, r.x.data(), r.w.data(), r.b.data(), yg.data(), ConvAlgorithm::Im2colGemm);
+    const double f4 = r.max_error(y4), gemm = r.max_error(yg);
     std::printf("  %s: max |error| F(4x4) %.3g, im2col gemm %.3g (ratio %.2f), max |y| %.3g\n", g.to_string().c_str(),
                 f4, gemm, f4 / gemm, scale);
     EXPECT_GT(scale, 0.5);
