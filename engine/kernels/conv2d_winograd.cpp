@@ -96,7 +96,7 @@ struct Plan {
 void forward_split_output_channels(const Plan& plan, int threads) {
   const ConvGeometry& g = plan.g;
   const int P = plan.positions;
-  const Plan whole{g,         plan.x, plan.u, plan.bias, plan.residual, plan.y, plan.act, plan.transforms,
+  const Plan whole{g, plan.x, plan.u, plan.bias, plan.residual, plan.y, plan.act, plan.transforms,
                    (g.out_h() + plan.tile - 1) / plan.tile, 1, plan.tile, P};  // all the tile rows in one block
   const WinogradBlock b = whole.block(0);
   const int64_t vm_floats = P * (whole.v_stride(b) + whole.m_stride(b));
