@@ -216,6 +216,14 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
     p.stem_direct.assign(w, w + g.out_channels * g.in_channels * g.kernel_area());
     return p;
   }
+  // F(2x2, 5x5) for AlexNet's 64 -> 192 5x5 (FP32; conv2d_winograd.h).
+  if (p.algorithm == ConvAlgorithm::Im2colGemm && winograd5_supports(g) && g.in_channels >= 16 &&
+      g.out_channels >= 16 && conv_winograd_enabled() && winograd_5x5_enabled() &&
+      packing_precision() == Precision::Fp32) {
+    p.algorithm = ConvAlgorithm::Winograd;
+    p.winograd = winograd_pack_weights(g, w, Precision::Fp32, 2);
+    return p;
+  }
   if (p.algorithm == ConvAlgorithm::Im2colGemm && winograd_pays(g) && conv_winograd_enabled()) {
     p.algorithm = ConvAlgorithm::Winograd;
     // F(4x4, 3x3) where the maps are large (the packing sees no map: few input channels stand for it in these
@@ -247,7 +255,8 @@ void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedCo
   if (stem) w = packed.stem_direct.data();  // the direct kernel below, on the packing's copy
   const ConvAlgorithm algo = stem ? ConvAlgorithm::Grouped : choose_conv_algorithm(g);
   const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
-  if (packed.algorithm == ConvAlgorithm::Winograd && winograd_supports(g) && !packed.winograd.empty() &&
+  if (packed.algorithm == ConvAlgorithm::Winograd && (winograd_supports(g) || winograd5_supports(g)) &&
+      !packed.winograd.empty() &&
       (hw_out > 1 || w == nullptr)) {
     winograd_forward(g, x, packed.winograd, bias, y, act, residual);
     return;

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <cstdlib>
 #include <stdexcept>
 
@@ -58,6 +59,12 @@ struct Plan {
   int64_t m_stride(const WinogradBlock& b) const { return padded_stride(g.out_channels * b.tiles()); }
   static int64_t padded_stride(int64_t floats) { return (floats + 15) / 16 * 16 + 16; }
   WinogradBlock block(int64_t job) const { return winograd_block(g, rows_per_block, blocks_per_image, job, tile); }
+  WinogradInputFn input_fn() const {
+    return g.kernel_h == 5 ? transforms.input25 : tile == 4 ? transforms.input4 : transforms.input;
+  }
+  WinogradOutputFn output_fn() const {
+    return g.kernel_h == 5 ? transforms.output25 : tile == 4 ? transforms.output4 : transforms.output;
+  }
   const float* input_plane(int64_t job, int64_t c) const {
     return x + ((job / blocks_per_image) * g.in_channels + c) * g.in_h * g.in_w;
   }
@@ -65,8 +72,7 @@ struct Plan {
     return ((job / blocks_per_image) * g.out_channels + co) * g.out_h() * g.out_w();
   }
   void input(int64_t job, const WinogradBlock& b, int64_t c, float* v, float* scratch) const {
-    (tile == 4 ? transforms.input4 : transforms.input)(b, input_plane(job, c), v + c * b.tiles(), v_stride(b),
-                                                       scratch);
+    input_fn()(b, input_plane(job, c), v + c * b.tiles(), v_stride(b), scratch);
   }
   void gemm(const WinogradBlock& b, int xi, const float* v, float* m) const {
     const int64_t t = b.tiles();
@@ -80,9 +86,8 @@ struct Plan {
   }
   void output(int64_t job, const WinogradBlock& b, int64_t co, const float* m, float* scratch) const {
     const int64_t off = output_offset(job, co);
-    (tile == 4 ? transforms.output4 : transforms.output)(b, m + co * b.tiles(), m_stride(b), bias ? bias[co] : 0.0f,
-                                                         residual ? residual + off : nullptr,
-                                                         act == ConvActivation::Relu, y + off, scratch);
+    output_fn()(b, m + co * b.tiles(), m_stride(b), bias ? bias[co] : 0.0f, residual ? residual + off : nullptr,
+                act == ConvActivation::Relu, y + off, scratch);
   }
 };
 
@@ -147,27 +152,66 @@ std::vector<PackedA> pack_weights_f4(const ConvGeometry& g, const float* w) {
   return packed;
 }
 
+// U_xi = (G g G^T)_xi for F(2x2, 5x5): G's rows c_j [1, p_j, p_j^2, p_j^3, p_j^4] at the points p = 0, 1, -1,
+// 2, -2 with c = 1/4, -1/6, -1/6, 1/24, 1/24 (F(4x4, 3x3)'s scaling, so B^T is the same), and [0 0 0 0 1].
+std::vector<PackedA> pack_weights_f25(const ConvGeometry& g, const float* w) {
+  static constexpr double kPoints[5] = {0, 1, -1, 2, -2};
+  static constexpr double kScale[5] = {1.0 / 4, -1.0 / 6, -1.0 / 6, 1.0 / 24, 1.0 / 24};
+  double G[6][5] = {};
+  for (int j = 0; j < 5; ++j)
+    for (int k = 0; k < 5; ++k) G[j][k] = kScale[j] * std::pow(kPoints[j], k);
+  G[5][4] = 1;
+  const int64_t cout = g.out_channels, cin = g.in_channels, pairs = cout * cin;
+  std::vector<float> u(static_cast<size_t>(36 * pairs));
+  for (int64_t p = 0; p < pairs; ++p) {
+    const float* k = w + 25 * p;  // [5][5] of (co, ci) = p
+    double h[6][5];               // G g
+    for (int i = 0; i < 6; ++i)
+      for (int s = 0; s < 5; ++s) {
+        double acc = 0;
+        for (int t = 0; t < 5; ++t) acc += G[i][t] * k[5 * t + s];
+        h[i][s] = acc;
+      }
+    for (int i = 0; i < 6; ++i)  // (G g) G^T
+      for (int j = 0; j < 6; ++j) {
+        double acc = 0;
+        for (int t = 0; t < 5; ++t) acc += h[i][t] * G[j][t];
+        u[(6 * i + j) * pairs + p] = static_cast<float>(acc);
+      }
+  }
+  std::vector<PackedA> packed;
+  packed.reserve(36);
+  for (int xi = 0; xi < 36; ++xi)
+    packed.push_back(pack_a({.m = cout, .k = cin, .trans_a = false, .lda = cin}, u.data() + xi * pairs));
+  return packed;
+}
+
 }  // namespace
 
 WinogradBlock winograd_block(const ConvGeometry& g, int64_t rows_per_block, int64_t blocks_per_image, int64_t job,
                              int64_t tile) {
   WinogradBlock b;
   b.in_h = g.in_h, b.in_w = g.in_w, b.pad_h = g.pad_h, b.pad_w = g.pad_w;
-  b.out_h = g.out_h(), b.out_w = g.out_w(), b.tile = tile, b.tiles_w = (g.out_w() + tile - 1) / tile;
+  b.out_h = g.out_h(), b.out_w = g.out_w(), b.tile = tile, b.kernel = g.kernel_h;
+  b.tiles_w = (g.out_w() + tile - 1) / tile;
   b.first_row = (job % blocks_per_image) * rows_per_block;
   b.rows = std::min(rows_per_block, (g.out_h() + tile - 1) / tile - b.first_row);
   return b;
 }
 
 WinogradTransforms winograd_transforms_scalar() {
-  return {winograd_detail::input_transform, winograd_detail::output_transform, winograd_detail::input_transform4,
-          winograd_detail::output_transform4};
+  return {winograd_detail::input_transform,   winograd_detail::output_transform,
+          winograd_detail::input_transform4,  winograd_detail::output_transform4,
+          winograd_detail::input_transform25, winograd_detail::output_transform25};
 }
 
 // F(2x2): a padded row and 4 rows' even and odd halves (input), 4 output vectors and a row (output). F(4x4): a
 // padded row, 6 rows' four phases and 36 intermediate rows (input); 16 output vectors, a row and 24
 // intermediate rows (output).
+// F(2x2, 5x5): a padded row, 6 rows' even and odd halves and 36 intermediate rows (input); 4 output vectors,
+// a row and 12 intermediate rows (output).
 int64_t winograd_transform_scratch(const WinogradBlock& b) {
+  if (b.kernel == 5) return 52 * (b.tiles_w + 2) + 32;
   return (b.tile == 4 ? 64 : 10) * (b.tiles_w + 1) + 32;
 }
 
@@ -176,12 +220,25 @@ std::atomic<bool> f4_enabled{[] {
   const char* env = std::getenv("OMNILOC_WINOGRAD_F4");
   return !(env && env[0] == '0' && env[1] == '\0');
 }()};
+std::atomic<bool> f25_enabled{[] {
+  const char* env = std::getenv("OMNILOC_WINOGRAD_5X5");
+  return !(env && env[0] == '0' && env[1] == '\0');
+}()};
 }  // namespace
 
 bool winograd_f4_enabled() { return f4_enabled.load(); }
 void set_winograd_f4(bool enabled) { f4_enabled.store(enabled); }
+bool winograd_5x5_enabled() { return f25_enabled.load(); }
+void set_winograd_5x5(bool enabled) { f25_enabled.store(enabled); }
 
-int winograd_tile(const std::vector<PackedA>& u) { return u.size() == 36 ? 4 : 2; }
+int winograd_tile(const ConvGeometry& g, const std::vector<PackedA>& u) {
+  return g.kernel_h != 5 && u.size() == 36 ? 4 : 2;
+}
+
+bool winograd5_supports(const ConvGeometry& g) {
+  return g.kernel_h == 5 && g.kernel_w == 5 && g.stride_h == 1 && g.stride_w == 1 && g.dilation_h == 1 &&
+         g.dilation_w == 1 && g.groups == 1 && g.pad_h <= 4 && g.pad_w <= 4;
+}
 
 bool winograd_supports(const ConvGeometry& g) {
   return g.kernel_h == 3 && g.kernel_w == 3 && g.stride_h == 1 && g.stride_w == 1 && g.dilation_h == 1 &&
@@ -189,6 +246,11 @@ bool winograd_supports(const ConvGeometry& g) {
 }
 
 std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w, Precision precision, int tile) {
+  if (winograd5_supports(g)) {
+    if (precision != Precision::Fp32 || tile != 2)
+      throw std::invalid_argument("winograd_pack_weights: F(2x2, 5x5) is FP32 with tile 2 only");
+    return pack_weights_f25(g, w);
+  }
   if (!winograd_supports(g)) throw std::invalid_argument("winograd_pack_weights: cannot run " + g.to_string());
   if (tile != 2 && tile != 4)
     throw std::invalid_argument("winograd_pack_weights: tile must be 2 or 4, got " + std::to_string(tile));
@@ -237,12 +299,12 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
 void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,
                       float* y, bool relu, const float* residual) {
   const ConvActivation act = relu ? ConvActivation::Relu : ConvActivation::None;
-  if (!winograd_supports(g) || (u.size() != 16 && u.size() != 36) || u[0].m() != g.out_channels ||
-      u[0].k() != g.in_channels)
+  const bool fits = winograd5_supports(g) ? u.size() == 36 : winograd_supports(g) && (u.size() == 16 || u.size() == 36);
+  if (!fits || u[0].m() != g.out_channels || u[0].k() != g.in_channels)
     throw std::invalid_argument("winograd_forward: weights that do not fit " + g.to_string());
   if (winograd_bf16_direct_enabled() && winograd_bf16_direct_supports(u))
     return winograd_forward_bf16(g, x, u, bias, y, act, residual, transforms_for_active_isa());
-  const int tile = winograd_tile(u), P = static_cast<int>(u.size());
+  const int tile = winograd_tile(g, u), P = static_cast<int>(u.size());
   const int64_t tiles_h = (g.out_h() + tile - 1) / tile, tiles_w = (g.out_w() + tile - 1) / tile;
   const int64_t row_bytes = P * (g.in_channels + g.out_channels) * tiles_w * static_cast<int64_t>(sizeof(float));
   // As many tile rows as fit the budget but at least kMinTiles tiles (the GEMMs' N: a micro-tile is 32

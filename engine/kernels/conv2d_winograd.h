@@ -20,6 +20,14 @@ namespace omniloc::kernels {
 
 // The geometries the Winograd path runs: 3x3, stride 1, dilation 1, groups 1, padding 0..2.
 bool winograd_supports(const ConvGeometry& g);
+// F(2x2, 5x5) (FP32 inference, AlexNet's features.3): 5x5, stride 1, undilated, ungrouped, padding 0..4. 6x6 input
+// blocks give 2x2 outputs with 36 multiplies per channel pair instead of 100 (2.78x fewer); the same six points
+// as F(4x4, 3x3), so the same B^T and the same kind of rounding (bounded in the tests); U is 36/25 of the plain
+// weights. pack_conv_weights takes it for such layers with >= 16 channels in and out while switched on
+// (OMNILOC_WINOGRAD_5X5=0 or set_winograd_5x5(false) keeps the im2col GEMM).
+bool winograd5_supports(const ConvGeometry& g);
+bool winograd_5x5_enabled();
+void set_winograd_5x5(bool enabled);
 
 // The 16 transformed weight matrices U_xi = (G g G^T)_xi, each [Cout, Cin], packed for sgemm_packed_a in
 // `precision` (Bf16: U rounded to bfloat16 once, the transformed input V rounded as the GEMM packs it, FP32
@@ -35,8 +43,9 @@ bool winograd_supports(const ConvGeometry& g);
 // channels, in these backbones the layers with large maps.
 std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w,
                                            Precision precision = Precision::Fp32, int tile = 2);
-// The output tile (2 or 4) packed weights `u` are for: 16 matrices F(2x2, 3x3), 36 F(4x4, 3x3).
-int winograd_tile(const std::vector<PackedA>& u);
+// The output tile (2 or 4) of g's packed weights `u`: 16 matrices F(2x2, 3x3), 36 F(4x4, 3x3) or, for a 5x5
+// kernel, F(2x2, 5x5).
+int winograd_tile(const ConvGeometry& g, const std::vector<PackedA>& u);
 constexpr int64_t kWinogradF4MaxInChannels = 128;
 // F(4x4, 3x3) for the layers it pays on (FP32): on by default; OMNILOC_WINOGRAD_F4=0 in the environment, or
 // set_winograd_f4(false), keeps F(2x2, 3x3) everywhere (the A/B switch).
@@ -66,7 +75,8 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
 // The transforms, one set per ISA (plain loops compiled with each ISA's flags: conv2d_winograd_impl.h).
 struct WinogradBlock {
   int64_t in_h = 0, in_w = 0, pad_h = 0, pad_w = 0, out_h = 0, out_w = 0;
-  int64_t tile = 2;          // outputs per tile side: 2 for F(2x2, 3x3), 4 for F(4x4, 3x3)
+  int64_t tile = 2;          // outputs per tile side: 2 for F(2x2, 3x3) and F(2x2, 5x5), 4 for F(4x4, 3x3)
+  int64_t kernel = 3;        // 3 or 5
   int64_t tiles_w = 0;       // ceil(out_w / tile)
   int64_t first_row = 0;     // the block's first tile row
   int64_t rows = 0;          // tile rows in the block; tile t = (ty - first_row) * tiles_w + tx
@@ -87,9 +97,11 @@ struct WinogradTransforms {
   // One output channel: y_plane [out_h, out_w] = act((A^T m_t A) + bias + residual) for the block's tiles,
   // reading m[xi * xi_stride + t]; residual_plane may be null.
   WinogradOutputFn output;
-  // The same for F(4x4, 3x3) blocks (36 positions).
+  // The same for F(4x4, 3x3) and F(2x2, 5x5) blocks (36 positions each).
   WinogradInputFn input4;
   WinogradOutputFn output4;
+  WinogradInputFn input25;
+  WinogradOutputFn output25;
 };
 // Floats of scratch either transform needs for a block of this width.
 int64_t winograd_transform_scratch(const WinogradBlock& b);

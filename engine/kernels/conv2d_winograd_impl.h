@@ -277,5 +277,107 @@ void output_transform4(const WinogradBlock& b, const float* m, int64_t xi_stride
   }
 }
 
+// ---- F(2x2, 5x5) ----------------------------------------------------------------------------------------------
+// Tile (ty, tx) covers outputs [2ty, 2ty + 2) x [2tx, 2tx + 2) and reads the 6x6 inputs from (2ty - pad_h,
+// 2tx - pad_w): the same six points as F(4x4, 3x3), so the same B^T; A^T = [1 1 1 1 1 0; 0 1 -1 2 -2 1].
+
+inline float at6_first(float m0, float m1, float m2, float m3, float m4) { return m0 + m1 + m2 + m3 + m4; }
+inline float at6_second(float m1, float m2, float m3, float m4, float m5) { return m1 - m2 + 2.0f * (m3 - m4) + m5; }
+
+// Input row iy, zero-padded, split into even and odd padded columns (as F(2x2, 3x3)), but 2 tw + 4 wide: tile
+// tx's six columns are even, odd at tx, tx + 1 and tx + 2.
+void input_transform25(const WinogradBlock& b, const float* plane, float* v, int64_t xi_stride, float* scratch) {
+  const int64_t tw = b.tiles_w, half = tw + 2, len = 2 * half;
+  float* padded = scratch;
+  float* rows = scratch + len;        // row q's even half at rows + 2 q half, odd half after it
+  float* tmp = rows + 12 * half;      // (d B)[q][s] of tile tx at tmp[(6 q + s) * tw + tx]
+  for (int64_t r = 0; r < b.rows; ++r) {
+    const int64_t ty = b.first_row + r;
+    for (int q = 0; q < 6; ++q) {
+      const int64_t iy = 2 * ty - b.pad_h + q;
+      float* even = rows + 2 * q * half;
+      float* odd = even + half;
+      if (iy < 0 || iy >= b.in_h) {
+        std::memset(even, 0, sizeof(float) * len);
+        continue;
+      }
+      const float* row = plane + iy * b.in_w;
+      const int64_t lead = std::min(b.pad_w, len), copy = std::clamp<int64_t>(b.in_w, 0, len - lead);
+      std::memset(padded, 0, sizeof(float) * lead);
+      std::memcpy(padded + lead, row, sizeof(float) * copy);
+      std::memset(padded + lead + copy, 0, sizeof(float) * (len - lead - copy));
+      for (int64_t k = 0; k < half; ++k) {
+        even[k] = padded[2 * k];
+        odd[k] = padded[2 * k + 1];
+      }
+    }
+    for (int q = 0; q < 6; ++q) {
+      const float* __restrict e = rows + 2 * q * half;
+      const float* __restrict o = e + half;
+      float* __restrict t = tmp + 6 * q * tw;
+#pragma omp simd
+      for (int64_t tx = 0; tx < tw; ++tx) {
+        const Six c = bt6(e[tx], o[tx], e[tx + 1], o[tx + 1], e[tx + 2], o[tx + 2]);
+        t[tx] = c.v0, t[tw + tx] = c.v1, t[2 * tw + tx] = c.v2;
+        t[3 * tw + tx] = c.v3, t[4 * tw + tx] = c.v4, t[5 * tw + tx] = c.v5;
+      }
+    }
+    float* __restrict out = v + r * tw;
+    for (int s = 0; s < 6; ++s) {
+      const float* __restrict t = tmp + s * tw;
+#pragma omp simd
+      for (int64_t tx = 0; tx < tw; ++tx) {
+        const Six c = bt6(t[tx], t[6 * tw + tx], t[12 * tw + tx], t[18 * tw + tx], t[24 * tw + tx], t[30 * tw + tx]);
+        out[s * xi_stride + tx] = c.v0, out[(6 + s) * xi_stride + tx] = c.v1;
+        out[(12 + s) * xi_stride + tx] = c.v2, out[(18 + s) * xi_stride + tx] = c.v3;
+        out[(24 + s) * xi_stride + tx] = c.v4, out[(30 + s) * xi_stride + tx] = c.v5;
+      }
+    }
+  }
+}
+
+void output_transform25(const WinogradBlock& b, const float* m, int64_t xi_stride, float bias,
+                        const float* residual_plane, bool relu, float* y_plane, float* scratch) {
+  const int64_t tw = b.tiles_w;
+  float* __restrict ys = scratch;             // output (2ty + a, 2tx + c) of tile tx at ys[(2 a + c) * tw + tx]
+  float* __restrict row = scratch + 4 * tw;   // one output row, 2 * tw wide
+  float* __restrict tmp = scratch + 6 * tw;   // (A^T m)[a][j] of tile tx at tmp[(6 a + j) * tw + tx]
+  for (int64_t r = 0; r < b.rows; ++r) {
+    const int64_t ty = b.first_row + r;
+    const float* __restrict mr = m + r * tw;
+    for (int j = 0; j < 6; ++j) {
+#pragma omp simd
+      for (int64_t tx = 0; tx < tw; ++tx) {
+        const float m0 = mr[j * xi_stride + tx], m1 = mr[(6 + j) * xi_stride + tx], m2 = mr[(12 + j) * xi_stride + tx];
+        const float m3 = mr[(18 + j) * xi_stride + tx], m4 = mr[(24 + j) * xi_stride + tx];
+        const float m5 = mr[(30 + j) * xi_stride + tx];
+        tmp[j * tw + tx] = at6_first(m0, m1, m2, m3, m4);
+        tmp[(6 + j) * tw + tx] = at6_second(m1, m2, m3, m4, m5);
+      }
+    }
+    for (int a = 0; a < 2; ++a) {
+      const float* __restrict t = tmp + 6 * a * tw;
+      float* __restrict ya = ys + 2 * a * tw;
+#pragma omp simd
+      for (int64_t tx = 0; tx < tw; ++tx) {
+        ya[tx] = at6_first(t[tx], t[tw + tx], t[2 * tw + tx], t[3 * tw + tx], t[4 * tw + tx]);
+        ya[tw + tx] = at6_second(t[tw + tx], t[2 * tw + tx], t[3 * tw + tx], t[4 * tw + tx], t[5 * tw + tx]);
+      }
+    }
+    for (int a = 0; a < 2; ++a) {
+      const int64_t oy = 2 * ty + a;
+      if (oy >= b.out_h) break;
+      const float* __restrict ya = ys + 2 * a * tw;
+#pragma omp simd
+      for (int64_t tx = 0; tx < tw; ++tx) {
+        row[2 * tx] = ya[tx];
+        row[2 * tx + 1] = ya[tw + tx];
+      }
+      store_output_row(row, b.out_w, bias, residual_plane ? residual_plane + oy * b.out_w : nullptr, relu,
+                       y_plane + oy * b.out_w);
+    }
+  }
+}
+
 }  // namespace
 }  // namespace omniloc::kernels::winograd_detail

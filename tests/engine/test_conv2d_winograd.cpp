@@ -40,7 +40,7 @@ std::vector<float> small_ints(int64_t n, Rng& rng) {
 }
 
 int64_t input_size(const ConvGeometry& g) { return g.batch * g.in_channels * g.in_h * g.in_w; }
-int64_t weight_size(const ConvGeometry& g) { return g.out_channels * g.in_channels * 9; }
+int64_t weight_size(const ConvGeometry& g) { return g.out_channels * g.in_channels * g.kernel_area(); }
 int64_t output_size(const ConvGeometry& g) { return g.batch * g.out_channels * g.out_h() * g.out_w(); }
 
 // A layer of random floats whose outputs are O(1) (x in [-1, 1], w scaled by 1 / sqrt(9 Cin), b in +-0.1), its
@@ -61,7 +61,7 @@ RandomLayer random_layer(const ConvGeometry& g, Rng& rng) {
   r.w.resize(static_cast<size_t>(weight_size(g)));
   r.b.resize(static_cast<size_t>(g.out_channels));
   for (auto& v : r.x) v = static_cast<float>(rng.uniform(-1.0, 1.0));
-  const double bound = 1.0 / std::sqrt(9.0 * g.in_channels);
+  const double bound = 1.0 / std::sqrt(static_cast<double>(g.kernel_area() * g.in_channels));
   for (auto& v : r.w) v = static_cast<float>(rng.uniform(-bound, bound));
   for (auto& v : r.b) v = static_cast<float>(rng.uniform(-0.1, 0.1));
   std::vector<double> xd(r.x.begin(), r.x.end()), wd(r.w.begin(), r.w.end()), bd(r.b.begin(), r.b.end());
@@ -279,10 +279,11 @@ TEST(Winograd, RandomFloatsWithinAFewTimesTheGemmError) {
 // 1e-5 of the sum of its terms' magnitudes (sum |x| |w| + |b| + |residual|) of the reference: float32 rounding
 // through transforms that amplify by ~10^2-10^3 is ~1e-5 of that sum at worst, and the largest ratio seen here
 // is printed (measured: ~1e-7); a wrong tap or tile would miss by whole terms.
-TEST(Winograd, F4WithinItsRoundingOfTheReferenceOnSmallIntegers) {
-  Rng rng(25);
+// The largest |error| / sum of |terms| of the packed variant (tile, the geometries' kernel) over `cases`, every
+// ISA, 1 and 2 threads, with bias, residual and ReLU, on small integers; each case must stay within `bound`.
+double inexact_winograd_worst(const std::vector<ConvGeometry>& cases, int tile, double bound, Rng& rng) {
   double worst = 0;
-  for (const ConvGeometry& g : winograd_cases()) {
+  for (const ConvGeometry& g : cases) {
     const int64_t ny = output_size(g);
     const auto x = small_ints(input_size(g), rng), w = small_ints(weight_size(g), rng);
     const auto b = small_ints(g.out_channels, rng), residual = small_ints(ny, rng);
@@ -296,9 +297,10 @@ TEST(Winograd, F4WithinItsRoundingOfTheReferenceOnSmallIntegers) {
       ref[i] = std::max(0.0, ref[i] + residual[i]);
       mag[i] += std::abs(residual[i]);
     }
-    const std::vector<kernels::PackedA> u = kernels::winograd_pack_weights(g, w.data(), kernels::Precision::Fp32, 4);
-    ASSERT_EQ(u.size(), 36u);
-    EXPECT_EQ(kernels::winograd_tile(u), 4);
+    const std::vector<kernels::PackedA> u =
+        kernels::winograd_pack_weights(g, w.data(), kernels::Precision::Fp32, tile);
+    EXPECT_EQ(u.size(), 36u);
+    EXPECT_EQ(kernels::winograd_tile(g, u), tile);
     for (kernels::Isa isa : kernels::supported_isas()) {
       kernels::ScopedIsa scoped(isa);
       for (int threads : {1, 2}) {
@@ -307,12 +309,44 @@ TEST(Winograd, F4WithinItsRoundingOfTheReferenceOnSmallIntegers) {
         kernels::winograd_forward(g, x.data(), u, b.data(), y.data(), true, residual.data());
         double case_worst = 0;
         for (int64_t i = 0; i < ny; ++i) case_worst = std::max(case_worst, std::abs(y[i] - ref[i]) / mag[i]);
-        EXPECT_LE(case_worst, 1e-5) << g.to_string() << " isa " << kernels::isa_name(isa) << " threads " << threads;
+        EXPECT_LE(case_worst, bound) << g.to_string() << " isa " << kernels::isa_name(isa) << " threads " << threads;
         worst = std::max(worst, case_worst);
       }
     }
   }
+  return worst;
+}
+
+// F(4x4, 3x3) on every shape above (every leftover of its 4x4 tiles: outputs of 1 to 150 columns, padding 0-2,
+// both threading schemes), every ISA, 1 and 2 threads, with bias, residual and ReLU, on small integers. Not
+// exact (G's 1/6, 1/12, 1/24 round, and B^T / A^T scale by up to 5 and 8), so each output must be within
+// 1e-5 of the sum of its terms' magnitudes (sum |x| |w| + |b| + |residual|) of the reference: float32 rounding
+// through transforms that amplify by ~10^2-10^3 is ~1e-5 of that sum at worst, and the largest ratio seen here
+// is printed (measured: ~1.6e-6); a wrong tap or tile would miss by whole terms.
+TEST(Winograd, F4WithinItsRoundingOfTheReferenceOnSmallIntegers) {
+  Rng rng(25);
+  const double worst = inexact_winograd_worst(winograd_cases(), 4, 1e-5, rng);
   std::printf("  F(4x4, 3x3) on small integers: largest |error| / sum of |terms| %.3g\n", worst);
+}
+
+ConvGeometry geom5x5(int64_t n, int64_t cin, int64_t h, int64_t w, int64_t cout, int64_t pad) {
+  ConvGeometry g = geom3x3(n, cin, h, w, cout, pad);
+  g.kernel_h = g.kernel_w = 5;
+  return g;
+}
+
+// F(2x2, 5x5), the same bound and the same kinds of shapes: AlexNet's features.3 (64 -> 192 on 15x63, padding 2),
+// padding 0 to 4, odd and one-pixel outputs, batch 2, many blocks per image, one block, and the output-channel
+// split of two or three blocks on two threads.
+TEST(Winograd, F25WithinItsRoundingOfTheReferenceOnSmallIntegers) {
+  Rng rng(28);
+  const std::vector<ConvGeometry> cases = {
+      geom5x5(1, 64, 15, 63, 192, 2), geom5x5(2, 19, 9, 33, 21, 0),  geom5x5(1, 24, 11, 17, 40, 4),
+      geom5x5(1, 16, 1, 1, 20, 2),    geom5x5(1, 17, 64, 150, 18, 2), geom5x5(1, 64, 6, 40, 48, 2),
+      geom5x5(2, 33, 5, 5, 17, 2),    geom5x5(1, 150, 8, 32, 151, 2), geom5x5(1, 16, 7, 9, 16, 1)};
+  for (const ConvGeometry& g : cases) ASSERT_TRUE(kernels::winograd5_supports(g)) << g.to_string();
+  const double worst = inexact_winograd_worst(cases, 2, 1e-5, rng);
+  std::printf("  F(2x2, 5x5) on small integers: largest |error| / sum of |terms| %.3g\n", worst);
 }
 
 // Random floats, as the F(2x2) test above: F(4x4)'s error against the reference in double, relative to the
@@ -336,6 +370,50 @@ TEST(Winograd, F4RandomFloatsWithinItsBound) {
     EXPECT_LE(f4, 16.0 * gemm) << g.to_string();
     EXPECT_LE(f4, 2.5e-5 * scale) << g.to_string();
   }
+}
+
+// F(2x2, 5x5) on AlexNet's features.3 shape with random floats, the same bounds as F(4x4) above.
+TEST(Winograd, F25RandomFloatsWithinItsBound) {
+  Rng rng(29);
+  ConvGeometry g = geom3x3(1, 64, 15, 63, 192, 2);
+  g.kernel_h = g.kernel_w = 5;
+  const RandomLayer r = random_layer(g, rng);
+  std::vector<float> y25(output_size(g)), yg(output_size(g));
+  kernels::winograd_forward(g, r.x.data(), kernels::winograd_pack_weights(g, r.w.data()), r.b.data(), y25.data(), false,
+                            nullptr);
+  kernels::conv2d_forward(g, r.x.data(), r.w.data(), r.b.data(), yg.data(), ConvAlgorithm::Im2colGemm);
+  const double f25 = r.max_error(y25), gemm = r.max_error(yg);
+  std::printf("  %s: max |error| F(2x2, 5x5) %.3g, im2col gemm %.3g (ratio %.2f), max |y| %.3g\n",
+              g.to_string().c_str(), f25, gemm, f25 / gemm, r.scale);
+  EXPECT_GT(r.scale, 0.5);
+  EXPECT_LE(f25, 16.0 * gemm);
+  EXPECT_LE(f25, 2.5e-5 * r.scale);
+}
+
+// F(2x2, 5x5) is what the FP32 packing gives a 5x5 stride-1 layer with >= 16 channels in and out, unless
+// switched off; BF16 packing and strided 5x5s keep the im2col GEMM.
+TEST(Winograd, F25ChosenForFp32FiveByFiveLayers) {
+  Rng rng(30);
+  ConvGeometry g = geom3x3(1, 64, 15, 63, 192, 2);
+  g.kernel_h = g.kernel_w = 5;
+  const auto w = small_ints(weight_size(g), rng);
+  {
+    const kernels::PackedConvWeights p = kernels::pack_conv_weights(g, w.data());
+    EXPECT_EQ(p.algorithm, kernels::winograd_5x5_enabled() ? ConvAlgorithm::Winograd : ConvAlgorithm::Im2colGemm);
+  }
+  kernels::set_winograd_5x5(false);
+  EXPECT_EQ(kernels::pack_conv_weights(g, w.data()).algorithm, ConvAlgorithm::Im2colGemm);
+  kernels::set_winograd_5x5(true);
+  EXPECT_EQ(kernels::pack_conv_weights(g, w.data()).winograd.size(), 36u);
+  {
+    const kernels::ScopedPackingPrecision bf16(kernels::Precision::Bf16);
+    EXPECT_EQ(kernels::pack_conv_weights(g, w.data()).algorithm, ConvAlgorithm::Im2colGemm);
+  }
+  ConvGeometry strided = g;
+  strided.stride_h = strided.stride_w = 2;
+  EXPECT_FALSE(kernels::winograd5_supports(strided));
+  EXPECT_EQ(kernels::pack_conv_weights(strided, w.data()).algorithm, ConvAlgorithm::Im2colGemm);
+  EXPECT_THROW(kernels::winograd_pack_weights(g, w.data(), kernels::Precision::Fp32, 4), std::invalid_argument);
 }
 
 // Which tile the packing takes: F(4x4) for FP32 layers with up to 128 input channels while switched on,
