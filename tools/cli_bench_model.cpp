@@ -34,7 +34,7 @@ const char* const kBenchModelUsage =
     "  The network runs as omniloc infer runs it: prepared for inference only (weights packed once, the plain\n"
     "  copies they replace released); --keep-weights keeps both copies, as a trainable model holds them.\n"
     "  --precision bf16: GEMM convolutions and linear layers in bfloat16 with FP32 sums (AVX512_BF16).\n"
-    "  --winograd off: 3x3 stride-1 convolutions by im2col GEMM instead of Winograd F(2x2) / F(4x4) (FP32).\n"
+    "  --winograd off: 3x3 and 5x5 stride-1 convolutions by im2col GEMM instead of Winograd (FP32).\n"
     "  --profile: per-layer median times instead, summed by kind (pointwise, depthwise, ... conv, linear, the\n"
     "  other layer types) with GFLOP/s and % of the FP32 peak (--peak-gflops, default 232 per core x threads),\n"
     "  then the --top slowest layers (0: all); with --json, every layer as JSON. --cpu-time: process CPU time\n"

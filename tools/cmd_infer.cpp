@@ -116,8 +116,8 @@ const omniloc::cli::Command kInfer{
      "  says) or a float32 .npy of shape [N, 3, H, W] or [3, H, W] taken as the network input unchanged.\n"
      "  --logits / --descriptor write float32 .npy, batch first. Prints the top K classes (default 3) with\n"
      "  softmax probabilities; --json prints one JSON object instead. --precision bf16: GEMM convolutions and\n"
-     "  linear layers in bfloat16 with FP32 sums (AVX512_BF16). --winograd off: 3x3 stride-1 convolutions by\n"
-     "  im2col GEMM instead of Winograd F(2x2, 3x3) / F(4x4, 3x3) (slower; their weights 16/9 or 4x smaller).",
+     "  linear layers in bfloat16 with FP32 sums (AVX512_BF16). --winograd off: 3x3 and 5x5 stride-1\n"
+     "  convolutions by im2col GEMM instead of Winograd (slower; their weights 16/9 to 4x smaller).",
      run_infer}};
 
 }  // namespace
