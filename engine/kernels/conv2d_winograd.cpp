@@ -125,6 +125,15 @@ void forward_split_output_channels(const Plan& plan, int threads) {
   }
 }
 
+// The 36 matrices U_xi [cout, cin] of u (xi-major), packed FP32.
+std::vector<PackedA> pack_36(const std::vector<float>& u, int64_t cout, int64_t cin) {
+  std::vector<PackedA> packed;
+  packed.reserve(36);
+  for (int xi = 0; xi < 36; ++xi)
+    packed.push_back(pack_a({.m = cout, .k = cin, .trans_a = false, .lda = cin}, u.data() + xi * cout * cin));
+  return packed;
+}
+
 // U_xi = (G g G^T)_xi for F(4x4, 3x3), G = [1/4 0 0; -1/6 -1/6 -1/6; -1/6 1/6 -1/6; 1/24 1/12 1/6;
 // 1/24 -1/12 1/6; 0 0 1], each [Cout, Cin], packed FP32. Computed in double, rounded once.
 std::vector<PackedA> pack_weights_f4(const ConvGeometry& g, const float* w) {
@@ -145,11 +154,7 @@ std::vector<PackedA> pack_weights_f4(const ConvGeometry& g, const float* w) {
       for (int j = 0; j < 6; ++j)
         u[(6 * i + j) * pairs + p] = static_cast<float>(h[i][0] * G[j][0] + h[i][1] * G[j][1] + h[i][2] * G[j][2]);
   }
-  std::vector<PackedA> packed;
-  packed.reserve(36);
-  for (int xi = 0; xi < 36; ++xi)
-    packed.push_back(pack_a({.m = cout, .k = cin, .trans_a = false, .lda = cin}, u.data() + xi * pairs));
-  return packed;
+  return pack_36(u, cout, cin);
 }
 
 // U_xi = (G g G^T)_xi for F(2x2, 5x5): G's rows c_j [1, p_j, p_j^2, p_j^3, p_j^4] at the points p = 0, 1, -1,
@@ -179,11 +184,7 @@ std::vector<PackedA> pack_weights_f25(const ConvGeometry& g, const float* w) {
         u[(6 * i + j) * pairs + p] = static_cast<float>(acc);
       }
   }
-  std::vector<PackedA> packed;
-  packed.reserve(36);
-  for (int xi = 0; xi < 36; ++xi)
-    packed.push_back(pack_a({.m = cout, .k = cin, .trans_a = false, .lda = cin}, u.data() + xi * pairs));
-  return packed;
+  return pack_36(u, cout, cin);
 }
 
 }  // namespace

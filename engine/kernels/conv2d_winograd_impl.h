@@ -190,6 +190,22 @@ inline Four at6(float m0, float m1, float m2, float m3, float m4, float m5) {
           m1 - m2 + 8.0f * (m3 - m4) + m5};
 }
 
+// The second pass of both 6x6 input transforms: B^T (d B), the six rows of each column combined, from the
+// first pass's rows tmp[(6 q + s) * tw + tx] into V_xi, xi = 6 i + s.
+inline void bt_columns(const float* tmp, int64_t tw, float* out, int64_t xi_stride) {
+  for (int s = 0; s < 6; ++s) {
+    const float* __restrict t = tmp + s * tw;
+    float* __restrict o = out;
+#pragma omp simd
+    for (int64_t tx = 0; tx < tw; ++tx) {
+      const Six c = bt6(t[tx], t[6 * tw + tx], t[12 * tw + tx], t[18 * tw + tx], t[24 * tw + tx], t[30 * tw + tx]);
+      o[s * xi_stride + tx] = c.v0, o[(6 + s) * xi_stride + tx] = c.v1;
+      o[(12 + s) * xi_stride + tx] = c.v2, o[(18 + s) * xi_stride + tx] = c.v3;
+      o[(24 + s) * xi_stride + tx] = c.v4, o[(30 + s) * xi_stride + tx] = c.v5;
+    }
+  }
+}
+
 // Both F(4x4) transforms run as two passes over the row of tiles, each a loop along the tiles with a handful
 // of values live: all 36 values of a tile at once (as the F(2x2) transforms hold 16) do not fit the registers,
 // and the compiler then leaves the loop scalar. The first pass's 6 x 6 (input) or 4 x 6 (output) intermediate
@@ -216,18 +232,7 @@ void input_transform4(const WinogradBlock& b, const float* plane, float* v, int6
         t[3 * tw + tx] = c.v3, t[4 * tw + tx] = c.v4, t[5 * tw + tx] = c.v5;
       }
     }
-    // B^T (d B): the six rows combined, column by column.
-    float* __restrict out = v + r * tw;
-    for (int s = 0; s < 6; ++s) {
-      const float* __restrict t = tmp + s * tw;
-#pragma omp simd
-      for (int64_t tx = 0; tx < tw; ++tx) {
-        const Six c = bt6(t[tx], t[6 * tw + tx], t[12 * tw + tx], t[18 * tw + tx], t[24 * tw + tx], t[30 * tw + tx]);
-        out[s * xi_stride + tx] = c.v0, out[(6 + s) * xi_stride + tx] = c.v1;
-        out[(12 + s) * xi_stride + tx] = c.v2, out[(18 + s) * xi_stride + tx] = c.v3;
-        out[(24 + s) * xi_stride + tx] = c.v4, out[(30 + s) * xi_stride + tx] = c.v5;
-      }
-    }
+    bt_columns(tmp, tw, v + r * tw, xi_stride);
   }
 }
 
@@ -322,17 +327,7 @@ void input_transform25(const WinogradBlock& b, const float* plane, float* v, int
         t[3 * tw + tx] = c.v3, t[4 * tw + tx] = c.v4, t[5 * tw + tx] = c.v5;
       }
     }
-    float* __restrict out = v + r * tw;
-    for (int s = 0; s < 6; ++s) {
-      const float* __restrict t = tmp + s * tw;
-#pragma omp simd
-      for (int64_t tx = 0; tx < tw; ++tx) {
-        const Six c = bt6(t[tx], t[6 * tw + tx], t[12 * tw + tx], t[18 * tw + tx], t[24 * tw + tx], t[30 * tw + tx]);
-        out[s * xi_stride + tx] = c.v0, out[(6 + s) * xi_stride + tx] = c.v1;
-        out[(12 + s) * xi_stride + tx] = c.v2, out[(18 + s) * xi_stride + tx] = c.v3;
-        out[(24 + s) * xi_stride + tx] = c.v4, out[(30 + s) * xi_stride + tx] = c.v5;
-      }
-    }
+    bt_columns(tmp, tw, v + r * tw, xi_stride);
   }
 }
 
