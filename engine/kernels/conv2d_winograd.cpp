@@ -125,66 +125,41 @@ void forward_split_output_channels(const Plan& plan, int threads) {
   }
 }
 
-// The 36 matrices U_xi [cout, cin] of u (xi-major), packed FP32.
-std::vector<PackedA> pack_36(const std::vector<float>& u, int64_t cout, int64_t cin) {
-  std::vector<PackedA> packed;
-  packed.reserve(36);
-  for (int xi = 0; xi < 36; ++xi)
-    packed.push_back(pack_a({.m = cout, .k = cin, .trans_a = false, .lda = cin}, u.data() + xi * cout * cin));
-  return packed;
-}
-
-// U_xi = (G g G^T)_xi for F(4x4, 3x3), G = [1/4 0 0; -1/6 -1/6 -1/6; -1/6 1/6 -1/6; 1/24 1/12 1/6;
-// 1/24 -1/12 1/6; 0 0 1], each [Cout, Cin], packed FP32. Computed in double, rounded once.
-std::vector<PackedA> pack_weights_f4(const ConvGeometry& g, const float* w) {
-  static constexpr double G[6][3] = {{1.0 / 4, 0, 0},
-                                     {-1.0 / 6, -1.0 / 6, -1.0 / 6},
-                                     {-1.0 / 6, 1.0 / 6, -1.0 / 6},
-                                     {1.0 / 24, 1.0 / 12, 1.0 / 6},
-                                     {1.0 / 24, -1.0 / 12, 1.0 / 6},
-                                     {0, 0, 1}};
-  const int64_t cout = g.out_channels, cin = g.in_channels, pairs = cout * cin;
-  std::vector<float> u(static_cast<size_t>(36 * pairs));
-  for (int64_t p = 0; p < pairs; ++p) {
-    const float* k = w + 9 * p;  // [3][3] of (co, ci) = p
-    double h[6][3];              // G g
-    for (int i = 0; i < 6; ++i)
-      for (int s = 0; s < 3; ++s) h[i][s] = G[i][0] * k[s] + G[i][1] * k[3 + s] + G[i][2] * k[6 + s];
-    for (int i = 0; i < 6; ++i)  // (G g) G^T
-      for (int j = 0; j < 6; ++j)
-        u[(6 * i + j) * pairs + p] = static_cast<float>(h[i][0] * G[j][0] + h[i][1] * G[j][1] + h[i][2] * G[j][2]);
-  }
-  return pack_36(u, cout, cin);
-}
-
-// U_xi = (G g G^T)_xi for F(2x2, 5x5): G's rows c_j [1, p_j, p_j^2, p_j^3, p_j^4] at the points p = 0, 1, -1,
-// 2, -2 with c = 1/4, -1/6, -1/6, 1/24, 1/24 (F(4x4, 3x3)'s scaling, so B^T is the same), and [0 0 0 0 1].
-std::vector<PackedA> pack_weights_f25(const ConvGeometry& g, const float* w) {
+// U_xi = (G g G^T)_xi of the two variants on six points, F(4x4, 3x3) and F(2x2, 5x5), for an r x r kernel
+// (r = 3 or 5): G [6, r] has rows c_j [1, p_j, ..., p_j^(r-1)] at the points p = 0, 1, -1, 2, -2 with
+// c = 1/4, -1/6, -1/6, 1/24, 1/24 (Lavin and Gray's F(4x4, 3x3) scaling, which gives both variants the same B^T),
+// and [0 ... 0 1]. Computed in double, rounded once, packed FP32.
+std::vector<PackedA> pack_weights_six_points(const ConvGeometry& g, const float* w) {
   static constexpr double kPoints[5] = {0, 1, -1, 2, -2};
   static constexpr double kScale[5] = {1.0 / 4, -1.0 / 6, -1.0 / 6, 1.0 / 24, 1.0 / 24};
+  const int r = static_cast<int>(g.kernel_h);
   double G[6][5] = {};
   for (int j = 0; j < 5; ++j)
-    for (int k = 0; k < 5; ++k) G[j][k] = kScale[j] * std::pow(kPoints[j], k);
-  G[5][4] = 1;
+    for (int k = 0; k < r; ++k) G[j][k] = kScale[j] * std::pow(kPoints[j], k);
+  G[5][r - 1] = 1;
   const int64_t cout = g.out_channels, cin = g.in_channels, pairs = cout * cin;
   std::vector<float> u(static_cast<size_t>(36 * pairs));
   for (int64_t p = 0; p < pairs; ++p) {
-    const float* k = w + 25 * p;  // [5][5] of (co, ci) = p
-    double h[6][5];               // G g
+    const float* k = w + r * r * p;  // [r][r] of (co, ci) = p
+    double h[6][5];                  // G g
     for (int i = 0; i < 6; ++i)
-      for (int s = 0; s < 5; ++s) {
+      for (int s = 0; s < r; ++s) {
         double acc = 0;
-        for (int t = 0; t < 5; ++t) acc += G[i][t] * k[5 * t + s];
+        for (int t = 0; t < r; ++t) acc += G[i][t] * k[r * t + s];
         h[i][s] = acc;
       }
     for (int i = 0; i < 6; ++i)  // (G g) G^T
       for (int j = 0; j < 6; ++j) {
         double acc = 0;
-        for (int t = 0; t < 5; ++t) acc += h[i][t] * G[j][t];
+        for (int t = 0; t < r; ++t) acc += h[i][t] * G[j][t];
         u[(6 * i + j) * pairs + p] = static_cast<float>(acc);
       }
   }
-  return pack_36(u, cout, cin);
+  std::vector<PackedA> packed;
+  packed.reserve(36);
+  for (int xi = 0; xi < 36; ++xi)
+    packed.push_back(pack_a({.m = cout, .k = cin, .trans_a = false, .lda = cin}, u.data() + xi * pairs));
+  return packed;
 }
 
 }  // namespace
@@ -217,14 +192,13 @@ int64_t winograd_transform_scratch(const WinogradBlock& b) {
 }
 
 namespace {
-std::atomic<bool> f4_enabled{[] {
-  const char* env = std::getenv("OMNILOC_WINOGRAD_F4");
+// On unless the environment sets `name` to 0.
+bool on_unless_zero(const char* name) {
+  const char* env = std::getenv(name);
   return !(env && env[0] == '0' && env[1] == '\0');
-}()};
-std::atomic<bool> f25_enabled{[] {
-  const char* env = std::getenv("OMNILOC_WINOGRAD_5X5");
-  return !(env && env[0] == '0' && env[1] == '\0');
-}()};
+}
+std::atomic<bool> f4_enabled{on_unless_zero("OMNILOC_WINOGRAD_F4")};
+std::atomic<bool> f25_enabled{on_unless_zero("OMNILOC_WINOGRAD_5X5")};
 }  // namespace
 
 bool winograd_f4_enabled() { return f4_enabled.load(); }
@@ -250,7 +224,7 @@ std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w
   if (winograd5_supports(g)) {
     if (precision != Precision::Fp32 || tile != 2)
       throw std::invalid_argument("winograd_pack_weights: F(2x2, 5x5) is FP32 with tile 2 only");
-    return pack_weights_f25(g, w);
+    return pack_weights_six_points(g, w);
   }
   if (!winograd_supports(g)) throw std::invalid_argument("winograd_pack_weights: cannot run " + g.to_string());
   if (tile != 2 && tile != 4)
@@ -258,7 +232,7 @@ std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w
   if (tile == 4 && precision != Precision::Fp32)
     throw std::invalid_argument("winograd_pack_weights: F(4x4, 3x3) is FP32 only");
   const int64_t cout = g.out_channels, cin = g.in_channels, pairs = cout * cin;
-  if (tile == 4) return pack_weights_f4(g, w);
+  if (tile == 4) return pack_weights_six_points(g, w);
   std::vector<float> u(static_cast<size_t>(16 * pairs));
   for (int64_t p = 0; p < pairs; ++p) {
     const float* k = w + 9 * p;  // [3][3] of (co, ci) = p

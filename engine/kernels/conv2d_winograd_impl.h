@@ -19,14 +19,15 @@
 namespace omniloc::kernels::winograd_detail {
 namespace {
 
-// Input row iy of the plane, zero-padded, split into even and odd padded columns: padded column q holds
-// input column q - pad_w, so tile tx's four columns are even[tx], odd[tx], even[tx + 1], odd[tx + 1].
-void split_padded_row(const WinogradBlock& b, const float* plane, int64_t iy, float* padded, float* even,
-                             float* odd) {
-  const int64_t half = b.tiles_w + 1, len = 2 * half;
+// Input row iy of the plane, zero-padded and split into `phases` column phases of n floats each, phase p at
+// out + p n: padded column q (input column q - pad_w) is out[(q % phases) n + q / phases]. Every transform reads
+// its blocks' columns so: F(2x2, 3x3) tile tx at even[tx], odd[tx], even[tx + 1], odd[tx + 1] (phases 2);
+// F(4x4, 3x3) at phases 0..3 of tx and 0, 1 of tx + 1 (phases 4); F(2x2, 5x5) at even, odd of tx .. tx + 2.
+void split_padded_row(const WinogradBlock& b, const float* plane, int64_t iy, int phases, int64_t n, float* padded,
+                      float* out) {
+  const int64_t len = phases * n;
   if (iy < 0 || iy >= b.in_h) {
-    std::memset(even, 0, sizeof(float) * half);
-    std::memset(odd, 0, sizeof(float) * half);
+    std::memset(out, 0, sizeof(float) * len);
     return;
   }
   const float* row = plane + iy * b.in_w;
@@ -34,9 +35,10 @@ void split_padded_row(const WinogradBlock& b, const float* plane, int64_t iy, fl
   std::memset(padded, 0, sizeof(float) * lead);
   std::memcpy(padded + lead, row, sizeof(float) * copy);
   std::memset(padded + lead + copy, 0, sizeof(float) * (len - lead - copy));
-  for (int64_t k = 0; k < half; ++k) {
-    even[k] = padded[2 * k];
-    odd[k] = padded[2 * k + 1];
+  for (int p = 0; p < phases; ++p) {
+    float* __restrict dst = out + p * n;
+    const float* __restrict src = padded + p;
+    for (int64_t k = 0; k < n; ++k) dst[k] = src[phases * k];
   }
 }
 
@@ -52,7 +54,7 @@ void input_transform(const WinogradBlock& b, const float* plane, float* v, int64
   }
   for (int64_t r = 0; r < b.rows; ++r) {
     const int64_t ty = b.first_row + r;
-    for (int q = 0; q < 4; ++q) split_padded_row(b, plane, 2 * ty - b.pad_h + q, padded, ev[q], od[q]);
+    for (int q = 0; q < 4; ++q) split_padded_row(b, plane, 2 * ty - b.pad_h + q, 2, half, padded, ev[q]);
     float* __restrict out = v + r * tw;
     const float* __restrict e0 = ev[0];
     const float* __restrict e1 = ev[1];
@@ -152,26 +154,6 @@ void output_transform(const WinogradBlock& b, const float* m, int64_t xi_stride,
 //         [0  2 -1 -2  1  0]
 //         [0  4  0 -5  0  1]
 
-// Input row iy, zero-padded, split into its four column phases: padded column q (input column q - pad_w) is
-// ph[(q % 4) * quarter + q / 4], so tile tx's six columns are phases 0..3 at tx and phases 0, 1 at tx + 1.
-void split_padded_row4(const WinogradBlock& b, const float* plane, int64_t iy, float* padded, float* ph) {
-  const int64_t quarter = b.tiles_w + 1, len = 4 * quarter;
-  if (iy < 0 || iy >= b.in_h) {
-    std::memset(ph, 0, sizeof(float) * len);
-    return;
-  }
-  const float* row = plane + iy * b.in_w;
-  const int64_t lead = std::min(b.pad_w, len), copy = std::clamp<int64_t>(b.in_w, 0, len - lead);
-  std::memset(padded, 0, sizeof(float) * lead);
-  std::memcpy(padded + lead, row, sizeof(float) * copy);
-  std::memset(padded + lead + copy, 0, sizeof(float) * (len - lead - copy));
-  for (int p = 0; p < 4; ++p) {
-    float* __restrict dst = ph + p * quarter;
-    const float* __restrict src = padded + p;
-    for (int64_t k = 0; k < quarter; ++k) dst[k] = src[4 * k];
-  }
-}
-
 // The six B^T combinations of six values (a row or a column of a patch) and the four A^T combinations, by
 // value: inside the `omp simd` loops a local whose address escapes (an array passed by pointer) becomes a
 // per-lane array in memory and the loop stays scalar.
@@ -217,7 +199,8 @@ void input_transform4(const WinogradBlock& b, const float* plane, float* v, int6
   float* tmp = rows + 24 * quarter;     // (d B)[q][s] of tile tx at tmp[(6 q + s) * tw + tx]
   for (int64_t r = 0; r < b.rows; ++r) {
     const int64_t ty = b.first_row + r;
-    for (int q = 0; q < 6; ++q) split_padded_row4(b, plane, 4 * ty - b.pad_h + q, padded, rows + 4 * q * quarter);
+    for (int q = 0; q < 6; ++q)
+      split_padded_row(b, plane, 4 * ty - b.pad_h + q, 4, quarter, padded, rows + 4 * q * quarter);
     // d B: each input row's six columns (phase s % 4 at tx + s / 4) combined.
     for (int q = 0; q < 6; ++q) {
       const float* __restrict p0 = rows + 4 * q * quarter;
@@ -298,24 +281,8 @@ void input_transform25(const WinogradBlock& b, const float* plane, float* v, int
   float* tmp = rows + 12 * half;      // (d B)[q][s] of tile tx at tmp[(6 q + s) * tw + tx]
   for (int64_t r = 0; r < b.rows; ++r) {
     const int64_t ty = b.first_row + r;
-    for (int q = 0; q < 6; ++q) {
-      const int64_t iy = 2 * ty - b.pad_h + q;
-      float* even = rows + 2 * q * half;
-      float* odd = even + half;
-      if (iy < 0 || iy >= b.in_h) {
-        std::memset(even, 0, sizeof(float) * len);
-        continue;
-      }
-      const float* row = plane + iy * b.in_w;
-      const int64_t lead = std::min(b.pad_w, len), copy = std::clamp<int64_t>(b.in_w, 0, len - lead);
-      std::memset(padded, 0, sizeof(float) * lead);
-      std::memcpy(padded + lead, row, sizeof(float) * copy);
-      std::memset(padded + lead + copy, 0, sizeof(float) * (len - lead - copy));
-      for (int64_t k = 0; k < half; ++k) {
-        even[k] = padded[2 * k];
-        odd[k] = padded[2 * k + 1];
-      }
-    }
+    for (int q = 0; q < 6; ++q)
+      split_padded_row(b, plane, 2 * ty - b.pad_h + q, 2, half, padded, rows + 2 * q * half);
     for (int q = 0; q < 6; ++q) {
       const float* __restrict e = rows + 2 * q * half;
       const float* __restrict o = e + half;
