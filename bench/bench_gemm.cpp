@@ -257,6 +257,9 @@ const Shape kLayerShapes[] = {
     {"resnet152_layer3_1x1_expand", 1024, 256, 256}, {"resnet152_layer3_1x1_reduce", 256, 256, 1024},
     {"convnext_large_mlp_fc1", 3072, 256, 768},      {"convnext_large_mlp_fc2", 768, 256, 3072},
     {"mobilenetv3_last_expand", 960, 64, 160},
+    // Narrowing layers on big maps: a small M against thousands of columns.
+    {"convnext_large_stage1_fc2", 192, 4096, 768},   {"resnet152_layer1_1x1_reduce", 64, 4096, 256},
+    {"convnext_large_stage1_fc1", 768, 4096, 192},
 };
 
 void register_all() {

@@ -190,6 +190,9 @@ void pack_b(const Problem& pr, int64_t p0, int64_t kc, int64_t j0, int64_t cols,
   else pack_b_panels(pr.b, pr.trans_b, pr.ldb, p0, kc, j0, cols, nr, dst);
 }
 
+// The largest A packed whole by run_tile_range (16 MB: K up to ~20,000 at 196 rows).
+constexpr int64_t kPackAOnceMaxFloats = int64_t(4) << 20;
+
 // C[m0:m1, n0:n1] on the calling thread. m0 is a multiple of MR when A is pre-packed, n0 a multiple of NR
 // when B is.
 void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64_t n1) {
@@ -206,7 +209,20 @@ void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64
     nc_max = std::clamp<int64_t>(fit, 4 * mk.nr, nc_max);
   }
   float* b_buf = pr.b_packed ? nullptr : b_scratch.get(kc_max * round_up(std::min(nc_max, n1 - n0), mk.nr));
-  float* a_buf = pr.a_packed ? nullptr : a_scratch.get(kc_max * round_up(std::min(mc_max, m1 - m0), mk.mr));
+  // One A block holding every row of the range, met by several B column blocks: A is packed once, all of K,
+  // instead of once per column block (192 x 4096 x 768 on one thread packed its 590 KB A 32 times, once per
+  // 128-column block: 0.83-0.86x OpenBLAS in session 10, 1.07x now). Bounded (16 MB) so a long-K product
+  // keeps to its one-block scratch.
+  const int64_t rows_padded = round_up(m1 - m0, mk.mr);
+  const bool pack_a_once = !pr.a_packed && m1 - m0 <= mc_max && n1 - n0 > nc_max && pr.k > 0 &&
+                           rows_padded * pr.k <= kPackAOnceMaxFloats;
+  float* a_buf = pr.a_packed ? nullptr
+                             : a_scratch.get(pack_a_once ? rows_padded * pr.k
+                                                         : kc_max * round_up(std::min(mc_max, m1 - m0), mk.mr));
+  if (pack_a_once)
+    for (int64_t pc = 0; pc < pr.k; pc += kc_max)
+      pack_a_panels(pr.a, pr.trans_a, pr.lda, m0, m1 - m0, pc, std::min(kc_max, pr.k - pc), mk.mr,
+                    a_buf + pc * rows_padded);
   const int64_t m_padded = round_up(pr.m, mk.mr), n_padded = round_up(pr.n, mk.nr);
   for (int64_t jc = n0; jc < n1; jc += nc_max) {
     const int64_t nc = std::min(nc_max, n1 - jc);
@@ -225,6 +241,8 @@ void run_tile_range(const Problem& pr, int64_t m0, int64_t m1, int64_t n0, int64
         const float* a_block;
         if (pr.a_packed) {
           a_block = pr.a_packed + pc * m_padded + ic * kc;
+        } else if (pack_a_once) {
+          a_block = a_buf + pc * rows_padded;  // ic == m0: the range is one A block
         } else {
           pack_a_panels(pr.a, pr.trans_a, pr.lda, ic, mc, pc, kc, mk.mr, a_buf);
           a_block = a_buf;
@@ -270,12 +288,15 @@ constexpr int64_t kSerialBelowMacs = int64_t(1) << 21;
 // Along N when M <= N: A, which every chunk needs, is first packed once for the whole problem (the threads
 // share that work) and each chunk packs only its own columns of B. Along M otherwise, with B packed once.
 // Chunks are whole micro-tiles, so no tile straddles two threads.
-// A pre-packed A (conv weights) splits along N whenever N gives every thread 4 micro-tiles and the layer does
-// not widen (M <= K): there is then nothing to pack jointly and no barrier, each thread packing just its own B
-// columns. A widening layer (M > K: ResNet's 256 -> 1024, ConvNeXt's 768 -> 3072) splits along M even then:
-// each thread's half of A is a single L2 block met by all of N, where along N the whole A streams past each
-// thread twice for half the columns (two threads, idle, static schedule: ResNet-152's 36 256 -> 1024 layers
-// 13.9 -> 12.6 ms, ConvNeXt-L 258 -> 248 ms, ResNeXt-101 and EfficientNetV2-L within noise).
+// A pre-packed A (conv weights) splits along N whenever N gives every thread 4 micro-tiles and the layer
+// narrows (M < K): there is then nothing to pack jointly and no barrier, each thread packing just its own B
+// columns. A layer that does not narrow (M >= K: ResNet's 256 -> 1024, ConvNeXt's 768 -> 3072, ResNeXt's
+// square 1024 -> 1024) splits along M even then: each thread's half of A is a single L2 block met by all of N,
+// where along N the whole A streams past each thread twice for half the columns (two threads, idle, static
+// schedule: ResNet-152's 36 256 -> 1024 layers 13.9 -> 12.6 ms, ConvNeXt-L 258 -> 248 ms; ResNeXt-101's 45
+// square 1024 x 1024 layers on 8x32, which split along N until session 11, 1.68x on two threads by --profile:
+// the network 114.6-115.9 -> 109.0-110.3 ms, three alternating runs; ResNet-152, EfficientNetV2-L and
+// MobileNetV3-L within noise).
 // A pre-packed A this small (floats) splits along N even when it widens: the stems (3 input channels, K of
 // 27 to 363, M of 32 to 192, tens of thousands of output pixels) fit whole in each core's L1 or L2, where the
 // M split shared one B packed by both threads, half of it read across cores (EfficientNetV2-L's 3 -> 32 stem,
@@ -287,7 +308,7 @@ void run_parallel(const Problem& pr) {
   int threads = 1;
   if (!omp_in_parallel() && pr.m * pr.n * pr.k >= kSerialBelowMacs) threads = num_threads();
   const bool split_n = pr.a_packed ? (pr.n + mk.nr - 1) / mk.nr >= 4 * threads &&
-                                         (pr.m <= pr.k || pr.m * pr.k <= kSmallPackedA)
+                                         (pr.m < pr.k || pr.m * pr.k <= kSmallPackedA)
                                    : pr.m <= pr.n;
   const int64_t unit = split_n ? mk.nr : mk.mr;
   const int64_t extent = split_n ? pr.n : pr.m;
