@@ -199,7 +199,9 @@ void row_block(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_
   const int64_t span = fixed ? KH : (g.kernel_h - 1) * g.dilation_h + 1;  // input rows one output row reads
   const int64_t row_len = l.row_len();
   R acc[SETS][ROWS][NV];
+#pragma GCC unroll 4
   for (int r = 0; r < ROWS; ++r)
+#pragma GCC unroll 4
     for (int v = 0; v < NV; ++v) {
       acc[0][r][v] = vb;
       if constexpr (SETS == 2) acc[SETS - 1][r][v] = V::zero();
@@ -235,22 +237,30 @@ void row_block(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_
       }
     }
   }
-  for (int r = 0; r < ROWS; ++r) {
-    R res[NV];
-    for (int v = 0; v < NV; ++v) {
-      res[v] = acc[0][r][v];
-      if constexpr (SETS == 2) res[v] = V::add(res[v], acc[SETS - 1][r][v]);
-      res[v] = conv_activation_detail::apply<V>(act, res[v]);
+  // The activation as a compile-time constant (conv2d_pointwise_activation.h: no switch per vector, so the
+  // accumulators need not go through the stack).
+  conv_activation_detail::with_activation(act, [&](auto a) {
+    constexpr ConvActivation A = decltype(a)::value;
+#pragma GCC unroll 4
+    for (int r = 0; r < ROWS; ++r) {
+      R res[NV];
+#pragma GCC unroll 4
+      for (int v = 0; v < NV; ++v) {
+        res[v] = acc[0][r][v];
+        if constexpr (SETS == 2) res[v] = V::add(res[v], acc[SETS - 1][r][v]);
+        res[v] = conv_activation_detail::apply_static<V, A>(res[v]);
+      }
+      float* o = out + r * wo;
+      if (NV * W <= left) {
+#pragma GCC unroll 4
+        for (int v = 0; v < NV; ++v) V::storeu(o + v * W, res[v]);
+      } else {
+        alignas(64) float tail[NV * W];  // only reached with NV == 1
+        for (int v = 0; v < NV; ++v) V::storeu(tail + v * W, res[v]);
+        for (int64_t i = 0; i < left; ++i) o[i] = tail[i];
+      }
     }
-    float* o = out + r * wo;
-    if (NV * W <= left) {
-      for (int v = 0; v < NV; ++v) V::storeu(o + v * W, res[v]);
-    } else {
-      alignas(64) float tail[NV * W];  // only reached with NV == 1
-      for (int v = 0; v < NV; ++v) V::storeu(tail + v * W, res[v]);
-      for (int64_t i = 0; i < left; ++i) o[i] = tail[i];
-    }
-  }
+  });
 }
 
 // Forward of one plane from its padded scratch s.

@@ -44,21 +44,34 @@ inline void expand_tile(const float* x, int64_t x_stride, int64_t cin, const flo
   using R = typename V::reg;
   constexpr int64_t W = V::width;
   R acc[CB][NV];
+#pragma GCC unroll 8
   for (int i = 0; i < CB; ++i) {
     const R bi = V::set1(b ? b[i] : 0.0f);
+#pragma GCC unroll 4
     for (int v = 0; v < NV; ++v) acc[i][v] = bi;
   }
   for (int64_t k = 0; k < cin; ++k) {
     const float* xk = x + k * x_stride;
     R xv[NV];
+#pragma GCC unroll 4
     for (int v = 0; v < NV; ++v) xv[v] = V::loadu(xk + v * W);
+#pragma GCC unroll 8
     for (int i = 0; i < CB; ++i) {
       const R wv = V::set1(w[i * cin + k]);
+#pragma GCC unroll 4
       for (int v = 0; v < NV; ++v) acc[i][v] = V::fmadd(wv, xv[v], acc[i][v]);
     }
   }
-  for (int i = 0; i < CB; ++i)
-    for (int v = 0; v < NV; ++v) V::storeu(dst + i * dst_stride + v * W, conv_activation_detail::apply<V>(act, acc[i][v]));
+  // The activation as a compile-time constant: the store loop unrolls and the tile stays in registers
+  // (conv2d_pointwise_activation.h).
+  conv_activation_detail::with_activation(act, [&](auto a) {
+    constexpr ConvActivation A = decltype(a)::value;
+#pragma GCC unroll 8
+    for (int i = 0; i < CB; ++i)
+#pragma GCC unroll 4
+      for (int v = 0; v < NV; ++v)
+        V::storeu(dst + i * dst_stride + v * W, conv_activation_detail::apply_static<V, A>(acc[i][v]));
+  });
 }
 
 // CB channels of `pixels` consecutive pixels: whole tiles, single vectors, then the last pixels one by one

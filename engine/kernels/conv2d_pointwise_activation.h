@@ -10,6 +10,8 @@
 //                                      reference's std::exp on one float; they differ by the polynomial exp)
 #pragma once
 
+#include <type_traits>
+
 #include "engine/kernels/conv2d.h"
 #include "engine/kernels/silu_simd.h"
 
@@ -28,6 +30,37 @@ inline typename V::reg apply(ConvActivation act, typename V::reg v) {
     case ConvActivation::Silu: return silu_detail::silu(v);
   }
   return v;
+}
+
+// The same with the activation known at compile time, and with_activation(act, body), which calls
+// body(std::integral_constant<ConvActivation, A>{}) for the run-time act: a register tile's store loop then
+// unrolls with no switch per vector, so its accumulators stay in registers (with apply()'s switch inside the
+// loop GCC kept the 6 x 4 tiles of the direct 1x1 and expansion kernels on the stack: 24 stores and 24 loads
+// before the K loop and again after it, ~30 % of a K = 16 tile).
+template <class V, ConvActivation A>
+inline typename V::reg apply_static(typename V::reg v) {
+  if constexpr (A == ConvActivation::None) {
+    return v;
+  } else if constexpr (A == ConvActivation::Relu) {
+    return V::max(v, V::zero());
+  } else if constexpr (A == ConvActivation::Hardswish) {
+    const typename V::reg r = V::min(V::max(V::add(v, V::set1(3.0f)), V::zero()), V::set1(6.0f));
+    return V::div(V::mul(v, r), V::set1(6.0f));
+  } else {
+    return silu_detail::silu(v);
+  }
+}
+
+template <class Body>
+inline void with_activation(ConvActivation act, Body&& body) {
+  switch (act) {
+    case ConvActivation::None: body(std::integral_constant<ConvActivation, ConvActivation::None>{}); return;
+    case ConvActivation::Relu: body(std::integral_constant<ConvActivation, ConvActivation::Relu>{}); return;
+    case ConvActivation::Hardswish:
+      body(std::integral_constant<ConvActivation, ConvActivation::Hardswish>{});
+      return;
+    case ConvActivation::Silu: body(std::integral_constant<ConvActivation, ConvActivation::Silu>{}); return;
+  }
 }
 
 // The same on one float (the kernels' partial last vector, and the plain post-pass of the other algorithms).

@@ -36,34 +36,48 @@ inline void tile(const Plane& pl, const float* xp, int64_t ldx, int64_t i0, int6
   using R = typename V::reg;
   constexpr int64_t W = V::width;
   R acc[MR][NV];
+#pragma GCC unroll 8
   for (int r = 0; r < MR; ++r) {
     const R b = pl.bias ? V::set1(pl.bias[i0 + r]) : V::zero();
+#pragma GCC unroll 4
     for (int v = 0; v < NV; ++v) acc[r][v] = b;
   }
   const float* w = pl.w + i0 * pl.k;
   for (int64_t p = 0; p < pl.k; ++p) {
     R x[NV];
+#pragma GCC unroll 4
     for (int v = 0; v < NV; ++v) x[v] = V::loadu(xp + p * ldx + v * W);
+#pragma GCC unroll 8
     for (int r = 0; r < MR; ++r) {
       const R wv = V::set1(w[r * pl.k + p]);
+#pragma GCC unroll 4
       for (int v = 0; v < NV; ++v) acc[r][v] = V::fmadd(wv, x[v], acc[r][v]);
     }
+  }
+  if (cols == NV * W) {
+    conv_activation_detail::with_activation(pl.act, [&](auto act) {
+      constexpr ConvActivation A = decltype(act)::value;
+#pragma GCC unroll 8
+      for (int r = 0; r < MR; ++r) {
+        float* out = pl.y + (i0 + r) * pl.ldy + j0;
+        const float* res = pl.residual ? pl.residual + (i0 + r) * pl.ldy + j0 : nullptr;
+#pragma GCC unroll 4
+        for (int v = 0; v < NV; ++v) {
+          R o = acc[r][v];
+          if (res) o = V::add(o, V::loadu(res + v * W));
+          V::storeu(out + v * W, conv_activation_detail::apply_static<V, A>(o));
+        }
+      }
+    });
+    return;
   }
   for (int r = 0; r < MR; ++r) {
     float* out = pl.y + (i0 + r) * pl.ldy + j0;
     const float* res = pl.residual ? pl.residual + (i0 + r) * pl.ldy + j0 : nullptr;
-    if (cols == NV * W) {
-      for (int v = 0; v < NV; ++v) {
-        R o = acc[r][v];
-        if (res) o = V::add(o, V::loadu(res + v * W));
-        V::storeu(out + v * W, conv_activation_detail::apply<V>(pl.act, o));
-      }
-    } else {
-      alignas(64) float buf[W];
-      V::storeu(buf, acc[r][0]);
-      for (int64_t j = 0; j < cols; ++j)
-        out[j] = conv_activation_detail::apply_one(pl.act, res ? buf[j] + res[j] : buf[j]);
-    }
+    alignas(64) float buf[W];
+    V::storeu(buf, acc[r][0]);
+    for (int64_t j = 0; j < cols; ++j)
+      out[j] = conv_activation_detail::apply_one(pl.act, res ? buf[j] + res[j] : buf[j]);
   }
 }
 
