@@ -303,6 +303,10 @@ constexpr int64_t kSerialBelowMacs = int64_t(1) << 21;
 // two threads, bench_conv: slower than one thread, 304-322 against 254 us).
 constexpr int64_t kSmallPackedA = 64 * 1024;
 
+// Rows or columns per thread from which a product of two raw operands runs without a jointly packed operand
+// (run_parallel).
+constexpr int64_t kPrivateMinExtent = 1024;
+
 void run_parallel(const Problem& pr) {
   const MicroKernel& mk = *pr.kernel;
   int threads = 1;
@@ -316,6 +320,23 @@ void run_parallel(const Problem& pr) {
   threads = static_cast<int>(std::max<int64_t>(1, std::min<int64_t>(threads, units)));
   if (threads == 1) {
     run_tile_range(pr, 0, pr.m, 0, pr.n);
+    return;
+  }
+  // Neither operand pre-packed and at least kPrivateMinExtent rows or columns per thread: each thread runs its
+  // contiguous range as one thread would, packing the operand all ranges need itself inside its own loop
+  // (twice the packing of that operand in all, but overlapped with the arithmetic and with no barrier), where
+  // packing it jointly first is a phase at memory speed before any arithmetic. Two threads, alternating:
+  // 2048^3 400-419 -> 419-425 GFLOP/s (OpenBLAS 399-413 in the same minutes), 1024 x 4096 x 1024 and
+  // 4096 x 1024 x 1024 within noise. With 512 per thread 1024^3 gained too (404-425 -> 420-428) but ResNet-152's
+  // training step lost 1.2 % (5.42 -> 5.49 s); at 1024 it is unchanged (5.58-5.65 s both ways).
+  if (!pr.a_packed && !pr.b_packed && extent / threads >= kPrivateMinExtent) {
+#pragma omp parallel num_threads(threads)
+    {
+      const int t = omp_get_thread_num();
+      const int64_t lo = t * units / threads * unit, hi = std::min(extent, (t + 1) * units / threads * unit);
+      if (split_n) run_tile_range(pr, 0, pr.m, lo, hi);
+      else run_tile_range(pr, lo, hi, 0, pr.n);
+    }
     return;
   }
   // Up to three chunks per thread, none narrower than 4 micro-tiles (128 columns / 56 rows with AVX-512) unless
