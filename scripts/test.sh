@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The README's test command: installs what is missing, builds, and runs every test.
 #   scripts/test.sh              Release build in build/
-#   scripts/test.sh --sanitize   ASan + UBSan build in build-sanitize/ (about an hour on 2 cores: see README)
+#   scripts/test.sh --sanitize   ASan + UBSan build in build-sanitize/ (the build ~30 min, the tests 8-46 min on 2 cores: see README)
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 "$here/scripts/install_deps.sh" --test
