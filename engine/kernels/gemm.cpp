@@ -288,19 +288,22 @@ constexpr int64_t kSerialBelowMacs = int64_t(1) << 21;
 // Along N when M <= N: A, which every chunk needs, is first packed once for the whole problem (the threads
 // share that work) and each chunk packs only its own columns of B. Along M otherwise, with B packed once.
 // Chunks are whole micro-tiles, so no tile straddles two threads.
-// A pre-packed A (conv weights) splits along N whenever N gives every thread 4 micro-tiles and the layer
-// narrows (M < K): there is then nothing to pack jointly and no barrier, each thread packing just its own B
-// columns. A layer that does not narrow (M >= K: ResNet's 256 -> 1024, ConvNeXt's 768 -> 3072, ResNeXt's
-// square 1024 -> 1024) splits along M even then: each thread's half of A is a single L2 block met by all of N,
-// where along N the whole A streams past each thread twice for half the columns (two threads, idle, static
-// schedule: ResNet-152's 36 256 -> 1024 layers 13.9 -> 12.6 ms, ConvNeXt-L 258 -> 248 ms; ResNeXt-101's 45
-// square 1024 x 1024 layers on 8x32, which split along N until session 11, 1.68x on two threads by --profile:
-// the network 114.6-115.9 -> 109.0-110.3 ms, three alternating runs; ResNet-152, EfficientNetV2-L and
-// MobileNetV3-L within noise).
-// A pre-packed A this small (floats) splits along N even when it widens: the stems (3 input channels, K of
-// 27 to 363, M of 32 to 192, tens of thousands of output pixels) fit whole in each core's L1 or L2, where the
-// M split shared one B packed by both threads, half of it read across cores (EfficientNetV2-L's 3 -> 32 stem,
-// two threads, bench_conv: slower than one thread, 304-322 against 254 us).
+// A pre-packed A (conv weights) splits by the same rule when N gives every thread 4 micro-tiles: along N each
+// thread reads all of A and its share of B, along M its share of A and all of B (packed jointly), so per
+// thread M*K + K*N/T against M*K/T + K*N floats, i.e. along N exactly when M <= N. Along N there is then
+// nothing to pack jointly and no barrier, each thread packing just its own B columns; along M each thread's
+// share of A is one L2 block met by all of N. History, two threads, alternating runs: pre-packed products went
+// along N, then the widening ones (M > K) along M, which took ResNet-152's 36 256 -> 1024 layers 13.9 -> 12.6
+// ms and ConvNeXt-L 258 -> 248 ms; session 11 moved the square ones (ResNeXt-101's 45 1024 x 1024 on 8x32,
+// 1.68x on two threads by --profile) to M too (the network 114.6-115.9 -> 109.0-110.3 ms), then this rule the
+// narrowing layers on small maps (ConvNeXt-L's fc2 768 <- 3072 on 8x32 streamed
+// its 9.4 MB of weights past both threads: 1.71x by --profile), ConvNeXt-L 244.6-246.0 -> 238.4-240.5 ms over
+// four pairs, ResNet-152 72.9-73.4 -> 72.2-72.3, ResNeXt-101 110.3-112.1 -> 109.9, EfficientNetV2-L and
+// MobileNetV3-L within noise.
+// A pre-packed A this small (floats) splits along N even when M > N: it fits whole in each core's L1 or L2.
+// (Written for the stems, 3 input channels, K of 27 to 363, when they split along M as widening layers and
+// shared one B packed by both threads, half of it read across cores: EfficientNetV2-L's 3 -> 32 stem, two
+// threads, bench_conv, slower than one thread, 304-322 against 254 us. M <= N sends them along N anyway.)
 constexpr int64_t kSmallPackedA = 64 * 1024;
 
 // Rows or columns per thread from which a product of two raw operands runs without a jointly packed operand
@@ -312,7 +315,7 @@ void run_parallel(const Problem& pr) {
   int threads = 1;
   if (!omp_in_parallel() && pr.m * pr.n * pr.k >= kSerialBelowMacs) threads = num_threads();
   const bool split_n = pr.a_packed ? (pr.n + mk.nr - 1) / mk.nr >= 4 * threads &&
-                                         (pr.m < pr.k || pr.m * pr.k <= kSmallPackedA)
+                                         (pr.m <= pr.n || pr.m * pr.k <= kSmallPackedA)
                                    : pr.m <= pr.n;
   const int64_t unit = split_n ? mk.nr : mk.mr;
   const int64_t extent = split_n ? pr.n : pr.m;

@@ -35,13 +35,14 @@ using gemm_test::within_summation_bound;
 // large enough to be threaded (>= 2^21 multiply-adds), split along N and along M; one A block met by several
 // B column blocks over two K blocks on every kernel (40 x 3000 x 1100: A packed once, all of K); at least 1024
 // columns (40 x 3000 x 1100) or rows (2100 x 20 x 64) per thread on two threads, each thread packing what it
-// needs itself.
+// needs itself; a narrowing product with M > N and N wide enough to share (300 x 256 x 400: a pre-packed A
+// splits it along M).
 std::vector<Case> integer_cases() {
   std::vector<Case> shapes = {
       {1, 1, 1},      {3, 7, 2},      {4, 8, 4},     {5, 9, 1},     {5, 15, 3},     {6, 16, 6},
       {7, 17, 5},     {13, 31, 7},    {14, 32, 8},   {15, 33, 9},   {28, 64, 1},    {29, 65, 385},
       {17, 33, 65},   {100, 1, 300},  {1, 100, 300}, {400, 70, 100}, {3, 4100, 5},  {257, 129, 513},
-      {130, 2000, 9}, {2000, 13, 90}, {40, 3000, 1100}, {2100, 20, 64},
+      {130, 2000, 9}, {2000, 13, 90}, {40, 3000, 1100}, {2100, 20, 64}, {300, 256, 400},
   };
   return with_variants(shapes);
 }
