@@ -18,21 +18,7 @@
 namespace omniloc::kernels::conv_activation_detail {
 namespace {
 
-template <class V>
-inline typename V::reg apply(ConvActivation act, typename V::reg v) {
-  switch (act) {
-    case ConvActivation::None: return v;
-    case ConvActivation::Relu: return V::max(v, V::zero());
-    case ConvActivation::Hardswish: {
-      const typename V::reg r = V::min(V::max(V::add(v, V::set1(3.0f)), V::zero()), V::set1(6.0f));
-      return V::div(V::mul(v, r), V::set1(6.0f));
-    }
-    case ConvActivation::Silu: return silu_detail::silu(v);
-  }
-  return v;
-}
-
-// The same with the activation known at compile time, and with_activation(act, body), which calls
+// An activation on one register, known at compile time, and with_activation(act, body), which calls
 // body(std::integral_constant<ConvActivation, A>{}) for the run-time act: a register tile's store loop then
 // unrolls with no switch per vector, so its accumulators stay in registers (with apply()'s switch inside the
 // loop GCC kept the 6 x 4 tiles of the direct 1x1 and expansion kernels on the stack: 24 stores and 24 loads
@@ -61,6 +47,14 @@ inline void with_activation(ConvActivation act, Body&& body) {
       return;
     case ConvActivation::Silu: body(std::integral_constant<ConvActivation, ConvActivation::Silu>{}); return;
   }
+}
+
+// The run-time form, for the stores that apply it to a vector or two (the same operations: one definition).
+template <class V>
+inline typename V::reg apply(ConvActivation act, typename V::reg v) {
+  typename V::reg out = v;
+  with_activation(act, [&](auto a) { out = apply_static<V, decltype(a)::value>(v); });
+  return out;
 }
 
 // The same on one float (the kernels' partial last vector, and the plain post-pass of the other algorithms).

@@ -296,10 +296,9 @@ constexpr int64_t kSerialBelowMacs = int64_t(1) << 21;
 // along N, then the widening ones (M > K) along M, which took ResNet-152's 36 256 -> 1024 layers 13.9 -> 12.6
 // ms and ConvNeXt-L 258 -> 248 ms; session 11 moved the square ones (ResNeXt-101's 45 1024 x 1024 on 8x32,
 // 1.68x on two threads by --profile) to M too (the network 114.6-115.9 -> 109.0-110.3 ms), then this rule the
-// narrowing layers on small maps (ConvNeXt-L's fc2 768 <- 3072 on 8x32 streamed
-// its 9.4 MB of weights past both threads: 1.71x by --profile), ConvNeXt-L 244.6-246.0 -> 238.4-240.5 ms over
-// four pairs, ResNet-152 72.9-73.4 -> 72.2-72.3, ResNeXt-101 110.3-112.1 -> 109.9, EfficientNetV2-L and
-// MobileNetV3-L within noise.
+// narrowing layers on small maps (ConvNeXt-L's fc2 768 <- 3072 on 8x32 streamed its 9.4 MB of weights past
+// both threads: 1.71x by --profile), ConvNeXt-L 244.6-246.0 -> 238.4-240.5 ms over four pairs, ResNet-152
+// 72.9-73.4 -> 72.2-72.3, ResNeXt-101 110.3-112.1 -> 109.9, EfficientNetV2-L and MobileNetV3-L within noise.
 // A pre-packed A this small (floats) splits along N even when M > N: it fits whole in each core's L1 or L2.
 // (Written for the stems, 3 input channels, K of 27 to 363, when they split along M as widening layers and
 // shared one B packed by both threads, half of it read across cores: EfficientNetV2-L's 3 -> 32 stem, two
@@ -325,28 +324,19 @@ void run_parallel(const Problem& pr) {
     run_tile_range(pr, 0, pr.m, 0, pr.n);
     return;
   }
-  // Neither operand pre-packed and at least kPrivateMinExtent rows or columns per thread: each thread runs its
-  // contiguous range as one thread would, packing the operand all ranges need itself inside its own loop
-  // (twice the packing of that operand in all, but overlapped with the arithmetic and with no barrier), where
-  // packing it jointly first is a phase at memory speed before any arithmetic. Two threads, alternating:
-  // 2048^3 400-419 -> 419-425 GFLOP/s (OpenBLAS 399-413 in the same minutes), 1024 x 4096 x 1024 and
-  // 4096 x 1024 x 1024 within noise. With 512 per thread 1024^3 gained too (404-425 -> 420-428) but ResNet-152's
-  // training step lost 1.2 % (5.42 -> 5.49 s); at 1024 it is unchanged (5.58-5.65 s both ways).
-  if (!pr.a_packed && !pr.b_packed && extent / threads >= kPrivateMinExtent) {
-#pragma omp parallel num_threads(threads)
-    {
-      const int t = omp_get_thread_num();
-      const int64_t lo = t * units / threads * unit, hi = std::min(extent, (t + 1) * units / threads * unit);
-      if (split_n) run_tile_range(pr, 0, pr.m, lo, hi);
-      else run_tile_range(pr, lo, hi, 0, pr.n);
-    }
-    return;
-  }
   // Up to three chunks per thread, none narrower than 4 micro-tiles (128 columns / 56 rows with AVX-512) unless
   // the whole extent is, and always a multiple of the thread count with sizes differing by at most one unit:
   // equal threads then finish together. (Chunks of a fixed size left a short last chunk, so one thread did
   // 18 of 32 units in ResNet-152's 512x1024x128 layer2 pointwise: 1.41x on two threads.)
-  const int64_t per_thread = std::clamp<int64_t>(units / (4 * threads), 1, 3);
+  // Neither operand pre-packed and at least kPrivateMinExtent rows or columns per thread: one chunk per thread,
+  // run as one thread would run it, packing the operand every chunk needs itself inside its own loop (twice the
+  // packing of that operand in all, but overlapped with the arithmetic and with no barrier), where packing it
+  // jointly first is a phase at memory speed before any arithmetic. Two threads, alternating: 2048^3 400-419 ->
+  // 419-425 GFLOP/s (OpenBLAS 399-413 in the same minutes), 1024 x 4096 x 1024 and 4096 x 1024 x 1024 within
+  // noise. With 512 per thread 1024^3 gained too (404-425 -> 420-428) but ResNet-152's training step lost 1.2 %
+  // (5.42 -> 5.49 s); at 1024 it is unchanged (5.58-5.65 s both ways).
+  const bool pack_privately = !pr.a_packed && !pr.b_packed && extent / threads >= kPrivateMinExtent;
+  const int64_t per_thread = pack_privately ? 1 : std::clamp<int64_t>(units / (4 * threads), 1, 3);
   const int64_t chunks = threads * per_thread;
 
   // The shared operand, packed in full: K blocks of kc, each with every panel of the whole extent.
@@ -355,7 +345,7 @@ void run_parallel(const Problem& pr) {
   const int shared_panel = split_n ? mk.mr : mk.nr;
   const int64_t shared_extent = split_n ? pr.m : pr.n;
   const int64_t shared_padded = round_up(shared_extent, shared_panel);
-  const bool pack_shared = split_n ? pr.a_packed == nullptr : pr.b_packed == nullptr;
+  const bool pack_shared = !pack_privately && (split_n ? pr.a_packed == nullptr : pr.b_packed == nullptr);
   float* shared = pack_shared ? shared_scratch.get(shared_padded * pr.k) : nullptr;
   if (pack_shared) (split_n ? run.a_packed : run.b_packed) = shared;
   const int64_t k_blocks = (pr.k + pr.kc - 1) / pr.kc;
