@@ -125,8 +125,10 @@ void apply_precision(const ArgParser& args) {
 void apply_winograd(const ArgParser& args) {
   if (!args.has("winograd")) return;
   const std::string v = args.get("winograd", "on");
-  if (v != "on" && v != "off") throw UsageError("--winograd: '" + v + "' is not on or off");
-  kernels::set_conv_winograd(v == "on");
+  if (v != "on" && v != "off" && v != "lean")
+    throw UsageError("--winograd: '" + v + "' is not on, lean or off");
+  kernels::set_conv_winograd(v != "off");
+  kernels::set_conv_winograd_lean(v == "lean");
 }
 
 void apply_threads(const ArgParser& args) {

@@ -21,7 +21,7 @@ namespace omniloc::cli {
 
 const char* const kBenchLocalizeUsage =
     "usage: omniloc bench localize --arch A [--map-size 1000 --rooms 9 --height 128 --width 512 --threads T]\n"
-    "                              [--warmup 2 --runs 10 --seed 1] [--precision fp32|bf16] [--winograd on|off]\n"
+    "                              [--warmup 2 --runs 10 --seed 1] [--precision fp32|bf16] [--winograd on|lean|off]\n"
     "                              [--json]\n"
     "  Times Localizer::localize_tensor (network + search among the predicted room's map images, batch 1) with\n"
     "  random weights and a map of --map-size random descriptors spread evenly over --rooms rooms. Prints the\n"

@@ -26,7 +26,7 @@ namespace omniloc::cli {
 
 const char* const kBenchModelUsage =
     "usage: omniloc bench --arch A [--height 128 --width 512 --batch 1 --threads T --classes 9]\n"
-    "                     [--warmup 2 --runs 5 --seed 1] [--precision fp32|bf16] [--winograd on|off]\n"
+    "                     [--warmup 2 --runs 5 --seed 1] [--precision fp32|bf16] [--winograd on|lean|off]\n"
     "                     [--json] [--keep-weights] [--cpu-time]\n"
     "                     [--profile [--top 25] [--peak-gflops G]]\n"
     "  Times eval-mode forward passes of backbone A with random weights (no model file). Prints min / median /\n"
@@ -34,7 +34,8 @@ const char* const kBenchModelUsage =
     "  The network runs as omniloc infer runs it: prepared for inference only (weights packed once, the plain\n"
     "  copies they replace released); --keep-weights keeps both copies, as a trainable model holds them.\n"
     "  --precision bf16: GEMM convolutions and linear layers in bfloat16 with FP32 sums (AVX512_BF16).\n"
-    "  --winograd off: 3x3 and 5x5 stride-1 convolutions by im2col GEMM instead of Winograd (FP32).\n"
+    "  --winograd off: 3x3 and 5x5 stride-1 convolutions by im2col GEMM instead of Winograd (FP32). lean:\n"
+    "  Winograd with its transformed weights made at each forward from the plain ones (FP32; less memory).\n"
     "  --profile: per-layer median times instead, summed by kind (pointwise, depthwise, ... conv, linear, the\n"
     "  other layer types) with GFLOP/s and % of the FP32 peak (--peak-gflops, default 232 per core x threads),\n"
     "  then the --top slowest layers (0: all); with --json, every layer as JSON. --cpu-time: process CPU time\n"
@@ -114,7 +115,7 @@ int run_bench_model(const std::vector<std::string>& args) {
     j["threads"] = num_threads();
     j["isa"] = kernels::isa_name(kernels::active_isa());
     j["precision"] = kernels::precision_name(kernels::packing_precision());
-    j["winograd"] = kernels::conv_winograd_enabled();
+    j["winograd"] = !kernels::conv_winograd_enabled() ? "off" : kernels::conv_winograd_lean() ? "lean" : "on";
     j["warmup"] = warmup;
     j["runs"] = runs;
     j["clock"] = cpu_time ? "process_cpu" : "wall";
@@ -135,7 +136,9 @@ int run_bench_model(const std::vector<std::string>& args) {
                 static_cast<long long>(batch), static_cast<long long>(height), static_cast<long long>(width),
                 num_threads(), kernels::isa_name(kernels::active_isa()),
                 kernels::precision_name(kernels::packing_precision()),
-                kernels::conv_winograd_enabled() ? "" : " (winograd off)");
+                !kernels::conv_winograd_enabled() ? " (winograd off)"
+                : kernels::conv_winograd_lean()   ? " (winograd lean)"
+                                                  : "");
     std::printf("  %d warm-up, %d timed runs%s: min %.2f ms  median %.2f ms  max %.2f ms  (mean %.2f)\n", warmup,
                 runs, cpu_time ? " (process CPU time)" : "", *fastest, median, *slowest, mean);
     std::printf("  %.2f GFLOP/s  (FLOPs = 2 x %.3f G conv+linear MACs, at the median)\n", gflops,

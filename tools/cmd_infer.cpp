@@ -111,13 +111,15 @@ int run_infer(const std::vector<std::string>& args) {
 const omniloc::cli::Command kInfer{
     {"infer", "run a model file on an image or a .npy batch: top classes, logits and descriptors",
      "usage: omniloc infer --model M.safetensors --input X [--logits L.npy] [--descriptor D.npy]\n"
-     "                     [--json] [--threads T] [--top K] [--precision fp32|bf16] [--winograd on|off]\n"
+     "                     [--json] [--threads T] [--top K] [--precision fp32|bf16] [--winograd on|lean|off]\n"
      "  X is a JPEG/PNG image (resized to the model's input size, RGB / 255, normalised as the model file\n"
      "  says) or a float32 .npy of shape [N, 3, H, W] or [3, H, W] taken as the network input unchanged.\n"
      "  --logits / --descriptor write float32 .npy, batch first. Prints the top K classes (default 3) with\n"
      "  softmax probabilities; --json prints one JSON object instead. --precision bf16: GEMM convolutions and\n"
      "  linear layers in bfloat16 with FP32 sums (AVX512_BF16). --winograd off: 3x3 and 5x5 stride-1\n"
-     "  convolutions by im2col GEMM instead of Winograd (slower; their weights 16/9 to 4x smaller).",
+     "  convolutions by im2col GEMM instead of Winograd (slower; their weights 16/9 to 4x smaller); lean:\n"
+     "  Winograd with its transformed weights made at each forward from the plain ones (as little memory as\n"
+     "  off, a few per cent slower than on).",
      run_infer}};
 
 }  // namespace

@@ -100,6 +100,11 @@ bool winograd_from_environment() {
   return !(v && (std::string(v) == "0" || std::string(v) == "off" || std::string(v) == "false"));
 }
 std::atomic<bool> winograd_enabled{winograd_from_environment()};
+bool lean_from_environment() {
+  const char* v = std::getenv("OMNILOC_WINOGRAD_LEAN");
+  return v && (std::string(v) == "1" || std::string(v) == "on" || std::string(v) == "true");
+}
+std::atomic<bool> winograd_lean{lean_from_environment()};
 
 // Winograd's 16 GEMMs have K = Cin and M = Cout: with fewer than 16 channels they cannot fill the
 // micro-kernel's tile, and the im2col GEMM (K = 9 Cin) is faster.
@@ -121,6 +126,8 @@ bool stem_direct_pays(const ConvGeometry& g) {
 
 bool conv_winograd_enabled() { return winograd_enabled.load(); }
 void set_conv_winograd(bool enabled) { winograd_enabled.store(enabled); }
+bool conv_winograd_lean() { return winograd_lean.load(); }
+void set_conv_winograd_lean(bool lean) { winograd_lean.store(lean); }
 
 namespace {
 
@@ -221,16 +228,24 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
       g.out_channels >= 16 && conv_winograd_enabled() && winograd_5x5_enabled() &&
       packing_precision() == Precision::Fp32) {
     p.algorithm = ConvAlgorithm::Winograd;
-    p.winograd = winograd_pack_weights(g, w, Precision::Fp32, 2);
+    if (conv_winograd_lean())
+      p.winograd_source = winograd_prepare_source(g, w, 2);
+    else
+      p.winograd = winograd_pack_weights(g, w, Precision::Fp32, 2);
     return p;
   }
-  if (p.algorithm == ConvAlgorithm::Im2colGemm && winograd_pays(g) && conv_winograd_enabled()) {
+  const bool lean = conv_winograd_lean() && packing_precision() == Precision::Fp32;
+  if (p.algorithm == ConvAlgorithm::Im2colGemm && winograd_pays(g) && conv_winograd_enabled() &&
+      !(lean && g.in_channels >= kLeanGemmMinInChannels)) {
     p.algorithm = ConvAlgorithm::Winograd;
     // F(4x4, 3x3) where the maps are large (the packing sees no map: few input channels stand for it in these
     // backbones, conv2d_winograd.h); BF16 keeps F(2x2), whose transforms its direct driver fuses.
     const bool f4 = packing_precision() == Precision::Fp32 && winograd_f4_enabled() &&
                     g.in_channels <= kWinogradF4MaxInChannels;
-    p.winograd = winograd_pack_weights(g, w, packing_precision(), f4 ? 4 : 2);
+    if (lean)
+      p.winograd_source = winograd_prepare_source(g, w, f4 ? 4 : 2);
+    else
+      p.winograd = winograd_pack_weights(g, w, packing_precision(), f4 ? 4 : 2);
     return p;
   }
   if (p.algorithm != ConvAlgorithm::Pointwise && p.algorithm != ConvAlgorithm::Im2colGemm) return p;
@@ -256,10 +271,9 @@ void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedCo
   const ConvAlgorithm algo = stem ? ConvAlgorithm::Grouped : choose_conv_algorithm(g);
   const int64_t hw_out = g.out_h() * g.out_w(), in_plane = g.in_h * g.in_w;
   if (packed.algorithm == ConvAlgorithm::Winograd && (winograd_supports(g) || winograd5_supports(g)) &&
-      !packed.winograd.empty() &&
       (hw_out > 1 || w == nullptr)) {
-    winograd_forward(g, x, packed.winograd, bias, y, act, residual);
-    return;
+    if (!packed.winograd_source.empty()) return winograd_forward(g, x, packed.winograd_source, bias, y, act, residual);
+    if (!packed.winograd.empty()) return winograd_forward(g, x, packed.winograd, bias, y, act, residual);
   }
   if (algo == ConvAlgorithm::Pointwise && !packed.pointwise_direct.empty() &&
       static_cast<int64_t>(packed.pointwise_direct.size()) == g.out_channels * g.in_channels) {

@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "engine/kernels/gemm.h"
+#include "engine/kernels/winograd_source.h"
 
 namespace omniloc::kernels {
 
@@ -65,6 +66,15 @@ ConvAlgorithm choose_conv_algorithm(const ConvGeometry& g);
 // memory for the 3x3 weights). Takes effect for weights packed afterwards.
 bool conv_winograd_enabled();
 void set_conv_winograd(bool enabled);
+// Memory-lean Winograd (FP32, inference): pack_conv_weights keeps the plain kernels (WinogradSource) and the
+// forward makes U from them at each call instead of holding U (16/9 to 4x the 3x3 weights), and 3x3 layers
+// with at least kLeanGemmMinInChannels input channels take the im2col GEMM (their maps are small: on
+// ResNet-152's 4x16 layer4, U made at each call cost more than the GEMM). ResNet-152's peak RSS 1.70x -> 1.20x
+// its weights, about 7 % slower (docs/performance.md). Off by default; OMNILOC_WINOGRAD_LEAN=1, `--winograd
+// lean` or set_conv_winograd_lean(true). Takes effect for weights packed afterwards; BF16 keeps packed U.
+bool conv_winograd_lean();
+void set_conv_winograd_lean(bool lean);
+constexpr int64_t kLeanGemmMinInChannels = 512;
 // True if `a` can run this shape (Reference, Im2colGemm and Auto run any shape).
 bool conv_algorithm_supports(ConvAlgorithm a, const ConvGeometry& g);
 
@@ -90,7 +100,8 @@ void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const
 struct PackedConvWeights {
   ConvAlgorithm algorithm = ConvAlgorithm::Auto;  // what pack_conv_weights chose; Auto = nothing packed yet
   std::vector<PackedA> groups;                   // GEMM-based algorithms only
-  std::vector<PackedA> winograd;                 // Winograd only: U_xi [Cout, Cin], xi = 0..15
+  std::vector<PackedA> winograd;                 // Winograd in BF16: U_xi [Cout, Cin], xi = 0..15
+  WinogradSource winograd_source;                // Winograd in FP32: the kernels U is made from at each forward
   // Pointwise with few input channels (pointwise_direct_pays, conv2d_pointwise.h): the plain [Cout, Cin]
   // weights for the direct kernel, which reads them in place (no panels).
   std::vector<float> pointwise_direct;
@@ -100,7 +111,8 @@ struct PackedConvWeights {
   bool empty() const { return algorithm == ConvAlgorithm::Auto; }
   // True when the packed panels are all the forward pass needs: the plain weights may then be released.
   bool holds_weights() const {
-    return !groups.empty() || !winograd.empty() || !pointwise_direct.empty() || !stem_direct.empty();
+    return !groups.empty() || !winograd.empty() || !winograd_source.empty() || !pointwise_direct.empty() ||
+           !stem_direct.empty();
   }
 };
 PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w);

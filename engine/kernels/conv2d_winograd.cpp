@@ -50,13 +50,15 @@ struct Plan {
   int64_t rows_per_block, blocks_per_image;
   int64_t tile = 2;     // F(tile x tile, 3x3)
   int positions = 16;   // (tile + 2)^2 matrices U_xi, V_xi, M_xi
+  // u holds output channels [co_base, co_base + rows): all of them, or one chunk of U made on the fly.
+  int64_t co_base = 0, rows = 0;
 
   // The distance between the 16 matrices of V (and of M): the channels' rows of tiles, padded by a cache line
   // so the transforms' 16 streams do not all fall in the same L1 set (ResNet-152's layer3: 256 channels x 32
   // tiles is exactly 32 KiB, a multiple of the 4 KiB set stride). One thread, profile, two alternating runs:
   // its 35 layer3 3x3s 31.4-31.6 -> 30.5-30.9 ms, the other 3x3s 1-7 % faster.
   int64_t v_stride(const WinogradBlock& b) const { return padded_stride(g.in_channels * b.tiles()); }
-  int64_t m_stride(const WinogradBlock& b) const { return padded_stride(g.out_channels * b.tiles()); }
+  int64_t m_stride(const WinogradBlock& b) const { return padded_stride(rows * b.tiles()); }
   static int64_t padded_stride(int64_t floats) { return (floats + 15) / 16 * 16 + 16; }
   WinogradBlock block(int64_t job) const { return winograd_block(g, rows_per_block, blocks_per_image, job, tile); }
   WinogradInputFn input_fn() const {
@@ -84,10 +86,11 @@ struct Plan {
     sgemm_packed_a_rows(u[xi], co0, co1, PackedGemmShape{.n = t, .trans_b = false, .ldb = t, .ldc = t}, 1.0f,
                         v + xi * v_stride(b), 0.0f, m + xi * m_stride(b));
   }
+  // Row `co` of u: output channel co_base + co.
   void output(int64_t job, const WinogradBlock& b, int64_t co, const float* m, float* scratch) const {
-    const int64_t off = output_offset(job, co);
-    output_fn()(b, m + co * b.tiles(), m_stride(b), bias ? bias[co] : 0.0f, residual ? residual + off : nullptr,
-                act == ConvActivation::Relu, y + off, scratch);
+    const int64_t off = output_offset(job, co_base + co);
+    output_fn()(b, m + co * b.tiles(), m_stride(b), bias ? bias[co_base + co] : 0.0f,
+                residual ? residual + off : nullptr, act == ConvActivation::Relu, y + off, scratch);
   }
 };
 
@@ -101,21 +104,22 @@ struct Plan {
 void forward_split_output_channels(const Plan& plan, int threads) {
   const ConvGeometry& g = plan.g;
   const int P = plan.positions;
-  const Plan whole{g, plan.x, plan.u, plan.bias, plan.residual, plan.y, plan.act, plan.transforms,
-                   (g.out_h() + plan.tile - 1) / plan.tile, 1, plan.tile, P};  // all the tile rows in one block
+  Plan whole = plan;
+  whole.rows_per_block = (g.out_h() + plan.tile - 1) / plan.tile;  // all the tile rows in one block
+  whole.blocks_per_image = 1;
   const WinogradBlock b = whole.block(0);
   const int64_t vm_floats = P * (whole.v_stride(b) + whole.m_stride(b));
   const int64_t m_offset = P * whole.v_stride(b);
   const int64_t transform_floats = winograd_transform_scratch(b);
-  const int64_t mr = packed_a_row_panel(plan.u[0]), panels = (g.out_channels + mr - 1) / mr;
+  const int64_t mr = packed_a_row_panel(plan.u[0]), panels = (plan.rows + mr - 1) / mr;
 #pragma omp parallel num_threads(threads)
   {
     static thread_local ScratchBuffer vm_scratch, transform_scratch;
     float* vm = vm_scratch.get(vm_floats);
     float* tmp = transform_scratch.get(transform_floats);
     const int t = omp_get_thread_num(), nt = omp_get_num_threads();
-    const int64_t co0 = std::min(g.out_channels, t * panels / nt * mr);
-    const int64_t co1 = std::min(g.out_channels, (t + 1) * panels / nt * mr);
+    const int64_t co0 = std::min(plan.rows, t * panels / nt * mr);
+    const int64_t co1 = std::min(plan.rows, (t + 1) * panels / nt * mr);
     const int first_xi = P * t / nt;  // the threads start on different parts of U, as below
     for (int64_t image = 0; image < g.batch; ++image) {
       for (int64_t c = 0; c < g.in_channels; ++c) whole.input(image, b, c, vm, tmp);
@@ -178,7 +182,8 @@ WinogradBlock winograd_block(const ConvGeometry& g, int64_t rows_per_block, int6
 WinogradTransforms winograd_transforms_scalar() {
   return {winograd_detail::input_transform,   winograd_detail::output_transform,
           winograd_detail::input_transform4,  winograd_detail::output_transform4,
-          winograd_detail::input_transform25, winograd_detail::output_transform25};
+          winograd_detail::input_transform25, winograd_detail::output_transform25,
+          winograd_detail::weight_transform};
 }
 
 // F(2x2): a padded row and 4 rows' even and odd halves (input), 4 output vectors and a row (output). F(4x4): a
@@ -271,17 +276,15 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
                   g.batch * g.out_channels * g.out_h() * g.out_w());
 }
 
-void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,
-                      float* y, bool relu, const float* residual) {
-  const ConvActivation act = relu ? ConvActivation::Relu : ConvActivation::None;
-  const bool fits = winograd5_supports(g) ? u.size() == 36 : winograd_supports(g) && (u.size() == 16 || u.size() == 36);
-  if (!fits || u[0].m() != g.out_channels || u[0].k() != g.in_channels)
-    throw std::invalid_argument("winograd_forward: weights that do not fit " + g.to_string());
-  if (winograd_bf16_direct_enabled() && winograd_bf16_direct_supports(u))
-    return winograd_forward_bf16(g, x, u, bias, y, act, residual, transforms_for_active_isa());
+namespace {
+// The FP32 driver on packed U (all the layer's output channels, or the chunk [co_base, co_base + u[0].m())),
+// with ReLU or no activation.
+void run_packed(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, int64_t co_base,
+                const float* bias, float* y, ConvActivation act, const float* residual) {
   const int tile = winograd_tile(g, u), P = static_cast<int>(u.size());
   const int64_t tiles_h = (g.out_h() + tile - 1) / tile, tiles_w = (g.out_w() + tile - 1) / tile;
-  const int64_t row_bytes = P * (g.in_channels + g.out_channels) * tiles_w * static_cast<int64_t>(sizeof(float));
+  const int64_t rows = u[0].m();
+  const int64_t row_bytes = P * (g.in_channels + rows) * tiles_w * static_cast<int64_t>(sizeof(float));
   // As many tile rows as fit the budget but at least kMinTiles tiles (the GEMMs' N: a micro-tile is 32
   // wide), then evened out so the last block is not a sliver.
   // (F(4x4) measured the same way, EfficientNetV2-L, one thread: 32 tiles best, 64-256 up to 1.3x slower.)
@@ -300,7 +303,9 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
                   rows_per_block,
                   (tiles_h + rows_per_block - 1) / rows_per_block,
                   tile,
-                  P};
+                  P,
+                  co_base,
+                  rows};
   const int64_t jobs = g.batch * plan.blocks_per_image;
   WinogradBlock widest = plan.block(0);
   const int64_t block_floats = P * (plan.v_stride(widest) + plan.m_stride(widest));
@@ -328,7 +333,7 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
         const WinogradBlock b = plan.block(job);
         for (int64_t c = 0; c < g.in_channels; ++c) plan.input(job, b, c, vm, tmp);
         for (int i = 0; i < P; ++i) plan.gemm(b, (first_xi + i) % P, vm, vm + vm_offset);
-        for (int64_t co = 0; co < g.out_channels; ++co) plan.output(job, b, co, vm + vm_offset, tmp);
+        for (int64_t co = 0; co < rows; ++co) plan.output(job, b, co, vm + vm_offset, tmp);
       }
     }
     return;
@@ -348,9 +353,86 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
 #pragma omp for schedule(static)
       for (int xi = 0; xi < P; ++xi) plan.gemm(b, xi, vm, vm + vm_offset);
 #pragma omp for schedule(static)
-      for (int64_t co = 0; co < g.out_channels; ++co) plan.output(job, b, co, vm + vm_offset, tmp);
+      for (int64_t co = 0; co < rows; ++co) plan.output(job, b, co, vm + vm_offset, tmp);
     }
   }
+}
+
+}  // namespace
+
+void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,
+                      float* y, bool relu, const float* residual) {
+  const ConvActivation act = relu ? ConvActivation::Relu : ConvActivation::None;
+  const bool fits = winograd5_supports(g) ? u.size() == 36 : winograd_supports(g) && (u.size() == 16 || u.size() == 36);
+  if (!fits || u[0].m() != g.out_channels || u[0].k() != g.in_channels)
+    throw std::invalid_argument("winograd_forward: weights that do not fit " + g.to_string());
+  if (winograd_bf16_direct_enabled() && winograd_bf16_direct_supports(u))
+    return winograd_forward_bf16(g, x, u, bias, y, act, residual, transforms_for_active_isa());
+  run_packed(g, x, u, 0, bias, y, act, residual);
+}
+
+WinogradSource winograd_prepare_source(const ConvGeometry& g, const float* w, int tile) {
+  const bool five = winograd5_supports(g);
+  if (!five && !winograd_supports(g))
+    throw std::invalid_argument("winograd_prepare_source: cannot run " + g.to_string());
+  if (tile != 2 && !(tile == 4 && !five))
+    throw std::invalid_argument("winograd_prepare_source: tile " + std::to_string(tile) + " for " + g.to_string());
+  WinogradSource s;
+  s.out_channels = g.out_channels, s.in_channels = g.in_channels;
+  s.kernel = static_cast<int>(g.kernel_h), s.tile = tile;
+  s.isa = active_isa();
+  s.mr = static_cast<int>(packed_a_layout(1, 1, s.isa).mr);
+  const int64_t taps = g.kernel_h * g.kernel_w, mr = s.mr, cin = s.in_channels;
+  const int64_t panels = (s.out_channels + mr - 1) / mr;
+  s.taps.assign(static_cast<size_t>(panels * cin * taps * mr), 0.0f);
+  for (int64_t co = 0; co < s.out_channels; ++co)
+    for (int64_t ci = 0; ci < cin; ++ci)
+      for (int64_t t = 0; t < taps; ++t)
+        s.taps[static_cast<size_t>((((co / mr) * cin + ci) * taps + t) * mr + co % mr)] = w[(co * cin + ci) * taps + t];
+  return s;
+}
+
+void winograd_forward(const ConvGeometry& g, const float* x, const WinogradSource& w, const float* bias, float* y,
+                      ConvActivation act, const float* residual) {
+  const bool geometry = w.kernel == 5 ? winograd5_supports(g) : winograd_supports(g) && g.kernel_h == w.kernel;
+  if (w.empty() || !geometry || w.out_channels != g.out_channels || w.in_channels != g.in_channels)
+    throw std::invalid_argument("winograd_forward: weights that do not fit " + g.to_string());
+  const int P = w.positions(), kind = w.kernel == 5 ? 25 : w.tile;
+  const int64_t mr = w.mr, cin = w.in_channels, taps = int64_t(w.kernel) * w.kernel;
+  const int64_t panels = (w.out_channels + mr - 1) / mr;
+  // Chunks of whole panels, as few as keep U within kWinogradUChunkBytes, evened out.
+  const int64_t panel_bytes = P * mr * cin * static_cast<int64_t>(sizeof(float));
+  const int64_t wanted = std::clamp<int64_t>(kWinogradUChunkBytes / panel_bytes, 1, panels);
+  const int64_t chunks = (panels + wanted - 1) / wanted, per_chunk = (panels + chunks - 1) / chunks;
+  // The P matrices a cache line apart beyond their size, as V and M (Plan::padded_stride): the transform writes
+  // all of them at once.
+  const int64_t u_stride = Plan::padded_stride(packed_a_layout(per_chunk * mr, cin, w.isa).floats());
+  static thread_local ScratchBuffer u_scratch;
+  static thread_local std::vector<PackedA> u;
+  float* ubuf = u_scratch.get(P * u_stride);
+  u.resize(static_cast<size_t>(P));
+  const WinogradWeightFn transform = transforms_for_active_isa().weights;
+  const int threads = omp_in_parallel() ? 1 : std::max(1, num_threads());
+  const ConvActivation store_act = act == ConvActivation::Relu ? act : ConvActivation::None;
+  for (int64_t r0 = 0; r0 < panels; r0 += per_chunk) {
+    const int64_t n = std::min(per_chunk, panels - r0), co0 = r0 * mr;
+    const PackedALayout layout = packed_a_layout(std::min(w.out_channels, (r0 + n) * mr) - co0, cin, w.isa);
+    // Thread t makes panels [n t / T, n (t + 1) / T): the ones it multiplies when the driver splits the output
+    // channels (forward_split_output_channels' share), so each core reads the U it wrote.
+#pragma omp parallel num_threads(threads) if (threads > 1 && n > 1)
+    {
+      const int t = omp_get_thread_num(), nt = omp_get_num_threads();
+      for (int64_t r = n * t / nt; r < n * (t + 1) / nt; ++r)
+        for (int64_t pc = 0; pc < cin; pc += layout.kc)
+          transform(kind, static_cast<int>(mr), w.taps.data() + ((r0 + r) * cin + pc) * taps * mr,
+                    std::min(layout.kc, cin - pc), ubuf + layout.panel_offset(r, pc), u_stride);
+    }
+    for (int xi = 0; xi < P; ++xi) u[static_cast<size_t>(xi)] = packed_a_view(layout, ubuf + xi * u_stride);
+    run_packed(g, x, u, co0, bias, y, store_act, residual);
+  }
+  if (act == ConvActivation::Hardswish || act == ConvActivation::Silu)
+    unary_forward(act == ConvActivation::Silu ? Unary::Silu : Unary::Hardswish, y, y,
+                  g.batch * g.out_channels * g.out_h() * g.out_w());
 }
 
 }  // namespace omniloc::kernels

@@ -43,6 +43,14 @@ void set_winograd_5x5(bool enabled);
 // channels, in these backbones the layers with large maps.
 std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w,
                                            Precision precision = Precision::Fp32, int tile = 2);
+// (WinogradSource, the FP32 weights as the forward keeps them: engine/kernels/winograd_source.h.)
+// `w` [Cout, Cin, r, r] for g (winograd_supports or winograd5_supports; tile 2 or, for 3x3, 4), for the active ISA.
+WinogradSource winograd_prepare_source(const ConvGeometry& g, const float* w, int tile = 2);
+constexpr int64_t kWinogradUChunkBytes = int64_t(9) << 19;  // 4.5 MiB: ResNet-152's layer3 U (4.2 MiB) in one chunk
+// y = act(conv(x) + bias + residual) as winograd_forward with packed U, the U made on the fly.
+void winograd_forward(const ConvGeometry& g, const float* x, const WinogradSource& w, const float* bias, float* y,
+                      ConvActivation act, const float* residual);
+
 // The output tile (2 or 4) of g's packed weights `u`: 16 matrices F(2x2, 3x3), 36 F(4x4, 3x3) or, for a 5x5
 // kernel, F(2x2, 5x5).
 int winograd_tile(const ConvGeometry& g, const std::vector<PackedA>& u);
@@ -91,6 +99,7 @@ using WinogradInputFn = void (*)(const WinogradBlock& b, const float* plane, flo
                                  float* scratch);
 using WinogradOutputFn = void (*)(const WinogradBlock& b, const float* m, int64_t xi_stride, float bias,
                                   const float* residual_plane, bool relu, float* y_plane, float* scratch);
+using WinogradWeightFn = void (*)(int kind, int mr, const float* src, int64_t count, float* u, int64_t xi_stride);
 struct WinogradTransforms {
   // V_xi[t] = (B^T d_t B)_xi for one input channel plane [in_h, in_w]: writes v[xi * xi_stride + t].
   WinogradInputFn input;
@@ -102,6 +111,10 @@ struct WinogradTransforms {
   WinogradOutputFn output4;
   WinogradInputFn input25;
   WinogradOutputFn output25;
+  // U from the plain kernels for one row panel of `mr` output channels and `count` input channels (WinogradSource):
+  // src [count][r * r][mr], U_xi's values at u + xi * xi_stride, each input channel's mr values contiguous.
+  // kind: 2 = F(2x2, 3x3), 4 = F(4x4, 3x3), 25 = F(2x2, 5x5).
+  WinogradWeightFn weights;
 };
 // Floats of scratch either transform needs for a block of this width.
 int64_t winograd_transform_scratch(const WinogradBlock& b);

@@ -5,6 +5,7 @@ namespace omniloc::kernels {
 WinogradTransforms winograd_transforms_avx2() {
   return {winograd_detail::input_transform,   winograd_detail::output_transform,
           winograd_detail::input_transform4,  winograd_detail::output_transform4,
-          winograd_detail::input_transform25, winograd_detail::output_transform25};
+          winograd_detail::input_transform25, winograd_detail::output_transform25,
+          winograd_detail::weight_transform};
 }
 }  // namespace omniloc::kernels

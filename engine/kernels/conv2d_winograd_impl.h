@@ -9,8 +9,12 @@
 //         [0  1  0 -1]
 #pragma once
 
+#include <immintrin.h>
+
 #include <algorithm>
 #include <cstring>
+#include <stdexcept>
+#include <string>
 
 #include "engine/kernels/conv2d_winograd.h"
 
@@ -338,6 +342,228 @@ void output_transform25(const WinogradBlock& b, const float* m, int64_t xi_strid
       store_output_row(row, b.out_w, bias, residual_plane ? residual_plane + oy * b.out_w : nullptr, relu,
                        y_plane + oy * b.out_w);
     }
+  }
+}
+
+
+// ---- The weight transform U = G g G^T, made at every FP32 forward from the plain kernels (WinogradSource in
+// conv2d_winograd.h), one row panel of MR output channels at a time, vectorised across the panel's MR rows: the
+// source holds each input channel's taps as [r * r][MR], and U_xi's panel holds each input channel's MR values
+// contiguously, so every load and store is MR consecutive floats.
+//
+// F(2x2, 3x3): G = [1 0 0; 1/2 1/2 1/2; 1/2 -1/2 1/2; 0 0 1], the same float operations in the same order as
+// winograd_pack_weights (so the same U bit for bit, and exact on small integers).
+inline Four g4(float k0, float k1, float k2) {
+  return {k0, 0.5f * (k0 + k1 + k2), 0.5f * (k0 - k1 + k2), k2};
+}
+// The six points 0, 1, -1, 2, -2 and infinity with Lavin and Gray's scales 1/4, -1/6, -1/6, 1/24, 1/24, 1
+// (F(4x4, 3x3) and F(2x2, 5x5); winograd_pack_weights' pack_weights_six_points computes the same G in double).
+inline Six g6(float k0, float k1, float k2) {
+  const float e = k0 + k2, f = k0 + 4.0f * k2, o = 2.0f * k1;
+  return {0.25f * k0, (-1.0f / 6) * (e + k1), (-1.0f / 6) * (e - k1), (1.0f / 24) * (f + o), (1.0f / 24) * (f - o),
+          k2};
+}
+inline Six g6(float k0, float k1, float k2, float k3, float k4) {
+  const float e = k0 + k2 + k4, o = k1 + k3, e2 = k0 + 4.0f * k2 + 16.0f * k4, o2 = 2.0f * k1 + 8.0f * k3;
+  return {0.25f * k0, (-1.0f / 6) * (e + o), (-1.0f / 6) * (e - o), (1.0f / 24) * (e2 + o2), (1.0f / 24) * (e2 - o2),
+          k4};
+}
+inline float pick(const Four& v, int i) { return i == 0 ? v.v0 : i == 1 ? v.v1 : i == 2 ? v.v2 : v.v3; }
+inline float pick(const Six& v, int i) {
+  return i == 0 ? v.v0 : i == 1 ? v.v1 : i == 2 ? v.v2 : i == 3 ? v.v3 : i == 4 ? v.v4 : v.v5;
+}
+
+// src [count][9][MR] -> u[xi * xi_stride + c * MR + lane], xi = 4 i + j.
+template <int MR>
+void weight_transform2_mr(const float* src, int64_t count, float* u, int64_t xi_stride) {
+  for (int64_t c = 0; c < count; ++c) {
+    const float* __restrict k = src + c * 9 * MR;
+    float* __restrict o = u + c * MR;
+#pragma omp simd
+    for (int l = 0; l < MR; ++l) {
+      const Four a = g4(k[l], k[3 * MR + l], k[6 * MR + l]);           // column 0 of G g
+      const Four b = g4(k[MR + l], k[4 * MR + l], k[7 * MR + l]);      // column 1
+      const Four d = g4(k[2 * MR + l], k[5 * MR + l], k[8 * MR + l]);  // column 2
+      for (int i = 0; i < 4; ++i) {
+        const Four r = g4(pick(a, i), pick(b, i), pick(d, i));
+        o[(4 * i) * xi_stride + l] = r.v0, o[(4 * i + 1) * xi_stride + l] = r.v1;
+        o[(4 * i + 2) * xi_stride + l] = r.v2, o[(4 * i + 3) * xi_stride + l] = r.v3;
+      }
+    }
+  }
+}
+
+// src [count][9][MR] -> the 36 U_xi of F(4x4, 3x3), xi = 6 i + j.
+template <int MR>
+void weight_transform4_mr(const float* src, int64_t count, float* u, int64_t xi_stride) {
+  for (int64_t c = 0; c < count; ++c) {
+    const float* __restrict k = src + c * 9 * MR;
+    float* __restrict o = u + c * MR;
+#pragma omp simd
+    for (int l = 0; l < MR; ++l) {
+      const Six a = g6(k[l], k[3 * MR + l], k[6 * MR + l]);
+      const Six b = g6(k[MR + l], k[4 * MR + l], k[7 * MR + l]);
+      const Six d = g6(k[2 * MR + l], k[5 * MR + l], k[8 * MR + l]);
+      for (int i = 0; i < 6; ++i) {
+        const Six r = g6(pick(a, i), pick(b, i), pick(d, i));
+        float* __restrict row = o + 6 * i * xi_stride + l;
+        row[0] = r.v0, row[xi_stride] = r.v1, row[2 * xi_stride] = r.v2;
+        row[3 * xi_stride] = r.v3, row[4 * xi_stride] = r.v4, row[5 * xi_stride] = r.v5;
+      }
+    }
+  }
+}
+
+// src [count][25][MR] -> the 36 U_xi of F(2x2, 5x5). Two passes through `stage` ([6][5][MR], L1): the 30 values
+// of G g and the 25 taps at once would not fit the registers.
+template <int MR>
+void weight_transform25_mr(const float* src, int64_t count, float* u, int64_t xi_stride) {
+  alignas(64) float stage[6 * 5 * MR];
+  for (int64_t c = 0; c < count; ++c) {
+    const float* __restrict k = src + c * 25 * MR;
+    float* __restrict h = stage;
+    for (int s = 0; s < 5; ++s) {
+#pragma omp simd
+      for (int l = 0; l < MR; ++l) {
+        const Six col = g6(k[s * MR + l], k[(5 + s) * MR + l], k[(10 + s) * MR + l], k[(15 + s) * MR + l],
+                           k[(20 + s) * MR + l]);
+        h[s * MR + l] = col.v0, h[(5 + s) * MR + l] = col.v1, h[(10 + s) * MR + l] = col.v2;
+        h[(15 + s) * MR + l] = col.v3, h[(20 + s) * MR + l] = col.v4, h[(25 + s) * MR + l] = col.v5;
+      }
+    }
+    float* __restrict o = u + c * MR;
+    for (int i = 0; i < 6; ++i) {
+      const float* __restrict hi = h + 5 * i * MR;
+#pragma omp simd
+      for (int l = 0; l < MR; ++l) {
+        const Six r = g6(hi[l], hi[MR + l], hi[2 * MR + l], hi[3 * MR + l], hi[4 * MR + l]);
+        float* __restrict row = o + 6 * i * xi_stride + l;
+        row[0] = r.v0, row[xi_stride] = r.v1, row[2 * xi_stride] = r.v2;
+        row[3 * xi_stride] = r.v3, row[4 * xi_stride] = r.v4, row[5 * xi_stride] = r.v5;
+      }
+    }
+  }
+}
+
+#if defined(__AVX512F__)
+// AVX-512, MR = 14: the same arithmetic on whole registers, 14 of 16 lanes (GCC leaves the plain loops above
+// scalar at a trip count of 14: an F(2x2) panel took 225 cycles per input channel, now about 35, most of it
+// the 16 stores of 56 bytes, which mostly straddle two cache lines). F(2x2) stores whole registers except for
+// a block's last input channel: lanes 14 and 15 fall on the next channel's first two rows, which are written
+// next (ResNet-152 lean, one thread, three alternating pairs: 128.0-129.7 against 128.3-133.9 ms masked).
+struct Four512 {
+  __m512 v0, v1, v2, v3;
+};
+struct Six512 {
+  __m512 v0, v1, v2, v3, v4, v5;
+};
+inline Four512 g4(__m512 k0, __m512 k1, __m512 k2) {
+  const __m512 half = _mm512_set1_ps(0.5f);
+  return {k0, _mm512_mul_ps(half, _mm512_add_ps(_mm512_add_ps(k0, k1), k2)),
+          _mm512_mul_ps(half, _mm512_add_ps(_mm512_sub_ps(k0, k1), k2)), k2};
+}
+inline Six512 six512(__m512 v0, __m512 e, __m512 o, __m512 e2, __m512 o2, __m512 last) {
+  const __m512 sixth = _mm512_set1_ps(-1.0f / 6), twentyfourth = _mm512_set1_ps(1.0f / 24);
+  return {_mm512_mul_ps(_mm512_set1_ps(0.25f), v0), _mm512_mul_ps(sixth, _mm512_add_ps(e, o)),
+          _mm512_mul_ps(sixth, _mm512_sub_ps(e, o)),   _mm512_mul_ps(twentyfourth, _mm512_add_ps(e2, o2)),
+          _mm512_mul_ps(twentyfourth, _mm512_sub_ps(e2, o2)), last};
+}
+inline Six512 g6(__m512 k0, __m512 k1, __m512 k2) {
+  const __m512 e = _mm512_add_ps(k0, k2), e2 = _mm512_fmadd_ps(_mm512_set1_ps(4.0f), k2, k0);
+  return six512(k0, e, k1, e2, _mm512_mul_ps(_mm512_set1_ps(2.0f), k1), k2);
+}
+inline Six512 g6(__m512 k0, __m512 k1, __m512 k2, __m512 k3, __m512 k4) {
+  const __m512 e = _mm512_add_ps(_mm512_add_ps(k0, k2), k4), o = _mm512_add_ps(k1, k3);
+  const __m512 e2 = _mm512_fmadd_ps(_mm512_set1_ps(16.0f), k4, _mm512_fmadd_ps(_mm512_set1_ps(4.0f), k2, k0));
+  const __m512 o2 = _mm512_fmadd_ps(_mm512_set1_ps(8.0f), k3, _mm512_mul_ps(_mm512_set1_ps(2.0f), k1));
+  return six512(k0, e, o, e2, o2, k4);
+}
+constexpr __mmask16 kRows14 = 0x3FFF;
+inline void store4(float* o, int64_t stride, const Four512& r) {
+  _mm512_mask_storeu_ps(o, kRows14, r.v0), _mm512_mask_storeu_ps(o + stride, kRows14, r.v1);
+  _mm512_mask_storeu_ps(o + 2 * stride, kRows14, r.v2), _mm512_mask_storeu_ps(o + 3 * stride, kRows14, r.v3);
+}
+inline void store6(float* o, int64_t stride, const Six512& r) {
+  _mm512_mask_storeu_ps(o, kRows14, r.v0), _mm512_mask_storeu_ps(o + stride, kRows14, r.v1);
+  _mm512_mask_storeu_ps(o + 2 * stride, kRows14, r.v2), _mm512_mask_storeu_ps(o + 3 * stride, kRows14, r.v3);
+  _mm512_mask_storeu_ps(o + 4 * stride, kRows14, r.v4), _mm512_mask_storeu_ps(o + 5 * stride, kRows14, r.v5);
+}
+
+inline void store4_full(float* o, int64_t stride, const Four512& r) {
+  _mm512_storeu_ps(o, r.v0), _mm512_storeu_ps(o + stride, r.v1);
+  _mm512_storeu_ps(o + 2 * stride, r.v2), _mm512_storeu_ps(o + 3 * stride, r.v3);
+}
+template <>
+void weight_transform2_mr<14>(const float* src, int64_t count, float* u, int64_t xi_stride) {
+  for (int64_t c = 0; c < count; ++c) {
+    const float* k = src + c * 9 * 14;
+    __m512 t[9];
+    for (int q = 0; q < 9; ++q) t[q] = _mm512_maskz_loadu_ps(kRows14, k + q * 14);
+    const Four512 a = g4(t[0], t[3], t[6]), b = g4(t[1], t[4], t[7]), d = g4(t[2], t[5], t[8]);
+    float* o = u + c * 14;
+    if (c + 1 < count) {  // lanes 14 and 15 land on the next input channel's first two rows, written next
+      store4_full(o, xi_stride, g4(a.v0, b.v0, d.v0));
+      store4_full(o + 4 * xi_stride, xi_stride, g4(a.v1, b.v1, d.v1));
+      store4_full(o + 8 * xi_stride, xi_stride, g4(a.v2, b.v2, d.v2));
+      store4_full(o + 12 * xi_stride, xi_stride, g4(a.v3, b.v3, d.v3));
+    } else {
+      store4(o, xi_stride, g4(a.v0, b.v0, d.v0));
+      store4(o + 4 * xi_stride, xi_stride, g4(a.v1, b.v1, d.v1));
+      store4(o + 8 * xi_stride, xi_stride, g4(a.v2, b.v2, d.v2));
+      store4(o + 12 * xi_stride, xi_stride, g4(a.v3, b.v3, d.v3));
+    }
+  }
+}
+
+template <>
+void weight_transform4_mr<14>(const float* src, int64_t count, float* u, int64_t xi_stride) {
+  for (int64_t c = 0; c < count; ++c) {
+    const float* k = src + c * 9 * 14;
+    __m512 t[9];
+    for (int q = 0; q < 9; ++q) t[q] = _mm512_maskz_loadu_ps(kRows14, k + q * 14);
+    const Six512 a = g6(t[0], t[3], t[6]), b = g6(t[1], t[4], t[7]), d = g6(t[2], t[5], t[8]);
+    float* o = u + c * 14;
+    store6(o, xi_stride, g6(a.v0, b.v0, d.v0));
+    store6(o + 6 * xi_stride, xi_stride, g6(a.v1, b.v1, d.v1));
+    store6(o + 12 * xi_stride, xi_stride, g6(a.v2, b.v2, d.v2));
+    store6(o + 18 * xi_stride, xi_stride, g6(a.v3, b.v3, d.v3));
+    store6(o + 24 * xi_stride, xi_stride, g6(a.v4, b.v4, d.v4));
+    store6(o + 30 * xi_stride, xi_stride, g6(a.v5, b.v5, d.v5));
+  }
+}
+
+template <>
+void weight_transform25_mr<14>(const float* src, int64_t count, float* u, int64_t xi_stride) {
+  for (int64_t c = 0; c < count; ++c) {
+    const float* k = src + c * 25 * 14;
+    __m512 h[6][5];  // G g: row i, column s
+    for (int s = 0; s < 5; ++s) {
+      const Six512 col = g6(_mm512_maskz_loadu_ps(kRows14, k + s * 14), _mm512_maskz_loadu_ps(kRows14, k + (5 + s) * 14),
+                            _mm512_maskz_loadu_ps(kRows14, k + (10 + s) * 14),
+                            _mm512_maskz_loadu_ps(kRows14, k + (15 + s) * 14),
+                            _mm512_maskz_loadu_ps(kRows14, k + (20 + s) * 14));
+      h[0][s] = col.v0, h[1][s] = col.v1, h[2][s] = col.v2, h[3][s] = col.v3, h[4][s] = col.v4, h[5][s] = col.v5;
+    }
+    float* o = u + c * 14;
+    for (int i = 0; i < 6; ++i) store6(o + 6 * i * xi_stride, xi_stride, g6(h[i][0], h[i][1], h[i][2], h[i][3], h[i][4]));
+  }
+}
+#endif
+
+// The three above for the micro-kernels' MR (14 AVX-512, 6 AVX2, 4 scalar); `kind` 2 = F(2x2, 3x3), 4 = F(4x4, 3x3),
+// 25 = F(2x2, 5x5).
+template <int MR>
+void weight_transform_mr(int kind, const float* src, int64_t count, float* u, int64_t xi_stride) {
+  if (kind == 2) return weight_transform2_mr<MR>(src, count, u, xi_stride);
+  if (kind == 4) return weight_transform4_mr<MR>(src, count, u, xi_stride);
+  weight_transform25_mr<MR>(src, count, u, xi_stride);
+}
+void weight_transform(int kind, int mr, const float* src, int64_t count, float* u, int64_t xi_stride) {
+  switch (mr) {
+    case 14: return weight_transform_mr<14>(kind, src, count, u, xi_stride);
+    case 6: return weight_transform_mr<6>(kind, src, count, u, xi_stride);
+    case 4: return weight_transform_mr<4>(kind, src, count, u, xi_stride);
+    default: throw std::logic_error("winograd: no weight transform for a micro-kernel of " + std::to_string(mr) + " rows");
   }
 }
 

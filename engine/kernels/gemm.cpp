@@ -473,6 +473,25 @@ PackedA pack_a_into(const PackAShape& shape, const float* a, float* buffer, int6
   return fill_packed_a(shape, a, isa, std::shared_ptr<const float>(buffer, [](const float*) {}));
 }
 
+int64_t PackedALayout::floats() const { return round_up(std::max<int64_t>(1, m_padded * k), 16); }
+
+PackedALayout packed_a_layout(int64_t m, int64_t k, Isa isa) {
+  if (m < 0 || k < 0)
+    throw std::invalid_argument("packed_a_layout: negative dimension (m=" + std::to_string(m) + ", k=" +
+                                std::to_string(k) + ")");
+  const MicroKernel& mk = micro_kernel_for(isa);
+  return {.m = m, .k = k, .mr = mk.mr, .kc = k_block(mk, k), .m_padded = round_up(m, mk.mr), .isa = isa};
+}
+
+PackedA packed_a_view(const PackedALayout& layout, const float* panels) {
+  PackedA out;
+  // The aliasing constructor with no owner: a non-owning pointer without a control block, so making a view
+  // allocates nothing (the Winograd driver makes them at every forward).
+  out.panels_ = std::shared_ptr<const float>(std::shared_ptr<const float>(), panels);
+  out.m_ = layout.m, out.k_ = layout.k, out.kc_ = layout.kc, out.isa_ = layout.isa;
+  return out;
+}
+
 PackedA pack_a(const PackAShape& shape, const float* a, Precision precision) {
   if (precision == Precision::Fp32) return pack_a(shape, a);
   check_pack_shape("pack_a", shape, a);

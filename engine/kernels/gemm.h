@@ -15,6 +15,7 @@
 // sgemm may be called from inside the caller's own OpenMP parallel region: it then runs on that one thread.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <memory>
 
@@ -61,6 +62,8 @@ struct PackAShape {
   int64_t lda = 0;
 };
 
+struct PackedALayout;
+
 class PackedA {
  public:
   PackedA() = default;
@@ -72,6 +75,7 @@ class PackedA {
 
  private:
   friend PackedA pack_a(const PackAShape& shape, const float* a);
+  friend PackedA packed_a_view(const PackedALayout& layout, const float* panels);
   friend struct PackedAAccess;
   friend struct PackedABf16Access;
   std::shared_ptr<const float> panels_;
@@ -88,6 +92,22 @@ PackedA pack_a(const PackAShape& shape, const float* a, Precision precision);
 // instead of freshly mapped pages the kernel must zero.
 int64_t pack_a_floats(const PackAShape& shape);
 PackedA pack_a_into(const PackAShape& shape, const float* a, float* buffer, int64_t buffer_floats);
+
+// Where each element of an FP32 PackedA lives, for a producer that computes A straight into the panels (the
+// Winograd driver makes U from the plain kernels at every forward): K blocks of kc (the last one shorter), each
+// holding every mr-row panel of the whole (padded) M. Element (i, p) is at
+// panel_offset(i / mr, p - p % kc) + (p % kc) * mr + i % mr; rows past m are padding the producer zeroes.
+struct PackedALayout {
+  int64_t m = 0, k = 0, mr = 0, kc = 0, m_padded = 0;
+  Isa isa = Isa::Scalar;
+  int64_t floats() const;  // the buffer size pack_a_floats gives for this shape
+  // The first element of row panel r within the K block that starts at pc.
+  int64_t panel_offset(int64_t r, int64_t pc) const { return pc * m_padded + r * mr * std::min(kc, k - pc); }
+};
+// The layout pack_a would use for an [m, k] A on `isa` (its micro-kernel's MR and K block).
+PackedALayout packed_a_layout(int64_t m, int64_t k, Isa isa);
+// A PackedA over panels the caller filled in that layout and keeps alive for every use (not owned, not copied).
+PackedA packed_a_view(const PackedALayout& layout, const float* panels);
 
 // The rest of the problem for a packed A: op(B)[K, N] and C[M, N] (M, K come from the PackedA).
 struct PackedGemmShape {

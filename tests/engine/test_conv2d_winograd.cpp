@@ -1,7 +1,8 @@
 // Winograd F(2x2, 3x3) (engine/kernels/conv2d_winograd.h) against the scalar reference: exactly on small
 // integers (every intermediate is a multiple of 1/4, see the header) for every ISA, 1 and 2 threads and both
 // threading schemes, and within a measured bound on random floats; plus which layers pack_conv_weights gives it.
-// F(4x4, 3x3), whose transforms are not exact, within bounds on small integers and on random floats.
+// F(4x4, 3x3), whose transforms are not exact, within bounds on small integers and on random floats. The lean
+// path (WinogradSource: U made at each forward) against the packed one and the same bounds.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -311,6 +312,16 @@ double inexact_winograd_worst(const std::vector<ConvGeometry>& cases, int tile, 
         for (int64_t i = 0; i < ny; ++i) case_worst = std::max(case_worst, std::abs(y[i] - ref[i]) / mag[i]);
         EXPECT_LE(case_worst, bound) << g.to_string() << " isa " << kernels::isa_name(isa) << " threads " << threads;
         worst = std::max(worst, case_worst);
+        // The lean path (U made at each forward, in float where the packing rounds a double U once): the same bound.
+        const kernels::WinogradSource source = kernels::winograd_prepare_source(g, w.data(), tile);
+        std::vector<float> lean(ny, NAN);
+        kernels::winograd_forward(g, x.data(), source, b.data(), lean.data(), kernels::ConvActivation::Relu,
+                                  residual.data());
+        double lean_worst = 0;
+        for (int64_t i = 0; i < ny; ++i) lean_worst = std::max(lean_worst, std::abs(lean[i] - ref[i]) / mag[i]);
+        EXPECT_LE(lean_worst, bound) << "lean " << g.to_string() << " isa " << kernels::isa_name(isa) << " threads "
+                                     << threads;
+        worst = std::max(worst, lean_worst);
       }
     }
   }
@@ -369,6 +380,13 @@ TEST(Winograd, F4RandomFloatsWithinItsBound) {
     EXPECT_GT(scale, 0.5);
     EXPECT_LE(f4, 16.0 * gemm) << g.to_string();
     EXPECT_LE(f4, 2.5e-5 * scale) << g.to_string();
+    std::vector<float> lean(output_size(g));
+    kernels::winograd_forward(g, r.x.data(), kernels::winograd_prepare_source(g, r.w.data(), 4), r.b.data(), lean.data(),
+                              kernels::ConvActivation::None, nullptr);
+    const double f4_lean = r.max_error(lean);
+    std::printf("    lean (U made at the forward, in float): max |error| %.3g\n", f4_lean);
+    EXPECT_LE(f4_lean, 16.0 * gemm) << g.to_string();
+    EXPECT_LE(f4_lean, 2.5e-5 * scale) << g.to_string();
   }
 }
 
@@ -436,6 +454,113 @@ TEST(Winograd, F4ChosenForFewInputChannelsInFp32) {
   }
   EXPECT_THROW(kernels::winograd_pack_weights(narrow, wn.data(), kernels::Precision::Fp32, 3), std::invalid_argument);
   EXPECT_THROW(kernels::winograd_pack_weights(narrow, wn.data(), kernels::Precision::Bf16, 4), std::invalid_argument);
+}
+
+
+// Memory-lean Winograd for a scope (conv2d.h set_conv_winograd_lean).
+class ScopedLean {
+ public:
+  explicit ScopedLean(bool lean) : previous_(kernels::conv_winograd_lean()) { kernels::set_conv_winograd_lean(lean); }
+  ~ScopedLean() { kernels::set_conv_winograd_lean(previous_); }
+  ScopedLean(const ScopedLean&) = delete;
+  ScopedLean& operator=(const ScopedLean&) = delete;
+
+ private:
+  bool previous_;
+};
+
+// F(2x2, 3x3) with U made at each forward from the plain kernels gives the packed path's bits on random floats:
+// the weight transform does the packing's float operations in the same order and the GEMMs see the same panels,
+// whichever chunk of output channels they come in. Every ISA, 1 and 2 threads, bias, residual + ReLU, SiLU and
+// Hardswish; the shapes of winograd_cases() plus two whose U exceeds one chunk (kWinogradUChunkBytes): 512 ->
+// 160 on a 4x8 map (one block, the threads share it) and 300 -> 300 on 8x32 (two blocks).
+TEST(Winograd, LeanGivesThePackedPathsBitsInF2) {
+  Rng rng(31);
+  std::vector<ConvGeometry> cases = winograd_cases();
+  cases.push_back(geom3x3(1, 512, 4, 8, 160, 1));
+  cases.push_back(geom3x3(1, 300, 8, 32, 300, 1));
+  for (const ConvGeometry& g : cases) {
+    const int64_t ny = output_size(g);
+    std::vector<float> x(input_size(g)), w(weight_size(g)), b(g.out_channels), residual(ny);
+    for (auto* v : {&x, &w, &b, &residual})
+      for (float& f : *v) f = static_cast<float>(rng.uniform(-1.0, 1.0));
+    for (kernels::Isa isa : kernels::supported_isas()) {
+      kernels::ScopedIsa scoped(isa);
+      const std::vector<kernels::PackedA> u = kernels::winograd_pack_weights(g, w.data(), kernels::Precision::Fp32, 2);
+      const kernels::WinogradSource source = kernels::winograd_prepare_source(g, w.data(), 2);
+      ASSERT_EQ(source.positions(), 16);
+      for (int threads : {1, 2}) {
+        ScopedNumThreads scoped_threads(threads);
+        SCOPED_TRACE(g.to_string() + " isa " + kernels::isa_name(isa) + " threads " + std::to_string(threads));
+        for (kernels::ConvActivation act : {kernels::ConvActivation::None, kernels::ConvActivation::Relu,
+                                            kernels::ConvActivation::Silu, kernels::ConvActivation::Hardswish}) {
+          const float* res = act == kernels::ConvActivation::Relu ? residual.data() : nullptr;
+          std::vector<float> lean(ny, NAN), packed(ny, NAN);
+          kernels::winograd_forward(g, x.data(), source, b.data(), lean.data(), act, res);
+          kernels::winograd_forward(g, x.data(), u, b.data(), packed.data(), act, res);
+          ASSERT_EQ(0, std::memcmp(lean.data(), packed.data(), sizeof(float) * ny)) << kernels::conv_activation_name(act);
+        }
+      }
+    }
+  }
+}
+
+// What the packing keeps in lean mode: the plain kernels (WinogradSource) for FP32 Winograd layers, F(4x4) and
+// F(2x2, 5x5) included, the im2col GEMM from kLeanGemmMinInChannels input channels, packed U in BF16; the
+// forward on the lean packing with no plain weights equals the reference exactly on small integers (F(2x2)).
+// A source that does not fit the layer is refused.
+TEST(Winograd, LeanPackingKeepsThePlainKernels) {
+  Rng rng(32);
+  const ScopedLean lean(true);
+  {
+    const kernels::ScopedWinogradF4 f2_only(false);
+    for (const ConvGeometry& g : winograd_cases()) {
+      if (g.in_channels < 16 || g.out_channels < 16) continue;
+      const int64_t ny = output_size(g);
+      const auto x = small_ints(input_size(g), rng), w = small_ints(weight_size(g), rng);
+      const auto b = small_ints(g.out_channels, rng), residual = small_ints(ny, rng);
+      std::vector<float> ref(ny);
+      kernels::conv2d_forward_reference<float>(g, x.data(), w.data(), b.data(), ref.data());
+      for (int64_t i = 0; i < ny; ++i) ref[i] = std::max(0.0f, ref[i] + residual[i]);
+      const kernels::PackedConvWeights packed = kernels::pack_conv_weights(g, w.data());
+      ASSERT_EQ(packed.algorithm, ConvAlgorithm::Winograd) << g.to_string();
+      EXPECT_TRUE(packed.winograd.empty());
+      EXPECT_FALSE(packed.winograd_source.empty());
+      EXPECT_TRUE(packed.holds_weights());
+      for (int threads : {1, 2}) {
+        ScopedNumThreads scoped_threads(threads);
+        std::vector<float> y(ny, NAN);
+        kernels::conv2d_forward_packed(g, x.data(), packed, nullptr, b.data(), y.data(), kernels::ConvActivation::Relu,
+                                       residual.data());
+        EXPECT_EQ(y, ref) << g.to_string() << " threads " << threads;
+      }
+    }
+  }
+  const ConvGeometry narrow = geom3x3(1, 64, 16, 64, 64, 1), deep = geom3x3(1, 512, 4, 16, 512, 1);
+  ConvGeometry five = geom3x3(1, 64, 15, 63, 192, 2);
+  five.kernel_h = five.kernel_w = 5;
+  const auto wn = small_ints(weight_size(narrow), rng), wd = small_ints(weight_size(deep), rng);
+  const auto w5 = small_ints(weight_size(five), rng);
+  {
+    const kernels::ScopedWinogradF4 on(true);
+    EXPECT_EQ(kernels::pack_conv_weights(narrow, wn.data()).winograd_source.tile, 4);
+  }
+  EXPECT_EQ(kernels::pack_conv_weights(deep, wd.data()).algorithm, ConvAlgorithm::Im2colGemm);
+  if (kernels::winograd_5x5_enabled()) {
+    EXPECT_EQ(kernels::pack_conv_weights(five, w5.data()).winograd_source.kernel, 5);
+  }
+  {
+    const kernels::ScopedPackingPrecision bf16(kernels::Precision::Bf16);
+    const kernels::PackedConvWeights p = kernels::pack_conv_weights(narrow, wn.data());
+    EXPECT_TRUE(p.winograd_source.empty());
+    EXPECT_EQ(p.winograd.size(), 16u);
+  }
+  const kernels::WinogradSource source = kernels::winograd_prepare_source(narrow, wn.data(), 2);
+  std::vector<float> x(input_size(deep)), y(output_size(deep));
+  EXPECT_THROW(kernels::winograd_forward(deep, x.data(), source, nullptr, y.data(), kernels::ConvActivation::None,
+                                         nullptr),
+               std::invalid_argument);
+  EXPECT_THROW(kernels::winograd_prepare_source(five, w5.data(), 4), std::invalid_argument);
 }
 
 }  // namespace

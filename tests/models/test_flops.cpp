@@ -165,5 +165,20 @@ TEST(BenchModel, ProfileJsonListsEveryLayer) {
   EXPECT_EQ(convs, 52);  // mobilenet_v3_small's Conv2d modules (torchvision), each run once
 }
 
+// --winograd on (the default), lean and off are reported as run; anything else is refused, naming the choices.
+TEST(BenchModel, WinogradModesReportedAndABadOneRefused) {
+  for (const std::string mode : {"", "on", "lean", "off"}) {
+    std::vector<std::string> args = {"bench", "--arch", "resnet18", "--height", "64", "--width", "96",
+                                     "--threads", "1", "--warmup", "0", "--runs", "1", "--json"};
+    if (!mode.empty()) args.insert(args.end(), {"--winograd", mode});
+    std::string js;
+    ASSERT_EQ(test::run_omniloc(args, &js), 0) << js;
+    EXPECT_EQ(nlohmann::json::parse(js)["winograd"], mode.empty() ? "on" : mode);
+  }
+  std::string err;
+  EXPECT_NE(test::run_omniloc({"bench", "--arch", "resnet18", "--winograd", "sometimes"}, &err), 0);
+  EXPECT_NE(err.find("lean"), std::string::npos) << err;
+}
+
 }  // namespace
 }  // namespace omniloc
