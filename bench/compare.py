@@ -20,12 +20,14 @@ peak = 2 x MACs / median / (232 GFLOP/s x threads), MACs from omniloc's JSON; ea
 over its own 1-thread median; each peer's peak RSS (VmHWM, MiB); omniloc's weights (params x 4 bytes, MiB).
 
   bench/compare [--archs a,b] [--threads 1,2] [--runs 3] [--warmup 1] [--rounds 1] [--markdown] [--json FILE]
+                [--omniloc-args "--winograd lean"]   (passed to omniloc bench and infer)
   bench/compare --train ...    a training step instead, omniloc vs PyTorch (bench/compare_train.py, --train --help)
 """
 import argparse
 import datetime
 import json
 import os
+import shlex
 import shutil
 import statistics
 import subprocess
@@ -374,13 +376,13 @@ def read_f32(path):
     return np.fromfile(path, dtype='<f4')
 
 
-def logits_check(bb, omniloc, ort_logits, threads):
+def logits_check(bb, omniloc, ort_logits, threads, omniloc_args=''):
     """omniloc infer on the converted model vs ORT's and PyTorch's logits on the same input and weights."""
     import numpy as np
     model = bb.omniloc_model(omniloc)
     out = bb.path(f'omniloc_logits.t{threads}.npy')
     run_quiet([omniloc, 'infer', '--model', model, '--input', bb.path('input.npy'), '--logits', out, '--json',
-               '--threads', str(threads)], f'omniloc infer of {bb.arch}')
+               '--threads', str(threads), *shlex.split(omniloc_args)], f'omniloc infer of {bb.arch}')
     om = np.load(out).astype(np.float64).ravel()
     pt = read_f32(bb.path('pytorch_logits.f32')).astype(np.float64)
     r = {'max_abs_logit': float(np.abs(pt).max()),
@@ -448,6 +450,8 @@ def main_args(argv):
     ap.add_argument('--cache', default=os.path.join(REPO, '.cache', 'compare'), help='exported models')
     ap.add_argument('--ort-prefix', default=os.path.join(REPO, '.cache', 'peers', 'ort'),
                     help='npm --prefix folder for onnxruntime-node')
+    ap.add_argument('--omniloc-args', default='',
+                    help='extra arguments for omniloc bench and infer, e.g. "--winograd lean" (default none)')
     ap.add_argument('--no-check', action='store_true', help='skip the logits check (omniloc infer vs ORT/PyTorch)')
     ap.add_argument('--markdown', action='store_true', help='print the table as Markdown')
     ap.add_argument('--json', help='also write every measurement to this file')
@@ -480,7 +484,8 @@ def time_peer(peer, a, bb, threads, ort_logits_out):
                          shape, '--seed', str(bb.seed), *common,
                          *(['--bn-stats', stats] if os.path.exists(stats) else [])], f'PyTorch on {bb.arch}')
     return run_json([a.omniloc, 'bench', '--arch', bb.arch, '--height', str(a.height), '--width', str(a.width),
-                     '--batch', str(a.batch), '--classes', str(NUM_CLASSES), *common, '--json'],
+                     '--batch', str(a.batch), '--classes', str(NUM_CLASSES), *common, '--json',
+                     *shlex.split(a.omniloc_args)],
                     f'omniloc bench on {bb.arch}')
 
 
@@ -554,7 +559,7 @@ def measure(a, peers, skipped):
             rows.append(row)
         if not a.no_check and arch not in checks:
             try:
-                checks[arch] = logits_check(bb, a.omniloc, ort_logits, max(a.threads))
+                checks[arch] = logits_check(bb, a.omniloc, ort_logits, max(a.threads), a.omniloc_args)
                 meta = bb.meta()
                 if meta.get('onnx_replaced'):
                     checks[arch]['onnx_replaced'] = meta['onnx_replaced']
