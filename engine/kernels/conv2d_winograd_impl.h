@@ -448,9 +448,9 @@ void weight_transform25_mr(const float* src, int64_t count, float* u, int64_t xi
 #if defined(__AVX512F__)
 // AVX-512, MR = 14: the same arithmetic on whole registers, 14 of 16 lanes (GCC leaves the plain loops above
 // scalar at a trip count of 14: an F(2x2) panel took 225 cycles per input channel, now about 35, most of it
-// the 16 stores of 56 bytes, which mostly straddle two cache lines). F(2x2) stores whole registers except for
-// a block's last input channel: lanes 14 and 15 fall on the next channel's first two rows, which are written
-// next (ResNet-152 lean, one thread, three alternating pairs: 128.0-129.7 against 128.3-133.9 ms masked).
+// the 16 stores of 56 bytes, which mostly straddle two cache lines). F(2x2) stores all 16 lanes except for a
+// block's last input channel (ResNet-152 lean, one thread, three alternating pairs: 128.0-129.7 against
+// 128.3-133.9 ms storing 14).
 struct Four512 {
   __m512 v0, v1, v2, v3;
 };
@@ -479,9 +479,9 @@ inline Six512 g6(__m512 k0, __m512 k1, __m512 k2, __m512 k3, __m512 k4) {
   return six512(k0, e, o, e2, o2, k4);
 }
 constexpr __mmask16 kRows14 = 0x3FFF;
-inline void store4(float* o, int64_t stride, const Four512& r) {
-  _mm512_mask_storeu_ps(o, kRows14, r.v0), _mm512_mask_storeu_ps(o + stride, kRows14, r.v1);
-  _mm512_mask_storeu_ps(o + 2 * stride, kRows14, r.v2), _mm512_mask_storeu_ps(o + 3 * stride, kRows14, r.v3);
+inline void store4(float* o, int64_t stride, const Four512& r, __mmask16 lanes) {
+  _mm512_mask_storeu_ps(o, lanes, r.v0), _mm512_mask_storeu_ps(o + stride, lanes, r.v1);
+  _mm512_mask_storeu_ps(o + 2 * stride, lanes, r.v2), _mm512_mask_storeu_ps(o + 3 * stride, lanes, r.v3);
 }
 inline void store6(float* o, int64_t stride, const Six512& r) {
   _mm512_mask_storeu_ps(o, kRows14, r.v0), _mm512_mask_storeu_ps(o + stride, kRows14, r.v1);
@@ -489,10 +489,6 @@ inline void store6(float* o, int64_t stride, const Six512& r) {
   _mm512_mask_storeu_ps(o + 4 * stride, kRows14, r.v4), _mm512_mask_storeu_ps(o + 5 * stride, kRows14, r.v5);
 }
 
-inline void store4_full(float* o, int64_t stride, const Four512& r) {
-  _mm512_storeu_ps(o, r.v0), _mm512_storeu_ps(o + stride, r.v1);
-  _mm512_storeu_ps(o + 2 * stride, r.v2), _mm512_storeu_ps(o + 3 * stride, r.v3);
-}
 template <>
 void weight_transform2_mr<14>(const float* src, int64_t count, float* u, int64_t xi_stride) {
   for (int64_t c = 0; c < count; ++c) {
@@ -501,17 +497,12 @@ void weight_transform2_mr<14>(const float* src, int64_t count, float* u, int64_t
     for (int q = 0; q < 9; ++q) t[q] = _mm512_maskz_loadu_ps(kRows14, k + q * 14);
     const Four512 a = g4(t[0], t[3], t[6]), b = g4(t[1], t[4], t[7]), d = g4(t[2], t[5], t[8]);
     float* o = u + c * 14;
-    if (c + 1 < count) {  // lanes 14 and 15 land on the next input channel's first two rows, written next
-      store4_full(o, xi_stride, g4(a.v0, b.v0, d.v0));
-      store4_full(o + 4 * xi_stride, xi_stride, g4(a.v1, b.v1, d.v1));
-      store4_full(o + 8 * xi_stride, xi_stride, g4(a.v2, b.v2, d.v2));
-      store4_full(o + 12 * xi_stride, xi_stride, g4(a.v3, b.v3, d.v3));
-    } else {
-      store4(o, xi_stride, g4(a.v0, b.v0, d.v0));
-      store4(o + 4 * xi_stride, xi_stride, g4(a.v1, b.v1, d.v1));
-      store4(o + 8 * xi_stride, xi_stride, g4(a.v2, b.v2, d.v2));
-      store4(o + 12 * xi_stride, xi_stride, g4(a.v3, b.v3, d.v3));
-    }
+    // Lanes 14 and 15 land on the next input channel's first two rows, written next; not past the last one.
+    const __mmask16 lanes = c + 1 < count ? __mmask16(0xFFFF) : kRows14;
+    store4(o, xi_stride, g4(a.v0, b.v0, d.v0), lanes);
+    store4(o + 4 * xi_stride, xi_stride, g4(a.v1, b.v1, d.v1), lanes);
+    store4(o + 8 * xi_stride, xi_stride, g4(a.v2, b.v2, d.v2), lanes);
+    store4(o + 12 * xi_stride, xi_stride, g4(a.v3, b.v3, d.v3), lanes);
   }
 }
 
