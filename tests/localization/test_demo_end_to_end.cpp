@@ -79,6 +79,11 @@ TEST(DemoEndToEnd, SmallRunProducesEveryOutputAndTheCommandsAgree) {
   bool found = false;
   for (const auto& e : vm.entries()) found |= e.image == j["map_image"].get<std::string>() && e.x == j["x"].get<float>();
   EXPECT_TRUE(found) << "the estimate is not a map image's position";
+  // --winograd is accepted here as on infer and bench (MobileNetV3 has no Winograd layer: the same answer).
+  std::string lean;
+  ASSERT_EQ(test::run_omniloc({"localize", "--model", model, "--map", map, "--json", "--winograd", "lean",
+                               query.string()}, &lean), 0) << lean;
+  EXPECT_EQ(nlohmann::json::parse(lean.substr(lean.find('{')))["map_image"], j["map_image"]);
 
   // A map whose recorded model differs is refused, naming the problem.
   VisualMap other(vm.arch(), "0000000000000000", vm.descriptor_size(), vm.room_names());
