@@ -43,6 +43,11 @@ void set_winograd_5x5(bool enabled);
 // channels, in these backbones the layers with large maps.
 std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w,
                                            Precision precision = Precision::Fp32, int tile = 2);
+// The FP32 driver on held U for output channels [co_base, co_base + u[0].m()) only (ReLU or no activation):
+// winograd_forward on the whole layer, and the lean driver (conv2d_winograd_lean.cpp) on a chunk of U it made.
+void winograd_forward_rows(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, int64_t co_base,
+                           const float* bias, float* y, ConvActivation act, const float* residual);
+
 // (WinogradSource, the FP32 weights as the forward keeps them: engine/kernels/winograd_source.h.)
 // `w` [Cout, Cin, r, r] for g (winograd_supports or winograd5_supports; tile 2 or, for 3x3, 4), for the active ISA.
 WinogradSource winograd_prepare_source(const ConvGeometry& g, const float* w, int tile = 2);
@@ -118,6 +123,8 @@ struct WinogradTransforms {
 };
 // Floats of scratch either transform needs for a block of this width.
 int64_t winograd_transform_scratch(const WinogradBlock& b);
+// The transforms of the active ISA.
+WinogradTransforms winograd_transforms();
 WinogradTransforms winograd_transforms_scalar();
 WinogradTransforms winograd_transforms_avx2();
 WinogradTransforms winograd_transforms_avx512();

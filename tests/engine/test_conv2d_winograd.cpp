@@ -472,13 +472,14 @@ class ScopedLean {
 // F(2x2, 3x3) with U made at each forward from the plain kernels gives the packed path's bits on random floats:
 // the weight transform does the packing's float operations in the same order and the GEMMs see the same panels,
 // whichever chunk of output channels they come in. Every ISA, 1 and 2 threads, bias, residual + ReLU, SiLU and
-// Hardswish; the shapes of winograd_cases() plus two whose U exceeds one chunk (kWinogradUChunkBytes): 512 ->
-// 160 on a 4x8 map (one block, the threads share it) and 300 -> 300 on 8x32 (two blocks).
+// Hardswish; the shapes of winograd_cases() plus three whose U exceeds one chunk (kWinogradUChunkBytes): 512 ->
+// 160 on a 4x8 map (one block, the threads share it), 300 -> 300 on 8x32 (two blocks) and on 5x10, batch 2.
 TEST(Winograd, LeanGivesThePackedPathsBitsInF2) {
   Rng rng(31);
   std::vector<ConvGeometry> cases = winograd_cases();
   cases.push_back(geom3x3(1, 512, 4, 8, 160, 1));
   cases.push_back(geom3x3(1, 300, 8, 32, 300, 1));
+  cases.push_back(geom3x3(2, 300, 5, 10, 300, 1));  // batch 2, an odd map, two chunks
   for (const ConvGeometry& g : cases) {
     const int64_t ny = output_size(g);
     std::vector<float> x(input_size(g)), w(weight_size(g)), b(g.out_channels), residual(ny);
