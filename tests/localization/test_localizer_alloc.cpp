@@ -14,6 +14,7 @@
 #include <cstdlib>
 #include <new>
 
+#include "engine/kernels/conv2d.h"
 #include "engine/random.h"
 #include "localization/localizer.h"
 #include "models/backbone.h"
@@ -150,10 +151,9 @@ void expect_same(const Localization& a, const Localization& b) {
   EXPECT_EQ(a.probabilities, b.probabilities);
 }
 
-class LocalizerAllocation : public ::testing::TestWithParam<std::string> {};
-
-TEST_P(LocalizerAllocation, NoHeapAllocationPerCallOnceWarm) {
-  Localizer loc = make_localizer(GetParam());
+void expect_no_allocation_once_warm(const std::string& arch) {
+  SCOPED_TRACE(arch);
+  Localizer loc = make_localizer(arch);
   // At the model's input size, as a robot's camera delivers it, and at twice it (the demo's 512x128 panoramas
   // for a 256x64 model): resized into the localizer's own buffer, which must not allocate either once warm.
   for (const int scale : {1, 2}) {
@@ -173,7 +173,7 @@ TEST_P(LocalizerAllocation, NoHeapAllocationPerCallOnceWarm) {
       }
       expect_same(first, out);
     }
-    EXPECT_EQ(allocations, 0) << GetParam() << ": heap allocations over 3 warm localize() calls, image "
+    EXPECT_EQ(allocations, 0) << arch << ": heap allocations over 3 warm localize() calls, image "
                               << image.width << "x" << image.height;
   }
   // The returning overload gives the same answer (it allocates its result, by design).
@@ -181,6 +181,19 @@ TEST_P(LocalizerAllocation, NoHeapAllocationPerCallOnceWarm) {
   Localization reused;
   loc.localize(image, reused);
   expect_same(reused, loc.localize(image));
+}
+
+class LocalizerAllocation : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(LocalizerAllocation, NoHeapAllocationPerCallOnceWarm) { expect_no_allocation_once_warm(GetParam()); }
+
+// Lean Winograd (U made at each forward into per-thread scratch, PackedA views over it): no allocation either,
+// on the two families with Winograd layers (AlexNet's 3x3s and 5x5, ResNet's bottleneck 3x3s).
+TEST(LocalizerAllocationLeanWinograd, NoHeapAllocationPerCallOnceWarm) {
+  const bool previous = kernels::conv_winograd_lean();
+  kernels::set_conv_winograd_lean(true);
+  for (const char* arch : {"alexnet", "resnet50"}) expect_no_allocation_once_warm(arch);
+  kernels::set_conv_winograd_lean(previous);
 }
 
 // By default one member per block type (every layer class the registry uses: AlexNet's plain convs and
