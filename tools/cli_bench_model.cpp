@@ -143,8 +143,10 @@ int run_bench_model(const std::vector<std::string>& args) {
                 runs, cpu_time ? " (process CPU time)" : "", *fastest, median, *slowest, mean);
     std::printf("  %.2f GFLOP/s  (FLOPs = 2 x %.3f G conv+linear MACs, at the median)\n", gflops,
                 static_cast<double>(flops.macs) / 1e9);
-    std::printf("  peak RSS %.1f MiB, engine storage peak %.1f MiB (live + cached buffers), weights %.1f MiB%s\n",
-                rss, storage_peak, weights_mib, net->inference_only() ? "" : " (plain copies kept)");
+    std::printf("  peak RSS %.1f MiB (%.2fx the weights), engine storage peak %.1f MiB (live + cached buffers), weights "
+                "%.1f MiB%s\n",
+                rss, weights_mib > 0 ? rss / weights_mib : 0.0, storage_peak, weights_mib,
+                net->inference_only() ? "" : " (plain copies kept)");
   }
   return 0;
 }
