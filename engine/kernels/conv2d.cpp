@@ -115,8 +115,9 @@ bool winograd_pays(const ConvGeometry& g) {
 
 // A stem like MobileNetV3's (3 -> 16, 3x3 stride 2): with K = 27 and M = 16 the packed im2col GEMM spends its
 // time gathering the panel; the direct grouped kernel (groups 1 is one group of 3 -> Cout) reads the input in
-// place: bench_conv's features.0 rows, 1.5x (docs/convolution.md). EfficientNetV2's 3 -> 32 stem was not
-// measured against the packed GEMM, so it stays there. Inference only (pack_conv_weights): training keeps
+// place: bench_conv's features.0 rows, 1.5x (docs/convolution.md). EfficientNetV2's 3 -> 32 stem stays on the
+// packed GEMM: on the grouped kernel (SiLU in its store) it took 0.49 against 0.40 ms in the network's profile
+// on one thread, 0.39-0.41 against 0.29-0.31 on two (session 12). Inference only (pack_conv_weights): training keeps
 // choose_conv_algorithm's GEMM.
 namespace {
 bool stem_direct_pays(const ConvGeometry& g) {
@@ -168,8 +169,9 @@ void apply_activation(const ConvGeometry& g, ConvActivation act, float* y) {
   apply_activation(act, y, g.batch * g.out_channels * g.out_h() * g.out_w());
 }
 
-// What the GEMM's epilogue and the Winograd and grouped kernels apply themselves: ReLU, and in the BF16 GEMM's
-// store SiLU (gemm.h: the FP32 drivers' asm store knows only ReLU); the rest runs after.
+// What the GEMM's epilogue and the Winograd kernels apply themselves: ReLU, and in the BF16 GEMM's store SiLU
+// (gemm.h: the FP32 drivers' asm store knows only ReLU); the rest runs after. (The depthwise and grouped
+// kernels apply every activation in their stores.)
 GemmActivation gemm_activation(ConvActivation act, Precision precision = Precision::Fp32) {
   if (act == ConvActivation::Relu) return GemmActivation::Relu;
   if (act == ConvActivation::Silu && precision == Precision::Bf16) return GemmActivation::Silu;
@@ -195,8 +197,8 @@ void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const
       depthwise_for_active_isa().forward(g, x, w, bias, y, act);
       return;
     case ConvAlgorithm::Grouped:
-      depthwise_for_active_isa().grouped_forward(g, x, w, bias, y, act == ConvActivation::Relu);
-      break;
+      depthwise_for_active_isa().grouped_forward(g, x, w, bias, y, act);
+      return;
     case ConvAlgorithm::Winograd:
       winograd_forward(g, x, winograd_pack_weights(g, w), bias, y, act, nullptr);
       return;

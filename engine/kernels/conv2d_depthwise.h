@@ -16,7 +16,7 @@ struct DepthwiseKernels {
   void (*backward_weight)(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w);
   // Any groups; meant for small Cin/G and Cout/G.
   void (*grouped_forward)(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
-                          bool relu);
+                          ConvActivation act);
   void (*grouped_backward_input)(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x);
   void (*grouped_backward_weight)(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w);
 };

@@ -28,7 +28,8 @@ struct GroupedSpan {
 
 template <class V, int OCB, int NV>
 void grouped_block(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* scratch,
-                   const float* const* wrow, const float* bias, bool relu, float* const* out, GroupedSpan span) {
+                   const float* const* wrow, const float* bias, ConvActivation act, float* const* out,
+                   GroupedSpan span) {
   using R = typename V::reg;
   constexpr int64_t W = V::width;
   const int64_t cin_g = g.in_per_group(), taps = g.kernel_area(), wo = g.out_w();
@@ -54,27 +55,30 @@ void grouped_block(const ConvGeometry& g, const PaddedLayout& l, const int64_t* 
       }
     }
   }
-  const R vz = V::zero();
-  for (int o = 0; o < OCB; ++o) {
-    if (relu)
-      for (int v = 0; v < NV; ++v) acc[o][v] = V::max(acc[o][v], vz);
-    for (int v = 0; v < NV; ++v) {
-      float* dst = out[o] + span.oh * wo + out_off[v];
-      if (live[v] == W) {
-        V::storeu(dst, acc[o][v]);
-      } else {
-        alignas(64) float tail[W];
-        V::storeu(tail, acc[o][v]);
-        for (int64_t i = 0; i < live[v]; ++i) dst[i] = tail[i];
+  // The activation as a compile-time constant (conv2d_pointwise_activation.h), in registers: a stem's Hardswish
+  // or SiLU is no pass over the output afterwards.
+  conv_activation_detail::with_activation(act, [&](auto a) {
+    constexpr ConvActivation A = decltype(a)::value;
+    for (int o = 0; o < OCB; ++o)
+      for (int v = 0; v < NV; ++v) {
+        const R res = conv_activation_detail::apply_static<V, A>(acc[o][v]);
+        float* dst = out[o] + span.oh * wo + out_off[v];
+        if (live[v] == W) {
+          V::storeu(dst, res);
+        } else {
+          alignas(64) float tail[W];
+          V::storeu(tail, res);
+          for (int64_t i = 0; i < live[v]; ++i) dst[i] = tail[i];
+        }
       }
-    }
-  }
+  });
 }
 
 // Output rows oh_begin .. oh_end - 1 of OCB channels.
 template <class V, int OCB>
 void grouped_rows(const ConvGeometry& g, const PaddedLayout& l, const int64_t* tap_off, const float* scratch,
-                  const float* w_oc, const float* bias, bool relu, float* y_oc, int64_t oh_begin, int64_t oh_end) {
+                  const float* w_oc, const float* bias, ConvActivation act, float* y_oc, int64_t oh_begin,
+                  int64_t oh_end) {
   constexpr int64_t W = V::width;
   constexpr int NV = V::grouped_vectors;
   const int64_t ho = g.out_h(), wo = g.out_w(), wsize = g.in_per_group() * g.kernel_area();
@@ -88,20 +92,20 @@ void grouped_rows(const ConvGeometry& g, const PaddedLayout& l, const int64_t* t
     const int vpr = static_cast<int>(vectors_per_row);
     const int64_t rows = NV / vpr;
     for (; oh + rows <= oh_end; oh += rows)
-      grouped_block<V, OCB, NV>(g, l, tap_off, scratch, wrow, bias, relu, out, GroupedSpan{oh, 0, vpr});
+      grouped_block<V, OCB, NV>(g, l, tap_off, scratch, wrow, bias, act, out, GroupedSpan{oh, 0, vpr});
   }
   for (; oh < oh_end; ++oh) {
     int64_t ow = 0;
     for (; ow + NV * W <= wo; ow += NV * W)
-      grouped_block<V, OCB, NV>(g, l, tap_off, scratch, wrow, bias, relu, out, GroupedSpan{oh, ow, NV});
+      grouped_block<V, OCB, NV>(g, l, tap_off, scratch, wrow, bias, act, out, GroupedSpan{oh, ow, NV});
     for (; ow < wo; ow += W)
-      grouped_block<V, OCB, 1>(g, l, tap_off, scratch, wrow, bias, relu, out, GroupedSpan{oh, ow, 1});
+      grouped_block<V, OCB, 1>(g, l, tap_off, scratch, wrow, bias, act, out, GroupedSpan{oh, ow, 1});
   }
 }
 
 template <class V>
 void grouped_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
-                     bool relu) {
+                     ConvActivation act) {
   const PaddedLayout l = padded_layout<V>(g);
   const int64_t cin_g = g.in_per_group(), cout_g = g.out_per_group(), taps = g.kernel_area();
   const int64_t in_plane = g.in_h * g.in_w, out_plane = g.out_h() * g.out_w();
@@ -114,7 +118,7 @@ void grouped_forward(const ConvGeometry& g, const float* x, const float* w, cons
     auto run = [&](auto ocb) {
       constexpr int OCB = decltype(ocb)::value;
       const int64_t c = grp * cout_g + oc;
-      grouped_rows<V, OCB>(g, l, tap_off, scratch, w + c * cin_g * taps, bias ? bias + c : nullptr, relu,
+      grouped_rows<V, OCB>(g, l, tap_off, scratch, w + c * cin_g * taps, bias ? bias + c : nullptr, act,
                            y + (n * g.out_channels + c) * out_plane, oh_begin, oh_end);
       oc += OCB;
     };

@@ -157,13 +157,14 @@ ConvGeometry geom(int64_t n, int64_t cin, int64_t h, int64_t w, int64_t cout, in
 
 // Every inference algorithm an EfficientNetV2 SiLU layer can land on, through pack_conv_weights and
 // conv2d_forward_packed in both packing precisions: the direct 1x1 (K <= 256) and the GEMM 1x1 (K 300), the
-// im2col GEMM (3x3 stride 2, the stem), Winograd (3x3 stride 1, odd output sizes: partial tiles and blocks),
+// im2col GEMM or the direct grouped kernel (3x3 stride 2 stems), Winograd (3x3 stride 1, odd output sizes: partial tiles and blocks),
 // depthwise; with a residual too; one and two threads.
 TEST(SiluFused, ConvInferencePathsWithinTheUlpBoundOfTheReference) {
   // The bound needs exact pre-activations: F(2x2) Winograd's on small integers (F(4x4) rounds them).
   const kernels::ScopedWinogradF4 f2_only(false);
   const std::vector<ConvGeometry> cases = {
       geom(1, 24, 5, 37, 40, 1, 1, 0),   geom(2, 300, 3, 11, 20, 1, 1, 0), geom(1, 3, 17, 33, 32, 3, 2, 1),
+      geom(1, 3, 17, 33, 16, 3, 2, 1),  // a MobileNetV3-like stem: the direct grouped kernel
       geom(1, 16, 9, 13, 24, 3, 1, 1),   geom(1, 32, 20, 40, 32, 3, 1, 1), geom(2, 48, 7, 19, 48, 3, 1, 1, 48),
       geom(1, 20, 6, 10, 30, 3, 2, 1)};
   Rng rng(72);
