@@ -93,7 +93,11 @@ struct Plan {
 // tiles, and sharing one transformed input means each core reading what the other wrote. Idle machine, two
 // threads, the 35 layer3 3x3s: one block per thread 19.9-20.0 ms, channel split 18.9-19.2 ms; one shared input
 // transform (split by channels, a barrier) made the network 4 ms slower. One block only (layer4's 16 tiles)
-// stays on the shared scheme, which measured 6 % faster there.
+// stays on the shared scheme, which measured 6 % faster there. F(2x2) only: the six-point variants' input
+// transform (36 values a tile, two passes) costs more done twice than U streamed past both threads; one block per
+// thread instead, two threads, four alternating profile runs: ResNet-152's seven layer2 3x3s (F(4x4), two
+// blocks) 3.68-3.80 -> 3.39-3.44 ms, EfficientNetV2-L's six 96 -> 384 on 16x64 5.49-5.64 -> 5.06-5.20 ms (one
+// outlier 5.62), the layers' sums 71.6-72.5 -> 71.0-71.6 and 85.0-85.8 -> 84.2-84.6 ms (session 12).
 void forward_split_output_channels(const Plan& plan, int threads) {
   const ConvGeometry& g = plan.g;
   const int P = plan.positions;
@@ -311,7 +315,7 @@ void winograd_forward_rows(const ConvGeometry& g, const float* x, const std::vec
   const int64_t vm_offset = P * plan.v_stride(widest);  // M after V in one buffer
   const int64_t transform_floats = winograd_transform_scratch(widest);
   const int threads = omp_in_parallel() ? 1 : std::max(1, num_threads());
-  if (threads > 1 && jobs > 1 && jobs < 2 * threads && u[0].precision() == Precision::Fp32)
+  if (threads > 1 && jobs > 1 && jobs < 2 * threads && u[0].precision() == Precision::Fp32 && P == 16)
     return forward_split_output_channels(plan, threads);
   if (threads == 1 || jobs >= 2 * threads || jobs % threads == 0) {
     // Enough blocks: each thread transforms, multiplies and writes back whole blocks on its own scratch (each
