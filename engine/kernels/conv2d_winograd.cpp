@@ -97,7 +97,9 @@ struct Plan {
 // transform (36 values a tile, two passes) costs more done twice than U streamed past both threads; one block per
 // thread instead, two threads, four alternating profile runs: ResNet-152's seven layer2 3x3s (F(4x4), two
 // blocks) 3.68-3.80 -> 3.39-3.44 ms, EfficientNetV2-L's six 96 -> 384 on 16x64 5.49-5.64 -> 5.06-5.20 ms (one
-// outlier 5.62), the layers' sums 71.6-72.5 -> 71.0-71.6 and 85.0-85.8 -> 84.2-84.6 ms (session 12).
+// outlier 5.62), the layers' sums 71.6-72.5 -> 71.0-71.6 and 85.0-85.8 -> 84.2-84.6 ms (session 12). For F(2x2)
+// the split still wins: one block per thread took ResNet-152's 35 layer3 3x3s 17.5-17.9 -> 19.1-19.3 ms (four
+// alternating profile runs, the same session).
 void forward_split_output_channels(const Plan& plan, int threads) {
   const ConvGeometry& g = plan.g;
   const int P = plan.positions;
