@@ -100,8 +100,8 @@ void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const
 struct PackedConvWeights {
   ConvAlgorithm algorithm = ConvAlgorithm::Auto;  // what pack_conv_weights chose; Auto = nothing packed yet
   std::vector<PackedA> groups;                   // GEMM-based algorithms only
-  std::vector<PackedA> winograd;                 // Winograd in BF16: U_xi [Cout, Cin], xi = 0..15
-  WinogradSource winograd_source;                // Winograd in FP32: the kernels U is made from at each forward
+  std::vector<PackedA> winograd;                 // Winograd, U held: the 16 or 36 U_xi [Cout, Cin]
+  WinogradSource winograd_source;                // Winograd in lean mode (FP32): the kernels U is made from
   // Pointwise with few input channels (pointwise_direct_pays, conv2d_pointwise.h): the plain [Cout, Cin]
   // weights for the direct kernel, which reads them in place (no panels).
   std::vector<float> pointwise_direct;

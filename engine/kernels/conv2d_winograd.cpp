@@ -29,8 +29,6 @@ namespace {
 constexpr int64_t kBlockBytes = 512 << 10;
 constexpr int64_t kMinTiles = 32;
 
-WinogradTransforms transforms_for_active_isa() { return winograd_transforms(); }
-
 struct Plan {
   const ConvGeometry& g;
   const float* x;
@@ -46,13 +44,9 @@ struct Plan {
   // u holds output channels [co_base, co_base + rows): all of them, or one chunk of U made on the fly.
   int64_t co_base = 0, rows = 0;
 
-  // The distance between the 16 matrices of V (and of M): the channels' rows of tiles, padded by a cache line
-  // so the transforms' 16 streams do not all fall in the same L1 set (ResNet-152's layer3: 256 channels x 32
-  // tiles is exactly 32 KiB, a multiple of the 4 KiB set stride). One thread, profile, two alternating runs:
-  // its 35 layer3 3x3s 31.4-31.6 -> 30.5-30.9 ms, the other 3x3s 1-7 % faster.
-  int64_t v_stride(const WinogradBlock& b) const { return padded_stride(g.in_channels * b.tiles()); }
-  int64_t m_stride(const WinogradBlock& b) const { return padded_stride(rows * b.tiles()); }
-  static int64_t padded_stride(int64_t floats) { return (floats + 15) / 16 * 16 + 16; }
+  // The distance between the matrices of V (and of M): the channels' rows of tiles, padded (conv2d_winograd.h).
+  int64_t v_stride(const WinogradBlock& b) const { return winograd_matrix_stride(g.in_channels * b.tiles()); }
+  int64_t m_stride(const WinogradBlock& b) const { return winograd_matrix_stride(rows * b.tiles()); }
   WinogradBlock block(int64_t job) const { return winograd_block(g, rows_per_block, blocks_per_image, job, tile); }
   WinogradInputFn input_fn() const {
     return g.kernel_h == 5 ? transforms.input25 : tile == 4 ? transforms.input4 : transforms.input;
@@ -273,7 +267,7 @@ std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w
 void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, const float* bias,
                       float* y, ConvActivation act, const float* residual) {
   if (winograd_bf16_direct_enabled() && winograd_bf16_direct_supports(u))
-    return winograd_forward_bf16(g, x, u, bias, y, act, residual, transforms_for_active_isa());
+    return winograd_forward_bf16(g, x, u, bias, y, act, residual, winograd_transforms());
   winograd_forward(g, x, u, bias, y, act == ConvActivation::Relu, residual);
   // Hardswish and SiLU: one pass over the whole output after the blocks. (Per block, right after each plane's
   // rows were written, was slower: one unary_forward call per 2 rows of a plane, e.g. 256 floats on
@@ -304,7 +298,7 @@ void winograd_forward_rows(const ConvGeometry& g, const float* x, const std::vec
                   residual,
                   y,
                   act,
-                  transforms_for_active_isa(),
+                  winograd_transforms(),
                   rows_per_block,
                   (tiles_h + rows_per_block - 1) / rows_per_block,
                   tile,
@@ -370,9 +364,8 @@ void winograd_forward(const ConvGeometry& g, const float* x, const std::vector<P
   if (!fits || u[0].m() != g.out_channels || u[0].k() != g.in_channels)
     throw std::invalid_argument("winograd_forward: weights that do not fit " + g.to_string());
   if (winograd_bf16_direct_enabled() && winograd_bf16_direct_supports(u))
-    return winograd_forward_bf16(g, x, u, bias, y, act, residual, transforms_for_active_isa());
+    return winograd_forward_bf16(g, x, u, bias, y, act, residual, winograd_transforms());
   winograd_forward_rows(g, x, u, 0, bias, y, act, residual);
 }
-
 
 }  // namespace omniloc::kernels

@@ -48,7 +48,8 @@ std::vector<PackedA> winograd_pack_weights(const ConvGeometry& g, const float* w
 void winograd_forward_rows(const ConvGeometry& g, const float* x, const std::vector<PackedA>& u, int64_t co_base,
                            const float* bias, float* y, ConvActivation act, const float* residual);
 
-// (WinogradSource, the FP32 weights as the forward keeps them: engine/kernels/winograd_source.h.)
+// Lean mode (conv2d.h set_conv_winograd_lean): WinogradSource, the FP32 plain kernels U is made from at each
+// forward (engine/kernels/winograd_source.h); the driver is conv2d_winograd_lean.cpp.
 // `w` [Cout, Cin, r, r] for g (winograd_supports or winograd5_supports; tile 2 or, for 3x3, 4), for the active ISA.
 WinogradSource winograd_prepare_source(const ConvGeometry& g, const float* w, int tile = 2);
 constexpr int64_t kWinogradUChunkBytes = int64_t(9) << 19;  // 4.5 MiB: ResNet-152's layer3 U (4.2 MiB) in one chunk
@@ -121,6 +122,12 @@ struct WinogradTransforms {
   // kind: 2 = F(2x2, 3x3), 4 = F(4x4, 3x3), 25 = F(2x2, 5x5).
   WinogradWeightFn weights;
 };
+// The distance in floats between consecutive position matrices (V_xi, M_xi, a chunk's U_xi) of `floats` each:
+// rounded up to 16 and one cache line beyond, so the transforms' 16 or 36 streams do not all fall in the same L1
+// set (ResNet-152's layer3: 256 channels x 32 tiles is exactly 32 KiB, a multiple of the 4 KiB set stride; one
+// thread, profile, two alternating runs: its 35 layer3 3x3s 31.4-31.6 -> 30.5-30.9 ms, the other 3x3s 1-7 %
+// faster).
+inline int64_t winograd_matrix_stride(int64_t floats) { return (floats + 15) / 16 * 16 + 16; }
 // Floats of scratch either transform needs for a block of this width.
 int64_t winograd_transform_scratch(const WinogradBlock& b);
 // The transforms of the active ISA.

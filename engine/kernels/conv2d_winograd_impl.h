@@ -345,7 +345,6 @@ void output_transform25(const WinogradBlock& b, const float* m, int64_t xi_strid
   }
 }
 
-
 // ---- The weight transform U = G g G^T, made at every FP32 forward from the plain kernels (WinogradSource in
 // conv2d_winograd.h), one row panel of MR output channels at a time, vectorised across the panel's MR rows: the
 // source holds each input channel's taps as [r * r][MR], and U_xi's panel holds each input channel's MR values

@@ -25,10 +25,6 @@ namespace omniloc::kernels {
 
 namespace {
 
-// Floats between consecutive position matrices: a multiple of 16 plus one cache line, so the transforms' 16 or
-// 36 streams do not share an L1 set (conv2d_winograd.cpp's Plan::padded_stride).
-int64_t padded_stride(int64_t floats) { return (floats + 15) / 16 * 16 + 16; }
-
 // ReLU or no activation (the caller runs SiLU and Hardswish over the output afterwards).
 void forward_chunked(const ConvGeometry& g, const float* x, const WinogradSource& w, const float* bias, float* y,
                      ConvActivation act, const float* residual) {
@@ -39,9 +35,8 @@ void forward_chunked(const ConvGeometry& g, const float* x, const WinogradSource
   const int64_t panel_bytes = P * mr * cin * static_cast<int64_t>(sizeof(float));
   const int64_t wanted = std::clamp<int64_t>(kWinogradUChunkBytes / panel_bytes, 1, panels);
   const int64_t chunks = (panels + wanted - 1) / wanted, per_chunk = (panels + chunks - 1) / chunks;
-  // The P matrices a cache line apart beyond their size, as V and M (Plan::padded_stride): the transform writes
-  // all of them at once.
-  const int64_t u_stride = padded_stride(packed_a_layout(per_chunk * mr, cin, w.isa).floats());
+  // The P matrices a cache line apart beyond their size, as V and M: the transform writes all of them at once.
+  const int64_t u_stride = winograd_matrix_stride(packed_a_layout(per_chunk * mr, cin, w.isa).floats());
   static thread_local ScratchBuffer u_scratch;
   static thread_local std::vector<PackedA> u;
   float* ubuf = u_scratch.get(P * u_stride);

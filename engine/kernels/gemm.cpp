@@ -473,7 +473,7 @@ PackedA pack_a_into(const PackAShape& shape, const float* a, float* buffer, int6
   return fill_packed_a(shape, a, isa, std::shared_ptr<const float>(buffer, [](const float*) {}));
 }
 
-int64_t PackedALayout::floats() const { return round_up(std::max<int64_t>(1, m_padded * k), 16); }
+int64_t PackedALayout::floats() const { return packed_floats(micro_kernel_for(isa), {.m = m, .k = k}); }
 
 PackedALayout packed_a_layout(int64_t m, int64_t k, Isa isa) {
   if (m < 0 || k < 0)
