@@ -49,7 +49,7 @@ bool StorageArena::commit_to(size_t end) {
 }
 
 void StorageArena::remove_free(ByOffset::iterator it) {
-  by_size_.erase({it->second.bytes, it->first});
+  size_index(it->second).erase({it->second.bytes, it->first});
   free_bytes_ -= it->second.bytes;
   resident_free_bytes_ -= it->second.resident;
   by_offset_.erase(it);
@@ -74,31 +74,27 @@ void StorageArena::add_free(size_t offset, Range r) {
     }
   }
   by_offset_.emplace(offset, r);
-  by_size_.emplace(r.bytes, offset);
+  size_index(r).emplace(r.bytes, offset);
   free_bytes_ += r.bytes;
   resident_free_bytes_ += r.resident;
 }
 
-void* StorageArena::allocate(size_t bytes) {
-  if (!base_) return nullptr;
-  const size_t need = rounded(std::max<size_t>(bytes, 1));
-  const auto fit = by_size_.lower_bound(std::pair<size_t, size_t>(need, 0));
-  if (fit != by_size_.end()) {
-    const size_t offset = fit->second;
-    const auto it = by_offset_.find(offset);
-    const Range r = it->second;
-    remove_free(it);
-    if (r.bytes > need) {
-      // A range partly given back (a released block merged with kept ones) asks the kernel which of the
-      // taken pages are resident, so that the rest's count stays exact.
-      size_t left = 0;
-      if (r.resident == r.bytes) left = r.bytes - need;
-      else if (r.resident > 0) left = r.resident - std::min(r.resident, resident_bytes(offset, need));
-      add_free(offset + need, {r.bytes - need, std::min(left, r.bytes - need)});
-    }
-    return base_ + offset;
+void* StorageArena::take(size_t offset, size_t need) {
+  const auto it = by_offset_.find(offset);
+  const Range r = it->second;
+  remove_free(it);
+  if (r.bytes > need) {
+    // A range partly given back (a released block merged with kept ones) asks the kernel which of the taken
+    // pages are resident, so that the rest's count stays exact.
+    size_t left = 0;
+    if (r.resident == r.bytes) left = r.bytes - need;
+    else if (r.resident > 0) left = r.resident - std::min(r.resident, resident_bytes(offset, need));
+    add_free(offset + need, {r.bytes - need, std::min(left, r.bytes - need)});
   }
-  // Nothing fits: take the free range that ends at the top, if any, and grow the span by the rest only.
+  return base_ + offset;
+}
+
+void* StorageArena::grow(size_t need) {
   size_t offset = top_;
   if (!by_offset_.empty()) {
     const auto last = std::prev(by_offset_.end());
@@ -108,6 +104,18 @@ void* StorageArena::allocate(size_t bytes) {
   if (offset < top_) remove_free(by_offset_.find(offset));
   top_ = offset + need;
   return base_ + offset;
+}
+
+void* StorageArena::allocate(size_t bytes) {
+  if (!base_) return nullptr;
+  const size_t need = rounded(std::max<size_t>(bytes, 1));
+  const std::pair<size_t, size_t> at_least(need, 0);
+  if (const auto fit = resident_by_size_.lower_bound(at_least); fit != resident_by_size_.end())
+    return take(fit->second, need);
+  if (void* p = grow(need)) return p;
+  if (const auto fit = given_back_by_size_.lower_bound(at_least); fit != given_back_by_size_.end())
+    return take(fit->second, need);
+  return nullptr;
 }
 
 size_t StorageArena::resident_bytes(size_t offset, size_t bytes) const {
@@ -133,6 +141,8 @@ size_t StorageArena::release_free_pages() {
   for (auto& [offset, r] : by_offset_) {
     if (r.resident == 0) continue;
     ::madvise(base_ + offset, r.bytes, MADV_DONTNEED);
+    resident_by_size_.erase({r.bytes, offset});
+    given_back_by_size_.emplace(r.bytes, offset);
     r.resident = 0;
   }
   resident_free_bytes_ = 0;

@@ -7,14 +7,16 @@
 // MiB live), and giving blocks back to the kernel instead costs their page faults again every step (~11 us per
 // 4 KiB page on this kind of VM). Here a freed block merges with its free neighbours and any later request it
 // can hold takes it (the smallest free range that fits, split), so the span's pages, once faulted in, serve
-// every size and stay resident; the span grows only when no free range fits (the split / coalesce scheme of
-// PyTorch's CUDA caching allocator, on one contiguous span).
+// every size and stay resident; the span grows only when no resident free range fits (the split / coalesce
+// scheme of PyTorch's CUDA caching allocator, on one contiguous span). Ranges given back to the kernel are
+// taken last (allocate).
 //
 // Not thread-safe: the caller locks (Storage does). The bookkeeping nodes come from the small-block pool
 // (engine/small_block_pool.h), which reuses freed ones, so a warm loop allocates nothing
 // (tests/localization/test_localizer_alloc.cpp).
 #pragma once
 
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <map>
@@ -39,9 +41,15 @@ class StorageArena {
   StorageArena& operator=(const StorageArena&) = delete;
 
   bool valid() const { return base_ != nullptr; }
-  // `bytes` rounded up to kGranule: the smallest free range that holds it (the lowest address among equals),
-  // split; else the top of the span, extended. Null when the reservation cannot hold it (the caller falls back
-  // to mapping the block on its own).
+  // `bytes` rounded up to kGranule: the smallest resident free range that holds it (the lowest address among
+  // equals), split; else the top of the span, extended; else the smallest free range given back to the kernel
+  // that holds it. Null when none of these can (the caller falls back to mapping the block on its own).
+  //
+  // Why ranges given back come last: their pages fault in again, zeroed, and the huge pages they were cut
+  // from are split for good, so what lands there runs on 4 KiB pages. An inference-only model gives back its
+  // plain weights (tens of MB, between the packed ones); best fit then scattered MobileNetV3-L's activations
+  // over those holes, and its forward pass took 3.93-4.31 ms against 3.74-4.01 with them compact at the top
+  // (six alternating rounds, one thread). Address space is what growing costs, and the reservation is large.
   void* allocate(size_t bytes);
   // `p` and `bytes` as allocate's. With `released`, the block's pages go back to the kernel first (they fault
   // in again, zeroed, when reused): for a block nothing of its size will reuse, such as a weight released for
@@ -62,7 +70,10 @@ class StorageArena {
   // deallocation (a block counts as touched once it was handed out).
   size_t resident_free_bytes() const { return resident_free_bytes_; }
   size_t free_ranges() const { return by_offset_.size(); }
-  size_t largest_free_range() const { return by_size_.empty() ? 0 : by_size_.rbegin()->first; }
+  size_t largest_free_range() const {
+    const size_t warm = resident_by_size_.empty() ? 0 : resident_by_size_.rbegin()->first;
+    return std::max(warm, given_back_by_size_.empty() ? 0 : given_back_by_size_.rbegin()->first);
+  }
 
  private:
   struct Range {
@@ -74,6 +85,10 @@ class StorageArena {
 
   void add_free(size_t offset, Range r);  // merges with the neighbours
   void remove_free(ByOffset::iterator it);
+  // The size index a range belongs in: any resident byte makes it a resident range.
+  BySize& size_index(const Range& r) { return r.resident > 0 ? resident_by_size_ : given_back_by_size_; }
+  void* take(size_t offset, size_t need);  // the free range at `offset` (at least `need` bytes), split
+  void* grow(size_t need);                 // from the top of the span (a free range ending there included)
   bool commit_to(size_t end);  // makes [0, end) of the span accessible
   size_t resident_bytes(size_t offset, size_t bytes) const;  // of [offset, offset + bytes), from mincore
 
@@ -83,7 +98,9 @@ class StorageArena {
   size_t reserved_ = 0, committed_ = 0, top_ = 0;
   size_t free_bytes_ = 0, resident_free_bytes_ = 0;
   ByOffset by_offset_;  // offset -> free range
-  BySize by_size_;      // (bytes, offset) of each free range
+  // (bytes, offset) of each free range, in one of two indexes: ranges with resident pages, and ranges wholly
+  // given back (released blocks, release_free_pages).
+  BySize resident_by_size_, given_back_by_size_;
 };
 
 }  // namespace omniloc

@@ -59,14 +59,16 @@ Tensor Conv2d::forward_with(const Tensor& x, const Tensor& w, const Tensor& b, P
   const bool inference = packed != nullptr && !any_requires_grad({&x, &w, &b, &residual});
   if ((activation != kernels::ConvActivation::None || residual.defined()) && !inference)
     throw std::logic_error("Conv2d: a fused activation or residual needs the inference path");
-  Tensor y = inference ? ops::conv2d_inference(x, w, packed->get(w, o), b, o, activation, residual)
+  static const kernels::PackedConvWeights kPlainWeights;  // nothing packed: the kernels read `w` itself
+  Tensor y = inference ? ops::conv2d_inference(x, w, config_.vector_input ? kPlainWeights : packed->get(w, o), b, o,
+                                               activation, residual)
                        : ops::conv2d(x, w, b, o);
   layer_trace::record_conv(*this, x, y, weight, o.groups, config_.bias);
   return y;
 }
 
 void Conv2d::on_prepare_inference() {
-  if (!weight.has_storage()) return;
+  if (!weight.has_storage() || config_.vector_input) return;
   packed_.get(weight, options_);
   if (packed_.holds_weights()) weight.release_storage();
 }

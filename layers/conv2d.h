@@ -16,6 +16,10 @@ struct Conv2dConfig {
   int dilation = 1;
   int groups = 1;
   bool bias = true;
+  // The input is always one pixel per image (a squeeze-excitation's pooled vector): the forward pass is a
+  // matrix-vector product that reads the plain weights once, so inference keeps them as they are instead of
+  // packing GEMM panels (which a vector would only waste: 31 of 32 tile columns padding).
+  bool vector_input = false;
 };
 
 class Conv2d : public Layer {

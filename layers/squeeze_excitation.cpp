@@ -6,8 +6,10 @@
 namespace omniloc {
 
 SqueezeExcitation::SqueezeExcitation(const SqueezeExcitationConfig& c)
-    : fc1(Conv2dConfig{.in_channels = c.channels, .out_channels = c.squeeze_channels, .bias = true}),
-      fc2(Conv2dConfig{.in_channels = c.squeeze_channels, .out_channels = c.channels, .bias = true}),
+    : fc1(Conv2dConfig{.in_channels = c.channels, .out_channels = c.squeeze_channels, .bias = true,
+                       .vector_input = true}),
+      fc2(Conv2dConfig{.in_channels = c.squeeze_channels, .out_channels = c.channels, .bias = true,
+                       .vector_input = true}),
       config_(c) {
   register_module("fc1", fc1);
   register_module("fc2", fc2);

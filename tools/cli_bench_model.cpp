@@ -65,9 +65,10 @@ int run_bench_model(const std::vector<std::string>& args) {
   const FlopReport flops = analyze_flops(*net, {.batch = batch, .height = height, .width = width});
   const double weights_mib = static_cast<double>(flops.params) * sizeof(float) / (1024.0 * 1024.0);
   // As omniloc infer and the Localizer run: weights packed once, the plain copies they replace released
-  // (--keep-weights: both kept, packed lazily, as before). The profiler's FLOP pass needs training mode, so
-  // --profile keeps them too.
-  if (!p.flag("keep-weights") && !p.flag("profile")) {
+  // (--keep-weights: both kept, packed lazily, as before), for --profile too: it times what the bench times
+  // (the SE blocks' 1x1 convs ran 2-4x slower on the released weights' panels before they kept their plain
+  // weights, unseen by a profile of the kept ones).
+  if (!p.flag("keep-weights")) {
     net->prepare_inference();
     release_cached_storage();  // the construction's temporaries
   }

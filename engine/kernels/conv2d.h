@@ -117,7 +117,8 @@ struct PackedConvWeights {
 };
 PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w);
 // As conv2d_forward with Auto. `w`, the plain weights, is needed by the direct kernels; when
-// packed.holds_weights() it may be null (a single output pixel then runs on the panels instead of the GEMV).
+// packed.holds_weights() it may be null (a single output pixel then runs the GEMV over the panels,
+// sgemv_packed_panels, instead of the one over the plain weights).
 // `residual` (null, or [N, Cout, Ho, Wo] like y, not aliasing it) is added before the activation.
 void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedConvWeights& packed, const float* w,
                            const float* bias, float* y, ConvActivation act = ConvActivation::None,

@@ -509,6 +509,10 @@ void sgemm_packed_a(const PackedA& a, const PackedGemmShape& s, float alpha, con
   check_operand("C", c, a.m(), s.n, s.ldc);
   if (a.precision() == Precision::Bf16) return gemm_bf16_detail::sgemm_packed_a_bf16(a, s, alpha, b, beta, c, epilogue);
   const MicroKernel& mk = micro_kernel_for(a.isa());
+  if (s.n == 1 && a.k() > 0)
+    return sgemv_packed_panels({.panels = PackedAAccess::panels(a), .m = a.m(), .k = a.k(), .mr = mk.mr,
+                                .kc = PackedAAccess::kc(a)},
+                               b, s.trans_b ? 1 : s.ldb, alpha, beta, c, s.ldc, epilogue);
   Problem pr{&mk,    a.m(), s.n,       a.k(), PackedAAccess::kc(a), alpha, beta, nullptr, false, 0,
              PackedAAccess::panels(a), b,     s.trans_b, s.ldb, nullptr, nullptr, c, s.ldc, epilogue};
   run(pr);

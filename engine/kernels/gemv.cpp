@@ -15,7 +15,7 @@ namespace omniloc::kernels {
 
 namespace gemv_detail {
 const GemvKernels& scalar_gemv_kernels() {
-  static const GemvKernels k{dot_reference<float>, axpy_reference<float>};
+  static const GemvKernels k{dot_reference<float>, axpy_reference<float>, panel_reference<float>};
   return k;
 }
 }  // namespace gemv_detail
@@ -167,6 +167,59 @@ bool sgemv_if_vector(const GemmShape& s, float alpha, const float* a, const floa
   }
   run(kernels_for(active_isa()), vp);
   return true;
+}
+
+void sgemv_packed_panels(const PackedPanelsView& a, const float* b, int64_t b_stride, float alpha, float beta,
+                         float* c, int64_t ldc, const GemmEpilogue& epilogue) {
+  if (a.m <= 0 || a.k <= 0) return;
+  VectorProblem vp;  // for finish_block: the outputs are the m rows, down C's column
+  vp.outputs = a.m;
+  vp.k = a.k;
+  vp.out = c;
+  vp.out_stride = ldc;
+  vp.alpha = alpha;
+  vp.beta = beta;
+  vp.row_bias = epilogue.row_bias;
+  vp.row_bias_step = 1;
+  vp.col_bias = epilogue.col_bias;  // one column: the same bias for every row
+  vp.residual = epilogue.residual;
+  vp.residual_step = epilogue.ldr;
+  vp.relu = epilogue.activation == GemmActivation::Relu;
+  static thread_local std::vector<float> gathered;
+  const float* x = b;
+  if (b_stride != 1) {
+    gathered.resize(static_cast<size_t>(a.k));
+    for (int64_t p = 0; p < a.k; ++p) gathered[static_cast<size_t>(p)] = b[p * b_stride];
+    x = gathered.data();
+  }
+  const GemvKernels& kern = kernels_for(active_isa());
+  const int64_t m_padded = (a.m + a.mr - 1) / a.mr * a.mr;
+  // Blocks of whole panels, at most kMaxDotBlock rows (the sum buffer) and about four per thread.
+  int threads = 1;
+  if (!omp_in_parallel() && a.m * a.k >= kParallelMinElements)
+    threads = static_cast<int>(std::min<int64_t>(num_threads(), a.m * a.k / (kParallelMinElements / 2)));
+  const int64_t max_panels = std::max<int64_t>(1, kMaxDotBlock / a.mr), panels = m_padded / a.mr;
+  const int64_t per_block = std::clamp<int64_t>((panels + 4 * threads - 1) / (4 * threads), 1, max_panels);
+  const int64_t blocks = (panels + per_block - 1) / per_block;
+  threads = static_cast<int>(std::max<int64_t>(1, std::min<int64_t>(threads, blocks)));
+  const auto run_panel_block = [&](int64_t blk) {
+    float sums[kMaxDotBlock + 64];
+    const int64_t r0 = blk * per_block, r1 = std::min(panels, r0 + per_block);
+    std::fill(sums, sums + (r1 - r0) * a.mr, 0.0f);
+    for (int64_t pc = 0; pc < a.k; pc += a.kc) {
+      const int64_t kc = std::min(a.kc, a.k - pc);
+      for (int64_t r = r0; r < r1; ++r)
+        kern.panel(a.panels + pc * m_padded + r * a.mr * kc, a.mr, x + pc, kc, sums + (r - r0) * a.mr);
+    }
+    const int64_t first = r0 * a.mr;
+    finish_block(vp, first, std::min(a.m, r1 * a.mr) - first, sums);
+  };
+  if (threads == 1) {
+    for (int64_t blk = 0; blk < blocks; ++blk) run_panel_block(blk);
+    return;
+  }
+#pragma omp parallel for schedule(dynamic, 1) num_threads(threads)
+  for (int64_t blk = 0; blk < blocks; ++blk) run_panel_block(blk);
 }
 
 }  // namespace omniloc::kernels

@@ -41,10 +41,13 @@ namespace gemv_detail {
 //   axpy: out[j] = sum_p mat[p * ld + j] * x[p]
 using DotFn = void (*)(const float* rows, int64_t ld, int64_t count, const float* x, int64_t k, float* out);
 using AxpyFn = void (*)(const float* mat, int64_t ld, int64_t count, const float* x, int64_t k, float* out);
+//   panel: out[i] += sum_p panel[p * mr + i] * x[p], i < mr (one kc x mr panel of a packed A; accumulates)
+using PanelFn = void (*)(const float* panel, int64_t mr, const float* x, int64_t kc, float* out);
 
 struct GemvKernels {
   DotFn dot;
   AxpyFn axpy;
+  PanelFn panel;
 };
 
 const GemvKernels& scalar_gemv_kernels();
@@ -68,5 +71,27 @@ void axpy_reference(const T* mat, int64_t ld, int64_t count, const T* x, int64_t
     for (int64_t j = 0; j < count; ++j) out[j] += mat[p * ld + j] * x[p];
 }
 
+template <class T>
+void panel_reference(const T* panel, int64_t mr, const T* x, int64_t kc, T* out) {
+  for (int64_t i = 0; i < mr; ++i) {
+    T acc = T(0);
+    for (int64_t p = 0; p < kc; ++p) acc += panel[p * mr + i] * x[p];
+    out[i] += acc;
+  }
+}
+
 }  // namespace gemv_detail
+
+// The n == 1 product over an FP32 packed A's panels, where the plain matrix is gone (an inference-only model's
+// 1x1 conv on a squeeze-excitation vector): the panels are read once, in order, as the dot form reads a plain
+// matrix, instead of feeding a GEMM tile that would be 31 of 32 columns padding. `panels` in gemm.h's layout for
+// [m, k] with row panels of mr and K blocks of kc (PackedALayout); x[p] = b[p * b_stride]; C's column has
+// stride ldc. Same result definition as sgemv_if_vector (the ReLU the only activation).
+struct PackedPanelsView {
+  const float* panels = nullptr;
+  int64_t m = 0, k = 0, mr = 0, kc = 0;
+};
+void sgemv_packed_panels(const PackedPanelsView& a, const float* b, int64_t b_stride, float alpha, float beta,
+                         float* c, int64_t ldc, const GemmEpilogue& epilogue);
+
 }  // namespace omniloc::kernels

@@ -37,12 +37,15 @@ void dot(const float* rows, int64_t ld, int64_t count, const float* x, int64_t k
 void axpy(const float* mat, int64_t ld, int64_t count, const float* x, int64_t k, float* out) {
   gemv_simd::axpy<Vec>(mat, ld, count, x, k, out);
 }
+void panel(const float* a, int64_t mr, const float* x, int64_t kc, float* out) {
+  gemv_simd::panel<Vec>(a, mr, x, kc, out);
+}
 
 }  // namespace
 }  // namespace avx2
 
 const GemvKernels& avx2_gemv_kernels() {
-  static const GemvKernels k{avx2::dot, avx2::axpy};
+  static const GemvKernels k{avx2::dot, avx2::axpy, avx2::panel};
   return k;
 }
 

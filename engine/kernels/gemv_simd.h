@@ -90,4 +90,29 @@ void axpy(const float* mat, int64_t ld, int64_t count, const float* x, int64_t k
   for (; p < k; ++p) axpy_rows<V, 1>(mat + p * ld, ld, count, x + p, out);
 }
 
+// out[i] += sum_p panel[p * mr + i] * x[p], i < mr: one row panel of a packed A (gemm.h's layout, kc x mr, the
+// mr rows of a K step contiguous). mr is below or near one vector (AVX-512's 14, AVX2's 6), so the panel is
+// one column of vectors; four accumulators over p % 4 hide the FMA latency, a masked load covers the rows past a
+// whole vector (the next K step's first rows, or the panel's end: never read past it).
+template <class V>
+void panel(const float* a, int64_t mr, const float* x, int64_t kc, float* out) {
+  using T = typename V::type;
+  constexpr int64_t W = V::kWidth;
+  for (int64_t j = 0; j < mr; j += W) {
+    const int64_t n = mr - j < W ? mr - j : W;
+    const auto m = V::tail_mask(n);
+    const auto load = [&](const float* q) { return n == W ? V::load(q) : V::load_masked(q, m); };
+    T acc[4] = {V::zero(), V::zero(), V::zero(), V::zero()};
+    int64_t p = 0;
+    for (; p + 4 <= kc; p += 4) {
+#pragma GCC unroll 4
+      for (int u = 0; u < 4; ++u) acc[u] = V::fmadd(load(a + (p + u) * mr + j), V::set1(x[p + u]), acc[u]);
+    }
+    for (; p < kc; ++p) acc[0] = V::fmadd(load(a + p * mr + j), V::set1(x[p]), acc[0]);
+    const T sum = V::add(V::add(acc[0], acc[1]), V::add(acc[2], acc[3]));
+    if (n == W) V::store(out + j, V::add(V::load(out + j), sum));
+    else V::store_masked(out + j, m, V::add(V::load_masked(out + j, m), sum));
+  }
+}
+
 }  // namespace omniloc::kernels::gemv_simd

@@ -139,6 +139,46 @@ TEST_P(GemvPerIsa, NonFiniteOperandsPropagateLikeTheReference) {
   }
 }
 
+// n == 1 on a packed A (sgemm_packed_a -> sgemv_packed_panels, an inference-only model's 1x1 conv on a pooled
+// vector): exactly the reference on integers, for rows below, at and past a panel (AVX-512's 14, AVX2's 6), K
+// across several K blocks, both B layouts (a strided column and a contiguous row), padding, alpha / beta, the
+// whole epilogue, and sizes past the threading threshold on two threads.
+TEST_P(GemvPerIsa, PackedPanelsMatchReferenceExactly) {
+  ScopedIsa isa(GetParam());
+  Rng rng(25);
+  for (int threads : {1, 2}) {
+    ScopedNumThreads nt(threads);
+    for (Case cs : {Case{1, 1, 1}, Case{5, 1, 3}, Case{6, 1, 7}, Case{13, 1, 40}, Case{14, 1, 33},
+                    Case{15, 1, 129, true, false, 3}, Case{29, 1, 600, false, true, 1, 2.0f, 0.5f},
+                    Case{240, 1, 960, false, true}, Case{168, 1, 672}, Case{999, 1, 300, true, true, 2},
+                    Case{100, 1, 1200, false, false, 0, 1.0f, 1.0f}}) {
+      for (int mode = 0; mode < 4; ++mode) {
+        Operands o = make_operands(cs, rng, true);
+        const PackedA packed = pack_a({.m = cs.m, .k = cs.k, .trans_a = cs.trans_a, .lda = o.shape.lda}, o.a.data());
+        std::vector<float> row_bias(cs.m), residual(static_cast<size_t>(cs.m * 3));
+        for (float& v : row_bias) v = float(rng.uniform_int(9) - 4);
+        for (float& v : residual) v = float(rng.uniform_int(9) - 4);
+        GemmEpilogue ep;
+        if (mode & 1) ep.row_bias = row_bias.data();
+        if (mode & 2) ep.residual = residual.data(), ep.ldr = 3;
+        ep.activation = mode == 1 || mode == 3 ? GemmActivation::Relu : GemmActivation::None;
+        std::vector<float> want = o.c;
+        gemm_reference<float>(o.shape, cs.alpha, o.a.data(), o.b.data(), cs.beta, want.data());
+        for (int64_t i = 0; i < cs.m; ++i) {
+          float& w = want[i * o.shape.ldc];
+          if (ep.row_bias) w += row_bias[i];
+          if (ep.residual) w += residual[i * 3];
+          if (ep.activation == GemmActivation::Relu && w < 0) w = 0;
+        }
+        sgemm_packed_a(packed, {.n = 1, .trans_b = cs.trans_b, .ldb = o.shape.ldb, .ldc = o.shape.ldc}, cs.alpha,
+                       o.b.data(), cs.beta, o.c.data(), ep);
+        ASSERT_TRUE(exactly_equal(o.c, want, o.shape.ldc))
+            << describe(cs) << ", epilogue mode " << mode << ", " << threads << " threads";
+      }
+    }
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(Isas, GemvPerIsa, ::testing::ValuesIn(supported_isas()),
                          [](const ::testing::TestParamInfo<Isa>& info) { return std::string(isa_name(info.param)); });
 

@@ -1,5 +1,5 @@
 // engine/storage_arena.h: best fit, split and coalesce, no overlap of live blocks, growth only when nothing
-// fits, the fallback when the reservation is full; and Storage's use of it (freed buffers serve other sizes).
+// resident fits, ranges given back taken last, the fallback when the reservation is full; and Storage's use of it (freed buffers serve other sizes).
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -156,6 +156,30 @@ TEST(StorageArena, ReleasedPagesReadZeroAndAreNotCountedResident) {
   EXPECT_EQ(p[100], 0);
   EXPECT_EQ(a.free_bytes(), 16 * kPage);  // still free for reuse
   EXPECT_EQ(a.allocate(16 * kPage), p);
+}
+
+// A range given back to the kernel is the last choice: a request grows the span rather than take it (its
+// pages would fault in again, on 4 KiB pages), a resident range that fits comes first, and when the
+// reservation has no room left the given-back range serves.
+TEST(StorageArena, RangesGivenBackAreTakenLast) {
+  StorageArena a(4 * kMiB);
+  char* released = as_chars(a.allocate(kMiB));
+  char* kept = as_chars(a.allocate(kMiB));
+  void* guard = a.allocate(kPage);
+  a.deallocate(released, kMiB, /*released=*/true);
+  a.deallocate(kept, kMiB);
+  EXPECT_EQ(a.free_ranges(), 1u);  // merged: one range, resident in part, so a resident one
+  EXPECT_EQ(a.allocate(kMiB), released);  // best fit at its lowest address, resident range or not
+  a.deallocate(released, kMiB, /*released=*/true);
+  a.release_free_pages();  // now wholly given back
+  EXPECT_EQ(a.resident_free_bytes(), 0u);
+  char* grown = as_chars(a.allocate(kMiB));
+  EXPECT_EQ(grown, as_chars(guard) + kPage);  // the top, not the 2 MiB given back
+  a.deallocate(grown, kMiB);                  // resident: the next request of its size takes it
+  EXPECT_EQ(a.allocate(kMiB), grown);
+  // No room at the top for 1.5 MiB more (4 MiB reserved, 3 MiB + a page handed out): the given-back range.
+  EXPECT_EQ(a.allocate(kMiB + kMiB / 2), released);
+  EXPECT_EQ(a.largest_free_range(), kMiB / 2);
 }
 
 // A kept block merged with a released one: taking the kept half leaves a range counted as not resident, and

@@ -3,11 +3,14 @@
 // with std::logic_error instead of reading released memory.
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include "engine/autograd.h"
 #include "engine/random.h"
 #include "layers/cn_block.h"
 #include "layers/conv2d.h"
 #include "layers/conv_norm_act.h"
+#include "layers/squeeze_excitation.h"
 #include "batch_norm_test_util.h"
 #include "test_util.h"
 
@@ -81,6 +84,43 @@ TEST(PrepareInference, ConvNeXtBlockReleasesBothLinears) {
   EXPECT_TRUE(block.dwconv().weight.has_storage());
   EXPECT_EQ(eval_forward(block, x).to_vector(), before.to_vector());
   expect_refuses_training(block, block.pwconv2().weight);
+}
+
+// A squeeze-excitation's 1x1 convs see one pixel per image: they keep their plain weights for the
+// matrix-vector product (Conv2dConfig::vector_input) instead of GEMM panels, wide ones (fc1 here has 480 inputs,
+// past the direct pointwise kernel's 256) included, and give the unprepared block's bits. A plain 1x1 conv of the
+// same shape releases its weights and runs a single pixel on the panels (sgemv_packed_panels).
+TEST(PrepareInference, SqueezeExcitationKeepsPlainWeightsForItsVectors) {
+  Rng rng(8);
+  SqueezeExcitation se(SqueezeExcitationConfig{.channels = 480, .squeeze_channels = 120});
+  for (auto& [name, t] : se.named_parameters()) t->copy_(Tensor::randn(t->shape(), rng, 0.0f, 0.1f));
+  se.eval();
+  const Tensor x = Tensor::randn({2, 480, 5, 7}, rng);
+  const Tensor before = eval_forward(se, x);
+  se.prepare_inference();
+  EXPECT_TRUE(se.fc1.weight.has_storage());
+  EXPECT_TRUE(se.fc2.weight.has_storage());
+  EXPECT_EQ(eval_forward(se, x).to_vector(), before.to_vector());
+  EXPECT_TRUE(se.inference_only());
+
+  Conv2d wide(Conv2dConfig{.in_channels = 480, .out_channels = 120});
+  wide.weight.copy_(se.fc1.weight);
+  wide.bias.copy_(se.fc1.bias);
+  wide.eval();
+  const Tensor v = Tensor::randn({1, 480, 1, 1}, rng);
+  const Tensor want = eval_forward(wide, v);
+  wide.prepare_inference();
+  EXPECT_FALSE(wide.weight.has_storage());
+  // Another summation order than the plain GEMV's: each within the classical bound of a sum of 480 products,
+  // 480 * 2^-24 * sum |w x| (for either order, so twice that between them).
+  const std::vector<float> got = eval_forward(wide, v).to_vector(), expected = want.to_vector();
+  const std::vector<float> w = se.fc1.weight.to_vector(), vx = v.to_vector();
+  ASSERT_EQ(got.size(), 120u);
+  for (size_t i = 0; i < got.size(); ++i) {
+    double magnitude = 0.0;
+    for (size_t p = 0; p < 480; ++p) magnitude += std::abs(double(w[i * 480 + p]) * vx[p]);
+    EXPECT_NEAR(got[i], expected[i], 2.0 * 480 * std::ldexp(1.0, -24) * magnitude) << i;
+  }
 }
 
 }  // namespace

@@ -143,12 +143,14 @@ TEST(ModelFile, LoadsTensorByTensorInAnyFloatDtypeAndInferenceOnlyRefusesExport)
   const Tensor want = net->forward(x).logits;
   EXPECT_EQ(loaded.net->forward(x).logits.to_vector(), want.to_vector());
   loaded.net->prepare_inference();
-  // The 1x1-pixel squeeze-excitation convs run on the packed panels once their plain weights are gone, not
-  // on the GEMV: another float32 summation order, so 1e-5 of the logits' scale, not bit equality.
-  EXPECT_TRUE(test::close_to_scale(loaded.net->forward(x).logits, want, 1e-5));
+  // The same kernels on the same folded weights (the squeeze-excitation convs' GEMV on their plain weights
+  // too): the same bits.
+  EXPECT_EQ(loaded.net->forward(x).logits.to_vector(), want.to_vector());
   for (auto& [name, m] : loaded.net->named_modules()) {
     if (auto* c = dynamic_cast<Conv2d*>(m)) {
-      EXPECT_FALSE(c->weight.has_storage()) << name << ": panels or the BN-folded copy replace every conv weight";
+      // A squeeze-excitation's convs keep their plain weights (for the GEMV, Conv2dConfig::vector_input) and
+      // pack nothing; panels or the BN-folded copy replace every other conv weight.
+      EXPECT_EQ(c->weight.has_storage(), c->config().vector_input) << name;
     }
   }
   EXPECT_THROW(save_model(dir + "/again.safetensors", *loaded.net, meta), std::logic_error);
