@@ -9,6 +9,10 @@ struct VecScalar : VecOpsScalar {
   static constexpr int expand_channels = 4, expand_vectors = 4, expand_block = 16;
   static constexpr int grouped_vectors = 4;
   static float hsum(reg a) { return a; }
+  static void deinterleave2(reg a, reg b, reg& even, reg& odd) {
+    even = a;
+    odd = b;
+  }
   static void deinterleave2(const float* src, float* even, float* odd) {
     *even = src[0];
     *odd = src[1];

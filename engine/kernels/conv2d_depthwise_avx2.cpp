@@ -8,13 +8,18 @@ struct VecAvx2 : VecOpsAvx2 {
   // The fused expansion's register tile (channels x vectors of pixels) and channels per work item.
   static constexpr int expand_channels = 4, expand_vectors = 2, expand_block = 16;
   static constexpr int grouped_vectors = 2;
-  static void deinterleave2(const float* src, float* even, float* odd) {
-    const __m256 a = _mm256_loadu_ps(src), b = _mm256_loadu_ps(src + 8);
+  static void deinterleave2(reg a, reg b, reg& even, reg& odd) {
     // Within each 128-bit lane: [a0 a2 b0 b2] / [a1 a3 b1 b3]; then put the lanes' 64-bit halves in order.
     const __m256 e = _mm256_shuffle_ps(a, b, _MM_SHUFFLE(2, 0, 2, 0));
     const __m256 o = _mm256_shuffle_ps(a, b, _MM_SHUFFLE(3, 1, 3, 1));
-    _mm256_storeu_ps(even, _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(e), _MM_SHUFFLE(3, 1, 2, 0))));
-    _mm256_storeu_ps(odd, _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(o), _MM_SHUFFLE(3, 1, 2, 0))));
+    even = _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(e), _MM_SHUFFLE(3, 1, 2, 0)));
+    odd = _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(o), _MM_SHUFFLE(3, 1, 2, 0)));
+  }
+  static void deinterleave2(const float* src, float* even, float* odd) {
+    reg e, o;
+    deinterleave2(_mm256_loadu_ps(src), _mm256_loadu_ps(src + 8), e, o);
+    _mm256_storeu_ps(even, e);
+    _mm256_storeu_ps(odd, o);
   }
   static void interleave2(const float* even, const float* odd, float* dst) {
     const __m256 e = _mm256_loadu_ps(even), o = _mm256_loadu_ps(odd);

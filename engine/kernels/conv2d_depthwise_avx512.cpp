@@ -45,12 +45,17 @@ struct VecAvx512 : VecOpsAvx512 {
   static __mmask16 first_lanes(int64_t n) { return static_cast<__mmask16>((1u << n) - 1u); }
   static reg load_first(const float* p, int64_t n) { return _mm512_maskz_loadu_ps(first_lanes(n), p); }
   static void store_first(float* p, reg v, int64_t n) { _mm512_mask_storeu_ps(p, first_lanes(n), v); }
-  static void deinterleave2(const float* src, float* even, float* odd) {
-    const __m512 a = _mm512_loadu_ps(src), b = _mm512_loadu_ps(src + 16);
+  static void deinterleave2(reg a, reg b, reg& even, reg& odd) {
     const __m512i ie = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
     const __m512i io = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
-    _mm512_storeu_ps(even, _mm512_permutex2var_ps(a, ie, b));
-    _mm512_storeu_ps(odd, _mm512_permutex2var_ps(a, io, b));
+    even = _mm512_permutex2var_ps(a, ie, b);
+    odd = _mm512_permutex2var_ps(a, io, b);
+  }
+  static void deinterleave2(const float* src, float* even, float* odd) {
+    reg e, o;
+    deinterleave2(_mm512_loadu_ps(src), _mm512_loadu_ps(src + 16), e, o);
+    _mm512_storeu_ps(even, e);
+    _mm512_storeu_ps(odd, o);
   }
   static void interleave2(const float* even, const float* odd, float* dst) {
     const __m512 e = _mm512_loadu_ps(even), o = _mm512_loadu_ps(odd);

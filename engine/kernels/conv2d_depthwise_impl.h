@@ -7,7 +7,8 @@
 //
 // V provides: width, reg, zero(), set1(f), loadu(p), storeu(p, r), fmadd(a, b, c) = a * b + c, add, mul, div,
 // max, min (the activations, conv2d_pointwise_activation.h),
-// hsum(r), deinterleave2(src, even, odd) (2 * width floats -> width even-indexed and width odd-indexed ones),
+// hsum(r), deinterleave2(src, even, odd) (2 * width floats -> width even-indexed and width odd-indexed ones;
+// also on registers: deinterleave2(a, b, even, odd)),
 // interleave2(even, odd, dst) (its inverse),
 // and grouped_vectors (how many vectors of columns the grouped kernels of conv2d_grouped_impl.h keep per
 // channel: their 4 x grouped_vectors accumulators must fit the register file).

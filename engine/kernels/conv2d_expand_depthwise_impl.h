@@ -14,7 +14,8 @@
 // PaddedLayout: the band is a plane of `span + (rows - 1) * stride` rows with pad_h 0), then runs the depthwise
 // kernel's plane function on each. The expansion runs on the band's input rows as one run of pixels (rows are
 // consecutive in NCHW, so even a 4x16 map gives its full register tile) into a buffer, from which each row
-// goes into its padded row (depthwise_detail::fill_padded_row: the phase split of strided kernels).
+// goes into its padded row (depthwise_detail::fill_padded_row: the phase split of strided kernels); on rows as
+// wide as a register tile (stride 1 or 2) it stores into the padded rows itself, de-interleaving in registers.
 // The padding columns are never written, so they stay as the zeroed Buffer left them (as in the depthwise
 // kernel); a padding row is cleared whenever a band uses it.
 #pragma once
@@ -36,14 +37,13 @@ using depthwise_detail::PaddedLayout;
 // it, that stays inside a 1 MiB L2 (features.2 of MobileNetV3-L, AVX-512: 24 channels x 9 rows).
 constexpr int64_t kScratchBytes = 256 * 1024;
 
-// CB expanded channels x NV vectors of columns of one input row: dst[i * dst_stride + v * width] =
-// act(b[i] + sum_k w[i * cin + k] * x[k * x_stride + v * width]), summed in k order.
+// acc[i][v] = b[i] + sum_k w[i * cin + k] * x[k * x_stride + v * width]: CB expanded channels x NV vectors of
+// pixels, summed in k order.
 template <class V, int CB, int NV>
-inline void expand_tile(const float* x, int64_t x_stride, int64_t cin, const float* w, const float* b,
-                        ConvActivation act, float* dst, int64_t dst_stride) {
+inline void expand_accumulate(const float* x, int64_t x_stride, int64_t cin, const float* w, const float* b,
+                              typename V::reg (&acc)[CB][NV]) {
   using R = typename V::reg;
   constexpr int64_t W = V::width;
-  R acc[CB][NV];
 #pragma GCC unroll 8
   for (int i = 0; i < CB; ++i) {
     const R bi = V::set1(b ? b[i] : 0.0f);
@@ -62,6 +62,14 @@ inline void expand_tile(const float* x, int64_t x_stride, int64_t cin, const flo
       for (int v = 0; v < NV; ++v) acc[i][v] = V::fmadd(wv, xv[v], acc[i][v]);
     }
   }
+}
+
+// The tile of expand_accumulate, activated, to dst[i * dst_stride + v * width].
+template <class V, int CB, int NV>
+inline void expand_tile(const float* x, int64_t x_stride, int64_t cin, const float* w, const float* b,
+                        ConvActivation act, float* dst, int64_t dst_stride) {
+  typename V::reg acc[CB][NV];
+  expand_accumulate<V, CB, NV>(x, x_stride, cin, w, b, acc);
   // The activation as a compile-time constant: the store loop unrolls and the tile stays in registers
   // (conv2d_pointwise_activation.h).
   conv_activation_detail::with_activation(act, [&](auto a) {
@@ -70,8 +78,101 @@ inline void expand_tile(const float* x, int64_t x_stride, int64_t cin, const flo
     for (int i = 0; i < CB; ++i)
 #pragma GCC unroll 4
       for (int v = 0; v < NV; ++v)
-        V::storeu(dst + i * dst_stride + v * W, conv_activation_detail::apply_static<V, A>(acc[i][v]));
+        V::storeu(dst + i * dst_stride + v * V::width, conv_activation_detail::apply_static<V, A>(acc[i][v]));
   });
+}
+
+// The same tile of one input row's pixels stored straight into the band's padded rows (channel i's row at
+// dst + i * dst_stride), instead of through a buffer and fill_padded_row. One phase (stride 1): pixel v * width
+// + j at dst + even_off + v * width + j. Two phases (stride 2, NV even, the tile's first pixel even): each pair
+// of vectors de-interleaved in registers, its even pixels to dst + even_off + v / 2 * width, its odd ones to
+// dst + odd_off + v / 2 * width.
+template <class V, int CB, int NV, int Phases>
+inline void expand_tile_padded(const float* x, int64_t x_stride, int64_t cin, const float* w, const float* b,
+                               ConvActivation act, float* dst, int64_t dst_stride, int64_t even_off,
+                               int64_t odd_off) {
+  static_assert(Phases == 1 || NV % 2 == 0, "two phases take the vectors in pairs");
+  using R = typename V::reg;
+  constexpr int64_t W = V::width;
+  R acc[CB][NV];
+  expand_accumulate<V, CB, NV>(x, x_stride, cin, w, b, acc);
+  conv_activation_detail::with_activation(act, [&](auto a) {
+    constexpr ConvActivation A = decltype(a)::value;
+#pragma GCC unroll 8
+    for (int i = 0; i < CB; ++i) {
+      float* row = dst + i * dst_stride;
+      if constexpr (Phases == 1) {
+#pragma GCC unroll 4
+        for (int v = 0; v < NV; ++v)
+          V::storeu(row + even_off + v * W, conv_activation_detail::apply_static<V, A>(acc[i][v]));
+      } else {
+#pragma GCC unroll 4
+        for (int v = 0; v < NV; v += 2) {
+          R even, odd;
+          V::deinterleave2(conv_activation_detail::apply_static<V, A>(acc[i][v]),
+                           conv_activation_detail::apply_static<V, A>(acc[i][v + 1]), even, odd);
+          V::storeu(row + even_off + v / 2 * W, even);
+          V::storeu(row + odd_off + v / 2 * W, odd);
+        }
+      }
+    }
+  });
+}
+
+// CB channels of one input row of `width` pixels into their padded rows (row of channel i at
+// rows + i * row_stride; padding pad_w; stride 1 or 2, Phases = l.phases): whole tiles, then Phases vectors at a
+// time, then the last pixels one by one (nothing is read past the row).
+template <class V, int CB, int Phases>
+void expand_row_block_padded(const float* x, int64_t x_stride, int64_t cin, int64_t width, const float* w,
+                             const float* b, ConvActivation act, float* rows, int64_t row_stride, int64_t pad_w,
+                             int64_t phase_len) {
+  constexpr int64_t W = V::width;
+  constexpr int NV = V::expand_vectors;
+  // Where pixel p goes: one phase, pad_w + p; two, the phase of padded column pad_w + p at index p / 2.
+  const int64_t even_base = Phases == 1 ? pad_w : (pad_w & 1) * phase_len + pad_w / 2;
+  const int64_t odd_base = Phases == 1 ? pad_w : (1 - (pad_w & 1)) * phase_len + (pad_w + 1) / 2;
+  const auto offsets = [&](int64_t p, int64_t& even_off, int64_t& odd_off) {
+    even_off = Phases == 1 ? even_base + p : even_base + p / 2;
+    odd_off = Phases == 1 ? even_base + p : odd_base + p / 2;
+  };
+  int64_t p = 0, eo = 0, oo = 0;
+  for (; p + NV * W <= width; p += NV * W) {
+    offsets(p, eo, oo);
+    expand_tile_padded<V, CB, NV, Phases>(x + p, x_stride, cin, w, b, act, rows, row_stride, eo, oo);
+  }
+  for (; p + Phases * W <= width; p += Phases * W) {
+    offsets(p, eo, oo);
+    expand_tile_padded<V, CB, Phases, Phases>(x + p, x_stride, cin, w, b, act, rows, row_stride, eo, oo);
+  }
+  for (; p < width; ++p) {
+    const int64_t at = Phases == 1 ? even_base + p : (p % 2 ? odd_base : even_base) + p / 2;
+    for (int i = 0; i < CB; ++i) {
+      float s = b ? b[i] : 0.0f;
+      for (int64_t k = 0; k < cin; ++k) s = w[i * cin + k] * x[k * x_stride + p] + s;
+      rows[i * row_stride + at] = conv_activation_detail::apply_one(act, s);
+    }
+  }
+}
+
+// `channels` expanded channels of one input row into their padded rows: tiles of expand_channels, the rest by
+// 4, 2 and 1 (as expand_pixels).
+template <class V, int Phases>
+void expand_row_padded(const float* x, int64_t x_stride, int64_t cin, int64_t width, int64_t channels,
+                       const float* w, const float* b, ConvActivation act, float* rows, int64_t row_stride,
+                       int64_t pad_w, int64_t phase_len) {
+  constexpr int CB = V::expand_channels;
+  auto run = [&](auto cb_c, int64_t c) {
+    constexpr int N = decltype(cb_c)::value;
+    expand_row_block_padded<V, N, Phases>(x, x_stride, cin, width, w + c * cin, b ? b + c : nullptr, act,
+                                          rows + c * row_stride, row_stride, pad_w, phase_len);
+  };
+  int64_t c = 0;
+  for (; c + CB <= channels; c += CB) run(std::integral_constant<int, CB>{}, c);
+  if constexpr (CB > 4)
+    if (c + 4 <= channels) run(std::integral_constant<int, 4>{}, c), c += 4;
+  if constexpr (CB > 2)
+    if (c + 2 <= channels) run(std::integral_constant<int, 2>{}, c), c += 2;
+  if (c < channels) run(std::integral_constant<int, 1>{}, c);
 }
 
 // CB channels of `pixels` consecutive pixels: whole tiles, single vectors, then the last pixels one by one
@@ -132,8 +233,13 @@ void forward(const ExpandDepthwiseArgs& a) {
   band_g.pad_h = 0;
   const PaddedLayout l = depthwise_detail::padded_layout<V>(band_g);  // the full plane's rows, band_g.in_h of them
   const int64_t plane = l.size(), row_len = l.row_len();
+  // Stride 1 or 2 on rows of at least a whole register tile: the expansion stores into the padded rows itself,
+  // a row at a time (MobileNetV3-L's features.2 in bench_conv, one thread: 381 -> 290 us; the row copies were
+  // 83 us of it). Otherwise it runs the band's rows as one run of pixels (full tiles on narrow maps) into a
+  // buffer, copied row by row.
+  const bool direct = l.phases <= 2 && in_w >= V::expand_vectors * V::width;
   // The expansion's buffer: one channel's band_g.in_h input rows, rounded up to whole vectors.
-  const int64_t tmp_stride = (band_g.in_h * in_w + V::width - 1) / V::width * V::width;
+  const int64_t tmp_stride = direct ? 0 : (band_g.in_h * in_w + V::width - 1) / V::width * V::width;
   const depthwise_detail::TapOffsets<V> taps_of(band_g, l);
   const int64_t* tap_off = taps_of.off;
   void (*plane_fn)(const ConvGeometry&, const PaddedLayout&, const int64_t*, const float*, const float*, float,
@@ -160,7 +266,18 @@ void forward(const ExpandDepthwiseArgs& a) {
     for (int64_t r = 0; r < item_g.in_h; ++r)
       if (r < r_first || r >= r_last)
         for (int64_t ci = 0; ci < cn; ++ci) std::memset(scratch + ci * plane + r * row_len, 0, sizeof(float) * row_len);
-    if (r_last > r_first) {
+    if (r_last > r_first && direct) {
+      for (int64_t r = r_first; r < r_last; ++r) {
+        const float* xr = xn + (ih0 + r) * in_w;
+        float* rows = scratch + r * row_len;
+        if (l.phases == 1)
+          expand_row_padded<V, 1>(xr, in_plane, cin, in_w, cn, ew, eb, a.expand_activation, rows, plane, g.pad_w,
+                                  l.phase_len);
+        else
+          expand_row_padded<V, 2>(xr, in_plane, cin, in_w, cn, ew, eb, a.expand_activation, rows, plane, g.pad_w,
+                                  l.phase_len);
+      }
+    } else if (r_last > r_first) {
       expand_pixels<V>(xn + (ih0 + r_first) * in_w, in_plane, cin, (r_last - r_first) * in_w, cn, ew, eb,
                        a.expand_activation, tmp, tmp_stride);
       for (int64_t ci = 0; ci < cn; ++ci)

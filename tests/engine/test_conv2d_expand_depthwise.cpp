@@ -85,13 +85,17 @@ Reference reference(const Case& c, const std::vector<float>& x, const std::vecto
 
 // Odd channel counts (remainders of the 8- and 4-channel tiles and of the 16-channel blocks), widths that are
 // not a multiple of the vector width, stride 2 and 3 with odd inputs, dilation, no padding, a single pixel,
-// maps tall enough for several bands (the last one shorter), the real MobileNetV3 blocks' kernel sizes.
+// maps tall enough for several bands (the last one shorter), the real MobileNetV3 blocks' kernel sizes; and rows
+// wide enough for the expansion's stores straight into the padded rows (at least 64 pixels on AVX-512): stride
+// 1 and 2, odd and even padding, whole tiles, pairs or single vectors and single pixels after them.
 std::vector<Case> cases() {
   return {{1, 16, 64, 13, 37, 3, 2, 1},   {2, 24, 72, 9, 33, 5, 2, 2},  {1, 16, 16, 12, 20, 3, 1, 1},
           {1, 7, 13, 5, 17, 3, 1, 1},     {1, 40, 120, 6, 18, 5, 1, 2}, {1, 3, 20, 1, 1, 3, 1, 1},
           {1, 8, 24, 7, 9, 7, 1, 3},      {1, 16, 64, 70, 40, 3, 2, 1}, {1, 16, 32, 100, 64, 3, 1, 1},
           {1, 5, 10, 11, 14, 3, 3, 1},    {1, 6, 12, 9, 15, 3, 1, 2, 2}, {1, 4, 8, 6, 9, 3, 2, 0},
-          {2, 12, 36, 8, 16, 5, 2, 2},    {1, 9, 19, 23, 31, 5, 1, 2}};
+          {2, 12, 36, 8, 16, 5, 2, 2},    {1, 9, 19, 23, 31, 5, 1, 2},  {1, 16, 29, 10, 101, 3, 2, 1},
+          {2, 8, 24, 9, 83, 5, 2, 2},     {1, 6, 13, 7, 77, 7, 1, 3},   {1, 5, 11, 5, 130, 3, 1, 1},
+          {1, 4, 7, 6, 96, 3, 2, 0}};
 }
 
 TEST(ConvExpandDepthwise, EqualsTheTwoReferenceConvolutionsForEveryIsa) {
