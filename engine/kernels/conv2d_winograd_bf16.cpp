@@ -115,9 +115,13 @@ void winograd_forward_bf16(const ConvGeometry& g, const float* x, const std::vec
       u[0].k() != g.in_channels)
     throw std::invalid_argument("winograd_forward_bf16: weights that do not fit " + g.to_string());
   const int64_t tiles_h = (g.out_h() + 1) / 2, tiles_w = (g.out_w() + 1) / 2, kp = (g.in_channels + 1) / 2;
-  // As many tile rows as keep Vp near kVpBytes, at least one, then evened out so the last block is not a sliver.
+  // As many tile rows as keep Vp near kVpBytes, but at least a full NR-tile panel of tiles, then evened out so
+  // the last block is not a sliver. (With one row of 16 tiles per block, AlexNet's 384 -> 256 on 7x31 ran each
+  // micro-kernel call half empty: 1.23-1.26 ms one thread, against 0.66 with two rows; its 256 -> 256 0.50 ->
+  // 0.46.)
   const int64_t row_bytes = 16 * kp * 2 * tiles_w * static_cast<int64_t>(sizeof(uint16_t));
-  const int64_t rows_wanted = std::clamp<int64_t>(kVpBytes / row_bytes, 1, tiles_h);
+  const int64_t min_rows = (kNr + tiles_w - 1) / tiles_w;
+  const int64_t rows_wanted = std::clamp<int64_t>(std::max(kVpBytes / row_bytes, min_rows), 1, tiles_h);
   const int64_t blocks = (tiles_h + rows_wanted - 1) / rows_wanted;
   const int64_t rows_per_block = (tiles_h + blocks - 1) / blocks;
   const int64_t blocks_per_image = (tiles_h + rows_per_block - 1) / rows_per_block;
