@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 
+#include "engine/kernels/distance.h"
 #include "engine/safetensors.h"
 
 namespace omniloc {
@@ -63,30 +64,6 @@ void VisualMap::index_rooms() {
   }
 }
 
-namespace {
-// |q - d|^2 in double over 16 interleaved partial sums (element k goes to sum k % 16), added in a fixed tree at
-// the end. The order of every operation is fixed by this source, not by the compiler or the ISA (no -ffast-math,
-// no FMA in this translation unit), so a near-tie between two map images is decided the same way everywhere; the
-// 16 independent chains let the loop run at the adder's throughput instead of its latency (one chain took ~0.9
-// ms for AlexNet's 9216-float descriptors over a 112-image room).
-double squared_distance(const float* q, const float* d, int64_t n) {
-  constexpr int kLanes = 16;
-  double acc[kLanes] = {};
-  int64_t k = 0;
-  for (; k + kLanes <= n; k += kLanes)
-    for (int j = 0; j < kLanes; ++j) {
-      const double diff = static_cast<double>(q[k + j]) - d[k + j];
-      acc[j] += diff * diff;
-    }
-  for (int j = 0; k + j < n; ++j) {
-    const double diff = static_cast<double>(q[k + j]) - d[k + j];
-    acc[j] += diff * diff;
-  }
-  for (int width = kLanes / 2; width > 0; width /= 2)
-    for (int j = 0; j < width; ++j) acc[j] += acc[j + width];
-  return acc[0];
-}
-}  // namespace
 
 MapMatch VisualMap::nearest(const float* query, int room) const {
   // Exact search (as FAISS IndexFlatL2): |q - d|^2 computed directly in double, not via |q|^2 - 2 q.d + |d|^2,
@@ -104,7 +81,9 @@ MapMatch VisualMap::nearest(const float* query, int room) const {
 #pragma omp parallel for schedule(static) if (count * dim_ >= (int64_t(1) << 20) && !omp_in_parallel())
   for (int64_t t = 0; t < count; ++t) {
     const int64_t i = subset ? (*subset)[static_cast<size_t>(t)] : t;
-    d2[static_cast<size_t>(t)] = squared_distance(query, descriptor(static_cast<size_t>(i)), dim_);
+    // One fixed order of operations on every ISA (engine/kernels/distance.h): a near-tie between two map
+    // images is decided the same way on every CPU.
+    d2[static_cast<size_t>(t)] = kernels::squared_distance_f64(query, descriptor(static_cast<size_t>(i)), dim_);
   }
   MapMatch best;
   double best_d2 = std::numeric_limits<double>::infinity();
