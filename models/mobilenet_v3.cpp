@@ -81,57 +81,83 @@ kernels::ConvGeometry depthwise_geometry(const InvertedResidualConfig& c, const 
 }
 }  // namespace
 
-bool InvertedResidual::fuses_expand_depthwise(const Tensor& x) const {
-  if (config_.expanded_channels == config_.in_channels || is_training() || layer_trace::shape_only()) return false;
-  // In BF16 the expansion is the GEMM's (its rounding is what that precision promises); the fused kernel is FP32.
-  if (!expand_depthwise_enabled() || kernels::packing_precision() != kernels::Precision::Fp32) return false;
+bool InvertedResidual::fusable_convs(const Tensor& x) const {
+  if (is_training() || layer_trace::shape_only() || !expand_depthwise_enabled()) return false;
+  // In BF16 the 1x1s are the GEMM's (its rounding is what that precision promises); the fused kernel is FP32.
+  if (kernels::packing_precision() != kernels::Precision::Fp32) return false;
   if (x.dim() != 4 || x.size(1) != config_.in_channels || !ConvBnFold::fusable(config_.activation)) return false;
   auto& layers = const_cast<Sequential&>(block);
-  auto& expand = layers.get<Conv2dNormActivation>(0);
-  auto& depthwise = layers.get<Conv2dNormActivation>(1);
-  if (!kernels::expand_depthwise_pays(depthwise_geometry(config_, depthwise.conv(), x))) return false;
-  if (!expand.bn() || !depthwise.bn()) return false;
-  return ConvBnFold::can_fold(x, expand.conv(), *expand.bn()) &&
-         ConvBnFold::can_fold(x, depthwise.conv(), *depthwise.bn());
+  for (size_t i = 0; i < layers.size(); ++i) {
+    auto* c = dynamic_cast<Conv2dNormActivation*>(&layers[i]);
+    if (!c) continue;  // the squeeze-excitation
+    if (!c->bn() || !ConvBnFold::can_fold(x, c->conv(), *c->bn())) return false;
+  }
+  return true;
+}
+
+bool InvertedResidual::fuses_expand_depthwise(const Tensor& x) const {
+  if (!has_expansion() || !fusable_convs(x)) return false;
+  auto& depthwise = const_cast<Sequential&>(block).get<Conv2dNormActivation>(1);
+  return kernels::expand_depthwise_pays(depthwise_geometry(config_, depthwise.conv(), x));
+}
+
+bool InvertedResidual::fuses_whole_block(const Tensor& x) const {
+  if (config_.squeeze_excitation || !fusable_convs(x)) return false;
+  auto& depthwise = const_cast<Sequential&>(block).get<Conv2dNormActivation>(has_expansion() ? 1 : 0);
+  return kernels::expand_depthwise_project_pays(depthwise_geometry(config_, depthwise.conv(), x));
 }
 
 bool InvertedResidual::take_fused_weights() {
   if (fused_.ready) return true;
-  auto& expand = block.get<Conv2dNormActivation>(0);
-  auto& depthwise = block.get<Conv2dNormActivation>(1);
+  const size_t dw = has_expansion() ? 1 : 0;
+  std::vector<Conv2dNormActivation*> convs;  // expansion (if any), depthwise, projection (without SE)
+  for (size_t i = 0; i < block.size(); ++i)
+    if (auto* c = dynamic_cast<Conv2dNormActivation*>(&block[i])) convs.push_back(c);
   // Prepared for inference by an older call without the copies: the plain weights are gone, stay unfused.
-  if (!expand.conv().weight.has_storage() || !depthwise.conv().weight.has_storage()) return false;
+  for (Conv2dNormActivation* c : convs)
+    if (!c->conv().weight.has_storage()) return false;
   auto copy = [](const Tensor& t, std::vector<float>& out) {
     const Tensor c = t.contiguous();
     out.assign(c.data(), c.data() + c.numel());
   };
-  copy(expand.fold().folded_weight(expand.conv(), *expand.bn()), fused_.expand_weight);
-  copy(expand.fold().folded_bias(expand.conv(), *expand.bn()), fused_.expand_bias);
-  copy(depthwise.fold().folded_weight(depthwise.conv(), *depthwise.bn()), fused_.depthwise_weight);
-  copy(depthwise.fold().folded_bias(depthwise.conv(), *depthwise.bn()), fused_.depthwise_bias);
+  auto folded = [&](Conv2dNormActivation& c, std::vector<float>& w, std::vector<float>& b) {
+    copy(c.fold().folded_weight(c.conv(), *c.bn()), w);
+    copy(c.fold().folded_bias(c.conv(), *c.bn()), b);
+  };
+  if (dw == 1) folded(*convs[0], fused_.expand_weight, fused_.expand_bias);
+  folded(*convs[dw], fused_.depthwise_weight, fused_.depthwise_bias);
+  if (!config_.squeeze_excitation) folded(*convs.back(), fused_.project_weight, fused_.project_bias);
   fused_.ready = true;
   return true;
 }
 
 void InvertedResidual::on_prepare_inference() {
-  // The input size is not known yet: every 3x3 block with an expansion keeps the copies (MobileNetV3-L: 0.5 MiB).
-  if (config_.expanded_channels != config_.in_channels && config_.kernel == 3 && expand_depthwise_enabled())
+  // The input size is not known yet: every 3x3 block that could fuse keeps the copies (MobileNetV3-L: the
+  // expansion's and depthwise's of the blocks with one, and all three of those without squeeze-excitation; about
+  // 1 MiB in all).
+  if (config_.kernel == 3 && expand_depthwise_enabled() && (has_expansion() || !config_.squeeze_excitation))
     take_fused_weights();
 }
 
-Tensor InvertedResidual::forward_expand_depthwise(const Tensor& x) {
-  auto& expand = block.get<Conv2dNormActivation>(0);
-  auto& depthwise = block.get<Conv2dNormActivation>(1);
+Tensor InvertedResidual::forward_expand_depthwise(const Tensor& x, bool whole_block) {
+  const size_t dw = has_expansion() ? 1 : 0;
+  auto& depthwise = block.get<Conv2dNormActivation>(dw);
   const Tensor xc = x.contiguous();
   const kernels::ConvGeometry g = depthwise_geometry(config_, depthwise.conv(), xc);
   g.validate();
-  Tensor y = Tensor::empty({g.batch, g.out_channels, g.out_h(), g.out_w()});
+  const int64_t out_channels = whole_block ? config_.out_channels : g.out_channels;
+  Tensor y = Tensor::empty({g.batch, out_channels, g.out_h(), g.out_w()});
+  const bool residual = whole_block && use_residual_;
+  if (residual && xc.shape() != y.shape())
+    throw std::logic_error("InvertedResidual: a shortcut of shape " + shape_to_string(xc.shape()) + " for " +
+                           shape_to_string(y.shape()));
   const kernels::ConvActivation act = conv_activation_of(config_.activation);
-  // The profile's view: both convolutions and their activations report, with their real shapes and MACs; the
+  // The profile's view: every convolution and activation reports, with its real shapes and MACs; the
   // expansion's before the kernel runs, so the fused kernel's time goes to the depthwise conv.
   layer_trace::Recorder* recorder = layer_trace::active_recorder();
   const char* act_name = activation_type_name(config_.activation);
   const Shape expanded = {g.batch, g.in_channels, g.in_h, g.in_w};
+  const Shape depthwise_out = {g.batch, g.out_channels, g.out_h(), g.out_w()};
   auto report = [&](const Module* m, const char* type, const Shape& in, const Shape& out, const Tensor* weight,
                     int64_t groups, int64_t macs) {
     layer_trace::LayerEvent e;
@@ -139,31 +165,42 @@ Tensor InvertedResidual::forward_expand_depthwise(const Tensor& x) {
     if (weight) e.weight_shape = weight->shape();
     recorder->on_layer(e);
   };
-  if (recorder) {
+  if (recorder && dw == 1) {
+    auto& expand = block.get<Conv2dNormActivation>(0);
     report(&expand.conv(), "Conv2d", xc.shape(), expanded, &expand.conv().weight, 1,
            g.batch * g.in_channels * g.in_h * g.in_w * config_.in_channels);
     report(&expand, act_name, expanded, expanded, nullptr, 1, 0);
   }
-  kernels::expand_depthwise_forward({.depthwise = g, .in_channels = config_.in_channels, .x = xc.data(),
-                                     .expand_weight = fused_.expand_weight.data(),
-                                     .expand_bias = fused_.expand_bias.data(), .expand_activation = act,
-                                     .depthwise_weight = fused_.depthwise_weight.data(),
-                                     .depthwise_bias = fused_.depthwise_bias.data(), .depthwise_activation = act,
-                                     .y = y.data()});
+  kernels::expand_depthwise_forward(
+      {.depthwise = g, .in_channels = config_.in_channels, .x = xc.data(),
+       .expand_weight = dw == 1 ? fused_.expand_weight.data() : nullptr,
+       .expand_bias = dw == 1 ? fused_.expand_bias.data() : nullptr, .expand_activation = act,
+       .depthwise_weight = fused_.depthwise_weight.data(), .depthwise_bias = fused_.depthwise_bias.data(),
+       .depthwise_activation = act, .project_weight = whole_block ? fused_.project_weight.data() : nullptr,
+       .project_bias = whole_block ? fused_.project_bias.data() : nullptr,
+       .residual = residual ? xc.data() : nullptr, .project_activation = kernels::ConvActivation::None,
+       .out_channels = whole_block ? out_channels : 0, .y = y.data()});
   if (recorder) {
-    report(&depthwise.conv(), "Conv2d", expanded, y.shape(), &depthwise.conv().weight, g.groups,
-           y.numel() * g.kernel_area());
-    report(&depthwise, act_name, y.shape(), y.shape(), nullptr, 1, 0);
+    report(&depthwise.conv(), "Conv2d", expanded, depthwise_out, &depthwise.conv().weight, g.groups,
+           g.batch * g.out_channels * g.out_h() * g.out_w() * g.kernel_area());
+    report(&depthwise, act_name, depthwise_out, depthwise_out, nullptr, 1, 0);
+    if (whole_block) {
+      auto& project = block.get<Conv2dNormActivation>(block.size() - 1);
+      report(&project.conv(), "Conv2d", depthwise_out, y.shape(), &project.conv().weight, 1,
+             y.numel() * g.out_channels);
+    }
   }
   return y;
 }
 
 Tensor InvertedResidual::forward(const Tensor& x) {
-  // The expansion and the depthwise conv as one kernel when it may run (inference), else layer by layer.
+  // The whole block as one kernel where it pays (no squeeze-excitation), else the expansion and the depthwise
+  // conv as one (inference), else layer by layer.
+  if (fuses_whole_block(x) && take_fused_weights()) return forward_expand_depthwise(x, /*whole_block=*/true);
   size_t first = 0;
   Tensor y = x;
   if (fuses_expand_depthwise(x) && take_fused_weights()) {
-    y = forward_expand_depthwise(x);
+    y = forward_expand_depthwise(x, /*whole_block=*/false);
     first = 2;
   }
   const size_t last = block.size() - 1;

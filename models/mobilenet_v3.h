@@ -42,6 +42,9 @@ class InvertedResidual : public Layer {
   // Whether an inference forward on x runs the expansion and the depthwise conv as one fused kernel
   // (kernels::expand_depthwise_forward: the expanded map never goes to memory) instead of one after the other.
   bool fuses_expand_depthwise(const Tensor& x) const;
+  // Whether it runs the whole block so (a block without squeeze-excitation: expansion if any, depthwise,
+  // projection and shortcut in one kernel; neither the expanded map nor the depthwise output go to memory).
+  bool fuses_whole_block(const Tensor& x) const;
 
   Sequential block;
 
@@ -53,12 +56,15 @@ class InvertedResidual : public Layer {
  private:
   // The expansion's and the depthwise conv's BN-folded weights and biases, for the fused kernel; taken on the
   // first fused forward (or by on_prepare_inference) and dropped by on_mode_change.
+  // The projection's too for a block without squeeze-excitation (the whole-block kernel).
   struct FusedWeights {
-    std::vector<float> expand_weight, expand_bias, depthwise_weight, depthwise_bias;
+    std::vector<float> expand_weight, expand_bias, depthwise_weight, depthwise_bias, project_weight, project_bias;
     bool ready = false;
   };
+  bool has_expansion() const { return config_.expanded_channels != config_.in_channels; }
+  bool fusable_convs(const Tensor& x) const;  // every conv of the block BN-folded, in FP32 inference
   bool take_fused_weights();
-  Tensor forward_expand_depthwise(const Tensor& x);
+  Tensor forward_expand_depthwise(const Tensor& x, bool whole_block);
 
   InvertedResidualConfig config_;
   bool use_residual_;

@@ -8,6 +8,8 @@ struct VecScalar : VecOpsScalar {
   // The fused expansion's register tile (channels x vectors of pixels) and channels per work item.
   static constexpr int expand_channels = 4, expand_vectors = 4, expand_block = 16;
   static constexpr int grouped_vectors = 4;
+  // The fused kernel's projection: the direct pointwise kernel's register tile (conv2d_pointwise_*.cpp).
+  static constexpr int pointwise_rows = 4, pointwise_vectors = 4;
   static float hsum(reg a) { return a; }
   static void deinterleave2(reg a, reg b, reg& even, reg& odd) {
     even = a;

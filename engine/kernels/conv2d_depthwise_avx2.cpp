@@ -8,6 +8,8 @@ struct VecAvx2 : VecOpsAvx2 {
   // The fused expansion's register tile (channels x vectors of pixels) and channels per work item.
   static constexpr int expand_channels = 4, expand_vectors = 2, expand_block = 16;
   static constexpr int grouped_vectors = 2;
+  // The fused kernel's projection: the direct pointwise kernel's register tile (conv2d_pointwise_*.cpp).
+  static constexpr int pointwise_rows = 6, pointwise_vectors = 2;
   static void deinterleave2(reg a, reg b, reg& even, reg& odd) {
     // Within each 128-bit lane: [a0 a2 b0 b2] / [a1 a3 b1 b3]; then put the lanes' 64-bit halves in order.
     const __m256 e = _mm256_shuffle_ps(a, b, _MM_SHUFFLE(2, 0, 2, 0));

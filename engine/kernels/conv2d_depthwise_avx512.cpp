@@ -8,6 +8,8 @@ struct VecAvx512 : VecOpsAvx512 {
   // The fused expansion's register tile (channels x vectors of pixels) and channels per work item.
   static constexpr int expand_channels = 6, expand_vectors = 4, expand_block = 24;
   static constexpr int grouped_vectors = 4;
+  // The fused kernel's projection: the direct pointwise kernel's register tile (conv2d_pointwise_*.cpp).
+  static constexpr int pointwise_rows = 6, pointwise_vectors = 4;
   static float hsum(reg a) { return _mm512_reduce_add_ps(a); }
   // The narrow-map kernel's row operations (conv2d_depthwise_impl.h, forward_narrow_planes).
   static constexpr bool narrow_rows = true;

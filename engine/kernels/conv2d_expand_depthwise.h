@@ -25,15 +25,27 @@ struct ExpandDepthwiseArgs {
   ConvGeometry depthwise;
   int64_t in_channels = 1;                             // Cin, the expansion's input channels
   const float* x = nullptr;                            // [N, Cin, H, W]
-  const float* expand_weight = nullptr;                // [Ce, Cin]
+  const float* expand_weight = nullptr;                // [Ce, Cin]; null: no expansion (Cin = Ce, x goes to the
+                                                       // depthwise as it is: a block whose expansion ratio is 1)
   const float* expand_bias = nullptr;                  // [Ce] or null
   ConvActivation expand_activation = ConvActivation::None;
   const float* depthwise_weight = nullptr;             // [Ce, 1, Kh, Kw]
   const float* depthwise_bias = nullptr;               // [Ce] or null
   ConvActivation depthwise_activation = ConvActivation::None;
-  float* y = nullptr;                                  // [N, Ce, Ho, Wo]
+  // Optional projection 1x1 (Ce -> out_channels, bias, residual added before its activation), run on each band's
+  // depthwise outputs while they are in L2 (a block without squeeze-excitation): y is then its output.
+  const float* project_weight = nullptr;               // [Cout, Ce] or null (no projection)
+  const float* project_bias = nullptr;                 // [Cout] or null
+  const float* residual = nullptr;                     // [N, Cout, Ho, Wo] or null; may not alias y
+  ConvActivation project_activation = ConvActivation::None;
+  int64_t out_channels = 0;                            // Cout (with a projection)
+  float* y = nullptr;                                  // [N, Ce, Ho, Wo], or [N, Cout, Ho, Wo] when projected
 };
 
+// With the projection: the depthwise outputs exist a band at a time, in a buffer that stays in L2, and the
+// projection (the direct pointwise kernel's tiles) writes the block's output rows from it; a work item is then
+// (image, band), its channel blocks one after the other.
+//
 // Whether the fused kernel beats the two convolutions on this block (the inference path's choice): 3x3 kernels
 // whose expanded map is at least kExpandDepthwiseMinBytes per image, i.e. only where writing and reading the
 // expanded map costs more than the fused kernel's halo rows and row copies. Measured on MobileNetV3-L, one
@@ -42,9 +54,18 @@ struct ExpandDepthwiseArgs {
 // expanded) was 0.90-0.99x in bench_conv and within noise or slower in the model.
 constexpr int64_t kExpandDepthwiseMinBytes = 2 * 1024 * 1024;
 bool expand_depthwise_pays(const ConvGeometry& depthwise);
+// The same with the projection too (a block without squeeze-excitation): 3x3 kernels whose depthwise output,
+// the map the projection no longer reads from memory, is at least kExpandDepthwiseProjectMinBytes per image
+// (MobileNetV3-L's features.1, 2 and 3 at 128x512, 1-1.2 MiB each; features.7-10, 0.2-0.25 MiB, stay unfused).
+constexpr int64_t kExpandDepthwiseProjectMinBytes = 1024 * 1024;
+bool expand_depthwise_project_pays(const ConvGeometry& depthwise);
 
-// Throws std::invalid_argument (with the geometry) unless args.depthwise is a valid depthwise convolution and
-// the pointers are set.
+// The projection's input channels at most (the direct pointwise kernel's partial-vector buffer).
+constexpr int64_t kExpandDepthwiseMaxProjectK = 512;
+
+// Throws std::invalid_argument (with the geometry) unless args.depthwise is a valid depthwise convolution, the
+// pointers are set, no expansion means Cin = Ce, and a projection has 1.. output channels from at most
+// kExpandDepthwiseMaxProjectK (a residual only with one).
 void validate(const ExpandDepthwiseArgs& args);
 
 using ExpandDepthwiseFn = void (*)(const ExpandDepthwiseArgs& args);

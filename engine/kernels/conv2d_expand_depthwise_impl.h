@@ -27,6 +27,7 @@
 
 #include "engine/kernels/conv2d_depthwise_impl.h"
 #include "engine/kernels/conv2d_expand_depthwise.h"
+#include "engine/kernels/conv2d_pointwise_impl.h"
 
 namespace omniloc::kernels::expand_depthwise_detail {
 
@@ -213,9 +214,40 @@ void expand_pixels(const float* x, int64_t x_stride, int64_t cin, int64_t pixels
   if (c < channels) run(std::integral_constant<int, 1>{}, c);
 }
 
+// The projection of one band's depthwise outputs (bandbuf [Ce][band_stride], the band's rows_out x wo pixels
+// first) into the block's output rows: the direct pointwise kernel's tiles (conv2d_pointwise_impl.h) on a plane
+// whose x is the band and whose y and residual are the block's output planes from the band's first row.
+template <class V>
+void project_band(const ExpandDepthwiseArgs& a, int64_t n, int64_t oh0, int64_t pixels, const float* bandbuf,
+                  int64_t band_stride, float* xbuf) {
+  using pointwise_detail::column_blocks;
+  constexpr int NV = V::pointwise_vectors;
+  constexpr int64_t W = V::width, BLOCK = NV * W;
+  const ConvGeometry& g = a.depthwise;
+  const int64_t ce = g.in_channels, m = a.out_channels, hw = g.out_h() * g.out_w(), off = oh0 * g.out_w();
+  const pointwise_detail::Plane pl{ce, band_stride, hw, bandbuf, a.project_weight, a.project_bias,
+                                   a.residual ? a.residual + n * m * hw + off : nullptr, a.y + n * m * hw + off,
+                                   a.project_activation};
+  const int64_t full = pixels / BLOCK, single = (pixels - full * BLOCK) / W, tail = pixels - full * BLOCK - single * W;
+  // Blocks of pixels whose x columns stay in L1 while every output channel's tiles pass over them.
+  const int64_t chunk = pointwise_detail::kChunkFloats / (ce * BLOCK) > 1 ? pointwise_detail::kChunkFloats / (ce * BLOCK) : 1;
+  for (int64_t b0 = 0; b0 < full; b0 += chunk)
+    column_blocks<V, NV>(pl, 0, m, bandbuf + b0 * BLOCK, band_stride, b0 * BLOCK, full - b0 < chunk ? full - b0 : chunk,
+                         BLOCK);
+  const int64_t j0 = full * BLOCK;
+  if (single > 0) column_blocks<V, 1>(pl, 0, m, bandbuf + j0, band_stride, j0, single, W);
+  if (tail > 0) {
+    const int64_t jt = j0 + single * W;
+    for (int64_t p = 0; p < ce; ++p)
+      for (int64_t j = 0; j < W; ++j) xbuf[p * W + j] = j < tail ? bandbuf[p * band_stride + jt + j] : 0.0f;
+    column_blocks<V, 1>(pl, 0, m, xbuf, W, jt, 1, tail);
+  }
+}
+
 template <class V>
 void forward(const ExpandDepthwiseArgs& a) {
   const ConvGeometry& g = a.depthwise;
+  const bool expand = a.expand_weight != nullptr, project = a.project_weight != nullptr;
   const int64_t ce = g.in_channels, cin = a.in_channels, in_h = g.in_h, in_w = g.in_w;
   const int64_t ho = g.out_h(), wo = g.out_w(), taps = g.kernel_area(), in_plane = in_h * in_w;
   const int64_t span = (g.kernel_h - 1) * g.dilation_h + 1;  // input rows one output row reads
@@ -239,7 +271,7 @@ void forward(const ExpandDepthwiseArgs& a) {
   // buffer, copied row by row.
   const bool direct = l.phases <= 2 && in_w >= V::expand_vectors * V::width;
   // The expansion's buffer: one channel's band_g.in_h input rows, rounded up to whole vectors.
-  const int64_t tmp_stride = direct ? 0 : (band_g.in_h * in_w + V::width - 1) / V::width * V::width;
+  const int64_t tmp_stride = !expand || direct ? 0 : (band_g.in_h * in_w + V::width - 1) / V::width * V::width;
   const depthwise_detail::TapOffsets<V> taps_of(band_g, l);
   const int64_t* tap_off = taps_of.off;
   void (*plane_fn)(const ConvGeometry&, const PaddedLayout&, const int64_t*, const float*, const float*, float,
@@ -250,15 +282,17 @@ void forward(const ExpandDepthwiseArgs& a) {
     if (g.kernel_h == 7) plane_fn = depthwise_detail::forward_plane<V, 7, 7>;
   }
 
-  auto run = [&](int64_t item, float* scratch, float* tmp) {
-    const int64_t n = item / (bands * cblocks), bi = item / cblocks % bands, cb = item % cblocks;
+  // Band bi of image n, expanded channels c0 .. c0 + cblk - 1: the depthwise outputs of channel c to
+  // out + c * out_stride (the band's rows, wo apart).
+  auto band_channels = [&](int64_t n, int64_t bi, int64_t cb, float* scratch, float* tmp, float* out,
+                           int64_t out_stride) {
     const int64_t oh0 = bi * band, rows_out = ho - oh0 < band ? ho - oh0 : band;
     const int64_t c0 = cb * cblk, cn = ce - c0 < cblk ? ce - c0 : cblk;
     ConvGeometry item_g = band_g;  // the last band may be shorter; its layout is the same, fewer rows used
     item_g.in_h = (rows_out - 1) * g.stride_h + span;
     const float* xn = a.x + n * cin * in_plane;
-    const float* ew = a.expand_weight + c0 * cin;
-    const float* eb = a.expand_bias ? a.expand_bias + c0 : nullptr;
+    const float* ew = expand ? a.expand_weight + c0 * cin : nullptr;
+    const float* eb = expand && a.expand_bias ? a.expand_bias + c0 : nullptr;
     // Band row r is input row ih0 + r; rows [r_first, r_last) are inside the input, the rest are padding.
     const int64_t ih0 = oh0 * g.stride_h - g.pad_h;
     const int64_t r_first = ih0 < 0 ? -ih0 : 0;
@@ -266,7 +300,13 @@ void forward(const ExpandDepthwiseArgs& a) {
     for (int64_t r = 0; r < item_g.in_h; ++r)
       if (r < r_first || r >= r_last)
         for (int64_t ci = 0; ci < cn; ++ci) std::memset(scratch + ci * plane + r * row_len, 0, sizeof(float) * row_len);
-    if (r_last > r_first && direct) {
+    if (r_last > r_first && !expand) {
+      // No expansion (a block whose depthwise reads its input): the input channels' rows themselves.
+      for (int64_t ci = 0; ci < cn; ++ci)
+        for (int64_t r = r_first; r < r_last; ++r)
+          depthwise_detail::fill_padded_row<V>(g, l, xn + (c0 + ci) * in_plane + (ih0 + r) * in_w,
+                                               scratch + ci * plane + r * row_len);
+    } else if (r_last > r_first && direct) {
       for (int64_t r = r_first; r < r_last; ++r) {
         const float* xr = xn + (ih0 + r) * in_w;
         float* rows = scratch + r * row_len;
@@ -288,23 +328,54 @@ void forward(const ExpandDepthwiseArgs& a) {
     for (int64_t ci = 0; ci < cn; ++ci) {
       const int64_t c = c0 + ci;
       plane_fn(item_g, l, tap_off, scratch + ci * plane, a.depthwise_weight + c * taps,
-               a.depthwise_bias ? a.depthwise_bias[c] : 0.0f, a.depthwise_activation,
-               a.y + ((n * ce + c) * ho + oh0) * wo);
+               a.depthwise_bias ? a.depthwise_bias[c] : 0.0f, a.depthwise_activation, out + c * out_stride);
     }
   };
 
-  const int64_t items = g.batch * bands * cblocks;
-  const int64_t macs = g.batch * ce * (ho * wo * taps + in_plane * cin);
-  if (omp_in_parallel() || items < 2 || macs < depthwise_detail::kParallelMinMacs) {
-    Buffer<V> scratch(cblk * plane), tmp(cblk * tmp_stride);
-    for (int64_t i = 0; i < items; ++i) run(i, scratch.data, tmp.data);
+  const int64_t macs = g.batch * ce * (ho * wo * taps + (expand ? in_plane * cin : 0)) +
+                       (project ? g.batch * a.out_channels * ce * ho * wo : 0);
+  const bool serial_size = omp_in_parallel() || macs < depthwise_detail::kParallelMinMacs;
+  if (!project) {
+    // Work item = (image, band, channel block), straight into y.
+    auto run = [&](int64_t item, float* scratch, float* tmp) {
+      const int64_t n = item / (bands * cblocks), bi = item / cblocks % bands, cb = item % cblocks;
+      band_channels(n, bi, cb, scratch, tmp, a.y + (n * ce * ho + bi * band) * wo, ho * wo);
+    };
+    const int64_t items = g.batch * bands * cblocks;
+    if (serial_size || items < 2) {
+      Buffer<V> scratch(cblk * plane), tmp(cblk * tmp_stride);
+      for (int64_t i = 0; i < items; ++i) run(i, scratch.data, tmp.data);
+      return;
+    }
+#pragma omp parallel
+    {
+      Buffer<V> scratch(cblk * plane), tmp(cblk * tmp_stride);
+#pragma omp for schedule(static)
+      for (int64_t i = 0; i < items; ++i) run(i, scratch.data, tmp.data);
+    }
+    return;
+  }
+  // Projected: work item = (image, band). Every channel block's depthwise outputs go to the band's buffer, which
+  // the projection then reads while it is still in L2: the expanded map and the depthwise output never reach
+  // memory, only the block's input and output (and residual) do.
+  const int64_t band_stride = band * wo;
+  auto run = [&](int64_t item, float* scratch, float* tmp, float* bandbuf, float* xbuf) {
+    const int64_t n = item / bands, bi = item % bands;
+    for (int64_t cb = 0; cb < cblocks; ++cb) band_channels(n, bi, cb, scratch, tmp, bandbuf, band_stride);
+    const int64_t oh0 = bi * band, rows_out = ho - oh0 < band ? ho - oh0 : band;
+    project_band<V>(a, n, oh0, rows_out * wo, bandbuf, band_stride, xbuf);
+  };
+  const int64_t items = g.batch * bands;
+  if (serial_size || items < 2) {
+    Buffer<V> scratch(cblk * plane), tmp(cblk * tmp_stride), bandbuf(ce * band_stride), xbuf(ce * V::width);
+    for (int64_t i = 0; i < items; ++i) run(i, scratch.data, tmp.data, bandbuf.data, xbuf.data);
     return;
   }
 #pragma omp parallel
   {
-    Buffer<V> scratch(cblk * plane), tmp(cblk * tmp_stride);
+    Buffer<V> scratch(cblk * plane), tmp(cblk * tmp_stride), bandbuf(ce * band_stride), xbuf(ce * V::width);
 #pragma omp for schedule(static)
-    for (int64_t i = 0; i < items; ++i) run(i, scratch.data, tmp.data);
+    for (int64_t i = 0; i < items; ++i) run(i, scratch.data, tmp.data, bandbuf.data, xbuf.data);
   }
 }
 

@@ -67,10 +67,14 @@ struct SiluVecAvx512 {
   static type fmadd(type a, type b, type c) { return _mm512_fmadd_ps(a, b, c); }
   static type max(type a, type b) { return _mm512_maskz_max_ps(0xFFFF, a, b); }
   static type min(type a, type b) { return _mm512_maskz_min_ps(0xFFFF, a, b); }
-  static type round(type a) { return _mm512_roundscale_ps(a, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
+  // Zero-masked too (the same instructions): inlined into the fused expansion + depthwise kernel's projection,
+  // the unmasked forms trip GCC 12's -Wuninitialized inside its own header (_mm512_undefined_*).
+  static type round(type a) {
+    return _mm512_maskz_roundscale_ps(0xFFFF, a, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+  }
   static type pow2i(type n) {
-    const __m512i e = _mm512_add_epi32(_mm512_cvtps_epi32(n), _mm512_set1_epi32(127));
-    return _mm512_castsi512_ps(_mm512_slli_epi32(e, 23));
+    const __m512i e = _mm512_add_epi32(_mm512_maskz_cvtps_epi32(0xFFFF, n), _mm512_set1_epi32(127));
+    return _mm512_castsi512_ps(_mm512_maskz_slli_epi32(0xFFFF, e, 23));
   }
 };
 inline __m512 silu(__m512 v) {

@@ -138,6 +138,73 @@ TEST(ConvExpandDepthwise, EqualsTheTwoReferenceConvolutionsForEveryIsa) {
   }
 }
 
+// The block's three convolutions in one pass (the projection, with or without an expansion before the
+// depthwise) against the reference convolutions one after the other: exact on small integers (activations None
+// and ReLU; Cin <= 24, Ce <= 72: the largest sum, 72 * 3 * (9 * 3 * (24 * 9 + 3)), is below 2^24), with residual
+// and without, several bands and both work splits (1 and 2 threads), every ISA.
+TEST(ConvExpandDepthwise, ProjectedEqualsTheThreeReferenceConvolutions) {
+  Rng rng(32);
+  struct Projected {
+    Case c;
+    bool expand;
+    int64_t cout;
+  };
+  const std::vector<Projected> cases = {
+      {{1, 16, 64, 13, 37, 3, 2, 1}, true, 24},  {{1, 24, 72, 12, 40, 3, 1, 1}, true, 24},
+      {{1, 16, 64, 10, 101, 3, 2, 1}, true, 13}, {{2, 8, 24, 9, 83, 3, 1, 1}, true, 8},
+      {{1, 7, 13, 5, 17, 3, 1, 1}, true, 1},     {{1, 16, 32, 33, 64, 3, 1, 1}, true, 16},
+      {{1, 16, 16, 12, 20, 3, 1, 1}, false, 16}, {{1, 16, 16, 40, 130, 3, 1, 1}, false, 16},
+      {{2, 12, 12, 9, 33, 3, 2, 1}, false, 20},  {{1, 5, 5, 6, 9, 5, 1, 2}, false, 7}};
+  for (const Projected& pc : cases) {
+    const Case& c = pc.c;
+    const ConvGeometry gd = depthwise_of(c);
+    const int64_t ho = gd.out_h(), wo = gd.out_w(), ny = c.batch * pc.cout * ho * wo;
+    const auto x = small_ints(c.batch * c.cin * c.h * c.w, rng);
+    const auto we = small_ints(c.ce * c.cin, rng), wd = small_ints(c.ce * c.k * c.k, rng);
+    const auto wp = small_ints(pc.cout * c.ce, rng), residual = small_ints(ny, rng);
+    const auto be = small_ints(c.ce, rng), bd = small_ints(c.ce, rng), bp = small_ints(pc.cout, rng);
+    for (ConvActivation act_p : {ConvActivation::None, ConvActivation::Relu})
+      for (bool with_residual : {false, true}) {
+        // The reference: expansion (ReLU), depthwise (ReLU), projection, + residual, activation.
+        std::vector<float> e = x;
+        if (pc.expand) {
+          ConvGeometry ge;
+          ge.batch = c.batch, ge.in_channels = c.cin, ge.out_channels = c.ce, ge.in_h = c.h, ge.in_w = c.w;
+          e.assign(static_cast<size_t>(c.batch * c.ce * c.h * c.w), 0.0f);
+          kernels::conv2d_forward_reference<float>(ge, x.data(), we.data(), be.data(), e.data());
+          for (float& v : e) v = activate(ConvActivation::Relu, v);
+        }
+        std::vector<float> d(static_cast<size_t>(c.batch * c.ce * ho * wo));
+        kernels::conv2d_forward_reference<float>(gd, e.data(), wd.data(), bd.data(), d.data());
+        for (float& v : d) v = activate(ConvActivation::Relu, v);
+        ConvGeometry gp;
+        gp.batch = c.batch, gp.in_channels = c.ce, gp.out_channels = pc.cout, gp.in_h = ho, gp.in_w = wo;
+        std::vector<float> want(static_cast<size_t>(ny));
+        kernels::conv2d_forward_reference<float>(gp, d.data(), wp.data(), bp.data(), want.data());
+        for (int64_t i = 0; i < ny; ++i)
+          want[i] = activate(act_p, want[i] + (with_residual ? residual[i] : 0.0f));
+        for (kernels::Isa isa : kernels::supported_isas()) {
+          kernels::ScopedIsa scoped(isa);
+          for (int threads : {1, 2}) {
+            ScopedNumThreads scoped_threads(threads);
+            SCOPED_TRACE(gd.to_string() + " Cin " + std::to_string(c.cin) + (pc.expand ? " expanded" : " as is") +
+                         " Cout " + std::to_string(pc.cout) + " " + kernels::conv_activation_name(act_p) +
+                         (with_residual ? " residual" : "") + " isa " + kernels::isa_name(isa) + " threads " +
+                         std::to_string(threads));
+            std::vector<float> y(static_cast<size_t>(ny), NAN);
+            kernels::expand_depthwise_forward(
+                {.depthwise = gd, .in_channels = c.cin, .x = x.data(), .expand_weight = pc.expand ? we.data() : nullptr,
+                 .expand_bias = be.data(), .expand_activation = ConvActivation::Relu, .depthwise_weight = wd.data(),
+                 .depthwise_bias = bd.data(), .depthwise_activation = ConvActivation::Relu, .project_weight = wp.data(),
+                 .project_bias = bp.data(), .residual = with_residual ? residual.data() : nullptr,
+                 .project_activation = act_p, .out_channels = pc.cout, .y = y.data()});
+            ASSERT_EQ(y, want);
+          }
+        }
+      }
+  }
+}
+
 TEST(ConvExpandDepthwise, RejectsBadArguments) {
   Case c{1, 4, 8, 5, 5, 3, 1, 1};
   ConvGeometry gd = depthwise_of(c);
@@ -156,6 +223,17 @@ TEST(ConvExpandDepthwise, RejectsBadArguments) {
   a.depthwise = gd;
   a.depthwise.kernel_h = 9;  // the kernel does not fit the padded input
   EXPECT_THROW(kernels::expand_depthwise_forward(a), std::invalid_argument);
+  a.depthwise = gd;
+  a.expand_weight = nullptr;  // no expansion, but 4 input channels for 8
+  EXPECT_THROW(kernels::expand_depthwise_forward(a), std::invalid_argument);
+  a.expand_weight = we.data();
+  std::vector<float> wp(3 * 8), residual(3 * 25);
+  a.residual = residual.data();  // a residual without a projection
+  EXPECT_THROW(kernels::expand_depthwise_forward(a), std::invalid_argument);
+  a.project_weight = wp.data();  // a projection to 0 channels
+  EXPECT_THROW(kernels::expand_depthwise_forward(a), std::invalid_argument);
+  a.out_channels = 3;
+  EXPECT_NO_THROW(kernels::expand_depthwise_forward(a));
 }
 
 }  // namespace

@@ -3,8 +3,9 @@
 // by layer (block[i].forward, each conv on its own folded kernel): within 1e-5 of the output's largest magnitude,
 // because the two paths sum the same products in different orders in FP32 (a relative error of a few 2^-24 per
 // term; the kernel itself is checked exactly against the reference convolutions in
-// tests/engine/test_conv2d_expand_depthwise.cpp). The parity with PyTorch at 3x128x512, where features.2 fuses, is
-// test_backbones_parity's. And the profiler still sees every conv with the FLOP counter's MACs.
+// tests/engine/test_conv2d_expand_depthwise.cpp). The same for the whole block in one kernel (blocks without
+// squeeze-excitation). The parity with PyTorch at 3x128x512, where features.1-3 fuse, is test_backbones_parity's.
+// And the profiler still sees every conv with the FLOP counter's MACs.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -61,6 +62,45 @@ TEST(MobileNetV3Fused, ExpandDepthwiseEqualsTheBlockLayerByLayer) {
   }
 }
 
+// The whole block in one kernel (InvertedResidual::fuses_whole_block: no squeeze-excitation, the depthwise
+// output at least kernels::kExpandDepthwiseProjectMinBytes): expansion or none, the shortcut or none, against
+// the block layer by layer, the same 1e-5 bound.
+TEST(MobileNetV3Fused, WholeBlockEqualsTheBlockLayerByLayer) {
+  using C = InvertedResidualConfig;
+  // features.1 (no expansion, shortcut), features.2 (stride 2) and features.3 (shortcut) of MobileNetV3-L at
+  // 3x128x512, and a Hardswish block on odd sizes.
+  const struct {
+    C config;
+    Shape input;
+  } cases[] = {{C{16, 3, 16, 16, false, Activation::ReLU, 1}, {1, 16, 64, 256}},
+               {C{16, 3, 64, 24, false, Activation::ReLU, 2}, {1, 16, 64, 256}},
+               {C{24, 3, 72, 24, false, Activation::ReLU, 1}, {1, 24, 32, 128}},
+               {C{24, 3, 72, 32, false, Activation::Hardswish, 1}, {2, 24, 41, 97}}};
+  Rng rng(10);
+  for (const auto& c : cases) {
+    SCOPED_TRACE(shape_to_string(c.input) + " expanded " + std::to_string(c.config.expanded_channels));
+    InvertedResidual block(c.config);
+    randomise_batch_norms(block, rng);
+    block.eval();
+    NoGradGuard no_grad;
+    const Tensor x = Tensor::uniform(c.input, rng, -1.0f, 1.0f);
+    ASSERT_TRUE(block.fuses_whole_block(x));
+    const Tensor fused = block.forward(x);
+    Tensor y = x;
+    for (size_t i = 0; i < block.block.size(); ++i) y = block.block[i].forward(y);
+    if (block.uses_residual()) y = ops::add(y, x);
+    ASSERT_EQ(fused.shape(), y.shape());
+    float scale = 0.0f;
+    for (int64_t i = 0; i < y.numel(); ++i) scale = std::max(scale, std::fabs(y.data()[i]));
+    for (int64_t i = 0; i < y.numel(); ++i) ASSERT_NEAR(fused.data()[i], y.data()[i], 1e-5f * scale) << "at " << i;
+  }
+  // Blocks with squeeze-excitation keep the projection apart (the scale needs the whole depthwise output).
+  InvertedResidual se(C{24, 3, 72, 24, true, Activation::ReLU, 1});
+  se.eval();
+  NoGradGuard no_grad;
+  EXPECT_FALSE(se.fuses_whole_block(Tensor::uniform({1, 24, 32, 128}, rng, -1.0f, 1.0f)));
+}
+
 TEST(MobileNetV3Fused, NotInTrainingModeNorOnSmallMaps) {
   InvertedResidual block(InvertedResidualConfig{16, 3, 64, 24, false, Activation::ReLU, 2});
   Rng rng(8);
@@ -74,15 +114,20 @@ TEST(MobileNetV3Fused, NotInTrainingModeNorOnSmallMaps) {
   NoGradGuard no_grad;
   EXPECT_TRUE(block.fuses_expand_depthwise(big));
   EXPECT_FALSE(block.fuses_expand_depthwise(Tensor::uniform({1, 16, 8, 16}, rng, -1.0f, 1.0f)));  // fits L2 anyway
+  EXPECT_TRUE(block.fuses_whole_block(big));
+  EXPECT_FALSE(block.fuses_whole_block(Tensor::uniform({1, 16, 32, 128}, rng, -1.0f, 1.0f)));
+  block.train();
+  EXPECT_FALSE(block.fuses_whole_block(big));
 }
 
 TEST(MobileNetV3Fused, ProfileSeesEveryConvWithTheFlopCountersMacs) {
   auto net = create_backbone("mobilenet_v3_large", 9);
   net->reset_parameters(3);
   net->eval();
-  const FlopReport flops = analyze_flops(*net, {.batch = 1, .height = 128, .width = 256});
+  // 3x128x512, the paper's size: features.1-3 run as whole-block kernels, features.2 fused either way.
+  const FlopReport flops = analyze_flops(*net, {.batch = 1, .height = 128, .width = 512});
   Rng rng(9);
-  const Tensor x = Tensor::uniform({1, 3, 128, 256}, rng, 0.0f, 1.0f);
+  const Tensor x = Tensor::uniform({1, 3, 128, 512}, rng, 0.0f, 1.0f);
   const ProfileReport p = profile_forward(*net, x, {.warmup = 0, .runs = 2});
   EXPECT_EQ(p.macs, flops.macs);  // integer counts: equality
   std::vector<std::string> flop_layers, prof_layers;
