@@ -103,6 +103,10 @@ void grouped_rows(const ConvGeometry& g, const PaddedLayout& l, const int64_t* t
   }
 }
 
+// Padded planes of a task beyond this go band by band (grouped_forward), kBandRows output rows at a time.
+constexpr int64_t kBandedScratchBytes = 512 * 1024;
+constexpr int64_t kBandRows = 8;
+
 template <class V>
 void grouped_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
                      ConvActivation act) {
@@ -150,15 +154,34 @@ void grouped_forward(const ConvGeometry& g, const float* x, const float* w, cons
     }
     return;
   }
+  // A task whose padded planes outgrow L2 (a stem on a full-size image: MobileNetV3-L's 3 x 130 x 514) is
+  // filled and computed in bands of output rows, each band's input rows copied right before the rows that read
+  // them, so the copy is still in cache when it is read (bench_conv, one thread, best of five: MobileNetV3-L's
+  // features.0 130-139 -> 125-129 us, AlexNet's 11x11 on the grouped kernel 1353-1365 -> 1335-1337 us).
+  const int64_t span = (g.kernel_h - 1) * g.dilation_h + 1;
+  const bool banded = cin_g * l.size() * static_cast<int64_t>(sizeof(float)) > kBandedScratchBytes && ho > 8;
 #pragma omp parallel if (!omp_in_parallel() && tasks > 1)
   {
     Buffer<V> scratch(cin_g * l.size());
 #pragma omp for schedule(static)
     for (int64_t task = 0; task < tasks; ++task) {
       const int64_t n = task / g.groups, grp = task % g.groups;
-      for (int64_t ic = 0; ic < cin_g; ++ic)
-        fill_padded<V>(g, l, x + (n * g.in_channels + grp * cin_g + ic) * in_plane, scratch.data + ic * l.size());
-      task_rows(n, grp, scratch.data, 0, g.out_h());
+      const float* xg = x + (n * g.in_channels + grp * cin_g) * in_plane;
+      if (!banded) {
+        for (int64_t ic = 0; ic < cin_g; ++ic) fill_padded<V>(g, l, xg + ic * in_plane, scratch.data + ic * l.size());
+        task_rows(n, grp, scratch.data, 0, g.out_h());
+        continue;
+      }
+      int64_t filled = 0;  // input rows [0, filled) are in the scratch
+      for (int64_t oh0 = 0; oh0 < ho; oh0 += kBandRows) {
+        const int64_t oh1 = oh0 + kBandRows < ho ? oh0 + kBandRows : ho;
+        const int64_t need = (oh1 - 1) * g.stride_h - g.pad_h + span;  // input rows the band reads, exclusive
+        for (; filled < need && filled < g.in_h; ++filled)
+          for (int64_t ic = 0; ic < cin_g; ++ic)
+            fill_padded_row<V>(g, l, xg + ic * in_plane + filled * g.in_w,
+                               scratch.data + ic * l.size() + (filled + g.pad_h) * l.row_len());
+        task_rows(n, grp, scratch.data, oh0, oh1);
+      }
     }
   }
 }

@@ -83,6 +83,10 @@ std::vector<ConvGeometry> exact_cases() {
   // A stem (3 -> 14, 3x3 stride 2, one group of one image, 2.4 M multiply-adds): two threads share the
   // grouped kernel's single task by rows (33 output rows: 16 and 17), with a ragged block of two channels.
   c.push_back(geom(1, 3, 66, 384, 14, 3, 2, 1));
+  // Stems whose padded planes outgrow kBandedScratchBytes: one thread fills and computes them in bands of 8
+  // output rows (66 and 46 of them: ragged last bands), stride 2 and AlexNet's 11x11 stride 4.
+  c.push_back(geom(1, 3, 131, 515, 16, 3, 2, 1));
+  c.push_back(geom(1, 3, 190, 300, 8, 11, 4, 2));
   c.push_back(geom(1, 5, 11, 20, 5, 3, 1, 2, 2, 5));
   c.push_back(geom(1, 4, 9, 40, 4, 3, 2, 0, 1, 4));
   c.push_back(geom(1, 6, 8, 25, 6, 7, 1, 3, 1, 6));
