@@ -39,13 +39,16 @@ Tensor Linear::forward(const Tensor& x) {
     return y;
   }
   if (!is_training() && !any_requires_grad({&x, &weight, &bias})) {
-    if (const kernels::LinearWeightsBf16* w16 = bf16_weights()) {
+    const kernels::LinearWeightsInt8* w8 = int8_weights();
+    const kernels::LinearWeightsBf16* w16 = w8 ? nullptr : bf16_weights();
+    if (w8 || w16) {
       const Tensor xc = x.contiguous();
       Shape s = x.shape();
       s.back() = out_;
       Tensor y = Tensor::empty(s);
-      kernels::linear_forward_bf16(*w16, xc.data(), xc.numel() / in_, bias.defined() ? bias.data() : nullptr,
-                                   y.data());
+      const float* b = bias.defined() ? bias.data() : nullptr;
+      if (w8) kernels::linear_forward_int8(*w8, xc.data(), xc.numel() / in_, b, y.data());
+      else kernels::linear_forward_bf16(*w16, xc.data(), xc.numel() / in_, b, y.data());
       layer_trace::record_linear(*this, x, y, weight, bias.defined());
       return y;
     }
@@ -53,6 +56,15 @@ Tensor Linear::forward(const Tensor& x) {
   Tensor y = ops::linear(x, weight, bias);
   layer_trace::record_linear(*this, x, y, weight, bias.defined());
   return y;
+}
+
+const kernels::LinearWeightsInt8* Linear::int8_weights() {
+  if (int8_.empty()) {
+    if (!kernels::linear_int8_enabled() || !weight.has_storage()) return nullptr;
+    const Tensor w = weight.contiguous();
+    int8_ = kernels::LinearWeightsInt8(w.data(), out_, in_);
+  }
+  return &int8_;
 }
 
 const kernels::LinearWeightsBf16* Linear::bf16_weights() {
@@ -65,8 +77,10 @@ const kernels::LinearWeightsBf16* Linear::bf16_weights() {
 }
 
 void Linear::on_prepare_inference() {
-  if (kernels::packing_precision() != kernels::Precision::Bf16 || !weight.has_storage()) return;
-  bf16_weights();
+  if (!weight.has_storage()) return;
+  if (kernels::linear_int8_enabled()) int8_weights();
+  else if (kernels::packing_precision() == kernels::Precision::Bf16) bf16_weights();
+  else return;
   weight.release_storage();
 }
 

@@ -2,6 +2,7 @@
 #pragma once
 
 #include "engine/kernels/linear_bf16.h"
+#include "engine/kernels/linear_int8.h"
 #include "engine/random.h"
 #include "layers/layer.h"
 
@@ -19,17 +20,20 @@ class Linear : public Layer {
   Tensor bias;
 
  protected:
-  void on_mode_change() override { bf16_ = {}; }
-  // With kernels::packing_precision() == Bf16: rounds the weights now and releases the plain copy.
+  void on_mode_change() override { bf16_ = {}, int8_ = {}; }
+  // With kernels::linear_int8_enabled() or packing_precision() == Bf16: quantises or rounds the weights now and
+  // releases the plain copy.
   void on_prepare_inference() override;
 
  private:
-  // The weights for inference in BF16 (--precision bf16), rounded on the first such call or at
-  // prepare_inference(); null when inference runs in FP32.
+  // The weights for inference in INT8 (kernels::linear_int8_enabled(), --linear-weights int8) or else in BF16
+  // (--precision bf16), made on the first such call or at prepare_inference(); null otherwise (FP32).
+  const kernels::LinearWeightsInt8* int8_weights();
   const kernels::LinearWeightsBf16* bf16_weights();
 
   int64_t in_, out_;
   kernels::LinearWeightsBf16 bf16_;
+  kernels::LinearWeightsInt8 int8_;
 };
 
 }  // namespace omniloc

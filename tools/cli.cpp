@@ -7,6 +7,7 @@
 
 #include "engine/kernels/conv2d.h"
 #include "engine/kernels/gemm_bf16.h"
+#include "engine/kernels/linear_int8.h"
 #include "engine/threading.h"
 
 namespace omniloc::cli {
@@ -129,6 +130,10 @@ void apply_winograd(const ArgParser& args) {
     throw UsageError("--winograd: '" + v + "' is not on, lean or off");
   kernels::set_conv_winograd(v != "off");
   kernels::set_conv_winograd_lean(v == "lean");
+}
+
+void apply_int8_linear(const ArgParser& args) {
+  if (args.flag("int8-linear")) kernels::set_linear_int8(true);
 }
 
 void apply_threads(const ArgParser& args) {

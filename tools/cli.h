@@ -64,5 +64,9 @@ void apply_precision(const ArgParser& args);
 // Winograd F(2x2, 3x3) (engine/kernels/conv2d_winograd.h; on by default, OMNILOC_WINOGRAD=0 switches it off
 // for any program). Off keeps the im2col GEMM and 16/9 less memory for those layers' weights.
 void apply_winograd(const ArgParser& args);
+// Applies the --int8-linear flag (if given): inference Linear layers quantise their weights to INT8, per-row
+// scales, FP32 activations (engine/kernels/linear_int8.h; OMNILOC_LINEAR_INT8=1 for any program). The
+// convolutions keep --precision. Call it before the model runs its first inference.
+void apply_int8_linear(const ArgParser& args);
 
 }  // namespace omniloc::cli

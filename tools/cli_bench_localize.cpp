@@ -22,13 +22,14 @@ namespace omniloc::cli {
 const char* const kBenchLocalizeUsage =
     "usage: omniloc bench localize --arch A [--map-size 1000 --rooms 9 --height 128 --width 512 --threads T]\n"
     "                              [--warmup 2 --runs 10 --seed 1] [--precision fp32|bf16] [--winograd on|lean|off]\n"
+    "                              [--int8-linear]\n"
     "                              [--json]\n"
     "  Times Localizer::localize_tensor (network + search among the predicted room's map images, batch 1) with\n"
     "  random weights and a map of --map-size random descriptors spread evenly over --rooms rooms. Prints the\n"
     "  median network, search and total milliseconds per query.";
 
 int run_bench_localize(const std::vector<std::string>& args) {
-  ArgParser p(args, {"arch", "map-size", "rooms", "height", "width", "threads", "warmup", "runs", "seed", "precision", "winograd"}, {"json"});
+  ArgParser p(args, {"arch", "map-size", "rooms", "height", "width", "threads", "warmup", "runs", "seed", "precision", "winograd"}, {"json", "int8-linear"});
   if (!p.positionals().empty()) throw UsageError("unexpected argument '" + p.positionals()[0] + "'");
   const std::string arch = p.required("arch");
   const int64_t map_size = p.get_int64("map-size", 1000);
@@ -41,6 +42,7 @@ int run_bench_localize(const std::vector<std::string>& args) {
   apply_threads(p);
   apply_precision(p);
   apply_winograd(p);
+  apply_int8_linear(p);
 
   LoadedModel model;
   model.net = create_backbone(arch, rooms);

@@ -12,6 +12,7 @@
 #include "engine/autograd.h"
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/gemm_bf16.h"
+#include "engine/kernels/linear_int8.h"
 #include "engine/random.h"
 #include "engine/threading.h"
 #include "models/backbone.h"
@@ -27,6 +28,7 @@ namespace omniloc::cli {
 const char* const kBenchModelUsage =
     "usage: omniloc bench --arch A [--height 128 --width 512 --batch 1 --threads T --classes 9]\n"
     "                     [--warmup 2 --runs 5 --seed 1] [--precision fp32|bf16] [--winograd on|lean|off]\n"
+    "                     [--int8-linear]\n"
     "                     [--json] [--keep-weights] [--cpu-time]\n"
     "                     [--profile [--top 25] [--peak-gflops G]]\n"
     "  Times eval-mode forward passes of backbone A with random weights (no model file). Prints min / median /\n"
@@ -45,7 +47,7 @@ const char* const kBenchModelUsage =
 int run_bench_model(const std::vector<std::string>& args) {
   ArgParser p(args, {"arch", "height", "width", "batch", "threads", "classes", "warmup", "runs", "seed", "top", "peak-gflops",
                      "precision", "winograd"},
-              {"json", "profile", "cpu-time", "keep-weights"});
+              {"json", "profile", "cpu-time", "keep-weights", "int8-linear"});
   if (!p.positionals().empty()) throw UsageError("unexpected argument '" + p.positionals()[0] + "'");
   const std::string arch = p.required("arch");
   const int64_t height = p.get_int64("height", 128), width = p.get_int64("width", 512);
@@ -58,6 +60,7 @@ int run_bench_model(const std::vector<std::string>& args) {
   apply_threads(p);
   apply_precision(p);
   apply_winograd(p);
+  apply_int8_linear(p);
 
   auto net = create_backbone(arch, classes);
   net->reset_parameters(seed);
@@ -117,6 +120,7 @@ int run_bench_model(const std::vector<std::string>& args) {
     j["isa"] = kernels::isa_name(kernels::active_isa());
     j["precision"] = kernels::precision_name(kernels::packing_precision());
     j["winograd"] = !kernels::conv_winograd_enabled() ? "off" : kernels::conv_winograd_lean() ? "lean" : "on";
+    j["int8_linear"] = kernels::linear_int8_enabled();
     j["warmup"] = warmup;
     j["runs"] = runs;
     j["clock"] = cpu_time ? "process_cpu" : "wall";

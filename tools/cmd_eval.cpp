@@ -12,14 +12,15 @@ using namespace omniloc;
 
 const char* kUsage = R"(usage: omniloc eval --model MODEL.safetensors --map MAP.safetensors --data ROOT --out DIR
                     [--conditions TestCloudy,TestNight,TestSunny] [--global] [--no-html] [--train-log FILE]
-                    [--threads T] [--precision fp32|bf16] [--winograd on|lean|off]
+                    [--threads T] [--precision fp32|bf16] [--winograd on|lean|off] [--int8-linear]
 
 Localizes every image of each test condition (batch 1, as the paper times it) and reports, per condition and
 over all: room accuracy; MAE, variance, std, MSE, RMSE, median and 95th percentile of the error in metres; the
 share of queries within 0.5 m and 1 m; the mean time per query. Writes DIR/results.json, DIR/results.csv,
 DIR/errors.csv (every query: the box plots' data) and DIR/report.html (one self-contained file).
 --precision bf16 runs the network's GEMM convolutions in bfloat16 with FP32 accumulation (AVX512_BF16).
---winograd lean / off: as for omniloc infer (less memory for Winograd's weights).)";
+--winograd lean / off and --int8-linear: as for omniloc infer (less memory for Winograd's weights; the linear
+layers on INT8 weights).)";
 
 std::vector<std::string> split_commas(const std::string& s) {
   std::vector<std::string> out;
@@ -31,11 +32,12 @@ std::vector<std::string> split_commas(const std::string& s) {
 }
 
 int run_eval(const std::vector<std::string>& args) {
-  cli::ArgParser a(args, {"model", "map", "data", "out", "conditions", "threads", "train-log", "precision", "winograd"}, {"global", "no-html"});
+  cli::ArgParser a(args, {"model", "map", "data", "out", "conditions", "threads", "train-log", "precision", "winograd"}, {"global", "no-html", "int8-linear"});
   if (!a.positionals().empty()) throw cli::UsageError("unexpected argument '" + a.positionals()[0] + "'");
   cli::apply_threads(a);
   cli::apply_precision(a);
   cli::apply_winograd(a);
+  cli::apply_int8_linear(a);
   EvalJob job;
   job.model_path = a.required("model");
   job.map_path = a.required("map");

@@ -42,11 +42,12 @@ Tensor load_input(const std::string& path, const omniloc::ModelMetadata& meta) {
 }
 
 int run_infer(const std::vector<std::string>& args) {
-  omniloc::cli::ArgParser parsed(args, {"model", "input", "logits", "descriptor", "threads", "top", "precision", "winograd"}, {"json"});
+  omniloc::cli::ArgParser parsed(args, {"model", "input", "logits", "descriptor", "threads", "top", "precision", "winograd"}, {"json", "int8-linear"});
   if (!parsed.positionals().empty()) throw omniloc::cli::UsageError("unexpected argument " + parsed.positionals()[0]);
   omniloc::cli::apply_threads(parsed);
   omniloc::cli::apply_precision(parsed);
   omniloc::cli::apply_winograd(parsed);
+  omniloc::cli::apply_int8_linear(parsed);
   const std::string model_path = parsed.required("model");
   const std::string input_path = parsed.required("input");
   const int top = parsed.get_int("top", 3);
@@ -112,6 +113,7 @@ const omniloc::cli::Command kInfer{
     {"infer", "run a model file on an image or a .npy batch: top classes, logits and descriptors",
      "usage: omniloc infer --model M.safetensors --input X [--logits L.npy] [--descriptor D.npy]\n"
      "                     [--json] [--threads T] [--top K] [--precision fp32|bf16] [--winograd on|lean|off]\n"
+     "                     [--int8-linear]\n"
      "  X is a JPEG/PNG image (resized to the model's input size, RGB / 255, normalised as the model file\n"
      "  says) or a float32 .npy of shape [N, 3, H, W] or [3, H, W] taken as the network input unchanged.\n"
      "  --logits / --descriptor write float32 .npy, batch first. Prints the top K classes (default 3) with\n"
@@ -119,7 +121,9 @@ const omniloc::cli::Command kInfer{
      "  linear layers in bfloat16 with FP32 sums (AVX512_BF16). --winograd off: 3x3 and 5x5 stride-1\n"
      "  convolutions by im2col GEMM instead of Winograd (slower; their weights 16/9 to 4x smaller); lean:\n"
      "  Winograd with its transformed weights made at each forward from the plain ones (as little memory as\n"
-     "  off, a few per cent slower than on).",
+     "  off, a few per cent slower than on). --int8-linear: the linear layers' weights quantised to INT8 (per-row\n"
+     "  scales, FP32 inputs and sums; a quarter of FP32's bytes: AlexNet's classifier 218 -> 55 MB), outputs within\n"
+     "  max|w| / 254 per weight of FP32's; the convolutions keep --precision.",
      run_infer}};
 
 }  // namespace

@@ -10,20 +10,21 @@ namespace {
 using namespace omniloc;
 
 const char* kUsage = R"(usage: omniloc localize --model MODEL.safetensors --map MAP.safetensors [--global] [--json]
-                        [--threads T] [--precision fp32|bf16] [--winograd on|lean|off] IMAGE...
+                        [--threads T] [--precision fp32|bf16] [--winograd on|lean|off] [--int8-linear] IMAGE...
 
 For each panorama: the predicted room with its probability (coarse step), then the nearest map image among that
 room's images by exact L2 on the descriptors (fine step), its position as the estimate, and the time split into
 network and search. --global searches the whole map instead of the predicted room (a baseline).
 --json prints one JSON object per image (JSON lines). --precision bf16 runs the network's GEMM convolutions in
 bfloat16 with FP32 accumulation (AVX512_BF16). --winograd lean: less memory for Winograd's weights, a few per
-cent slower; off: the im2col GEMM (see omniloc infer --help).)";
+cent slower; off: the im2col GEMM; --int8-linear: the linear layers on INT8 weights (see omniloc infer --help).)";
 
 int run_localize(const std::vector<std::string>& args) {
-  cli::ArgParser a(args, {"model", "map", "threads", "precision", "winograd"}, {"global", "json"});
+  cli::ArgParser a(args, {"model", "map", "threads", "precision", "winograd"}, {"global", "json", "int8-linear"});
   cli::apply_threads(a);
   cli::apply_precision(a);
   cli::apply_winograd(a);
+  cli::apply_int8_linear(a);
   if (a.positionals().empty()) throw cli::UsageError("give at least one IMAGE");
   LocalizerOptions opt;
   opt.global_search = a.flag("global");

@@ -11,19 +11,20 @@ namespace {
 using namespace omniloc;
 
 const char* kUsage = R"(usage: omniloc map --model MODEL.safetensors --images ROOT/TrainingBaseline --out MAP.safetensors
-                   [--batch 16] [--threads T] [--precision fp32|bf16] [--winograd on|lean|off]
+                   [--batch 16] [--threads T] [--precision fp32|bf16] [--winograd on|lean|off] [--int8-linear]
 
 Computes the global descriptor (the flattened global-average-pool output) of every image of the map set (a
 prepared split folder, or a CSV manifest) and writes them with their positions, rooms and file names into a
 versioned, checksummed map file. The map remembers the model that built it: localizing with another model is
-refused. --precision and --winograd as for omniloc infer.)";
+refused. --precision, --winograd and --int8-linear as for omniloc infer.)";
 
 int run_map(const std::vector<std::string>& args) {
-  cli::ArgParser a(args, {"model", "images", "out", "batch", "threads", "precision", "winograd"});
+  cli::ArgParser a(args, {"model", "images", "out", "batch", "threads", "precision", "winograd"}, {"int8-linear"});
   if (!a.positionals().empty()) throw cli::UsageError("unexpected argument '" + a.positionals()[0] + "'");
   cli::apply_threads(a);
   cli::apply_precision(a);
   cli::apply_winograd(a);
+  cli::apply_int8_linear(a);
   const std::string model_path = a.required("model"), images = a.required("images"), out = a.required("out");
   const int batch = a.get_int("batch", 16);
   if (batch < 1) throw cli::UsageError("--batch must be positive");

@@ -84,6 +84,11 @@ TEST(DemoEndToEnd, SmallRunProducesEveryOutputAndTheCommandsAgree) {
   ASSERT_EQ(test::run_omniloc({"localize", "--model", model, "--map", map, "--json", "--winograd", "lean",
                                query.string()}, &lean), 0) << lean;
   EXPECT_EQ(nlohmann::json::parse(lean.substr(lean.find('{')))["map_image"], j["map_image"]);
+  // --int8-linear too: the classifier on INT8 weights (the descriptor comes before it), the same room here.
+  std::string int8;
+  ASSERT_EQ(test::run_omniloc({"localize", "--model", model, "--map", map, "--json", "--int8-linear",
+                               query.string()}, &int8), 0) << int8;
+  EXPECT_EQ(nlohmann::json::parse(int8.substr(int8.find('{')))["room"], j["room"]);
 
   // A map whose recorded model differs is refused, naming the problem.
   VisualMap other(vm.arch(), "0000000000000000", vm.descriptor_size(), vm.room_names());

@@ -1,0 +1,60 @@
+// AVX-512 rows of the INT8 linear layer: 16 weights at a time sign-extended to int32 and converted to FP32, one
+// FMA per image of the batch, so each weight is loaded once per call.
+#include <immintrin.h>
+
+#include "engine/kernels/linear_int8.h"
+
+namespace omniloc::kernels::linear_int8_detail {
+namespace {
+
+inline __m512 widen(__m128i q) { return _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(q)); }
+
+template <int B>
+void rows_batch(const int8_t* q, int64_t in, int64_t j0, int64_t j1, const float* x, float* y, int64_t ldy) {
+  const int64_t full = in / 16 * 16;
+  const __mmask16 tail = static_cast<__mmask16>((1u << (in - full)) - 1u);
+  for (int64_t j = j0; j < j1; ++j) {
+    const int8_t* row = q + j * in;
+    _mm_prefetch(reinterpret_cast<const char*>(row + in), _MM_HINT_T0);
+    __m512 acc[B], acc2[B];
+    for (int b = 0; b < B; ++b) acc[b] = acc2[b] = _mm512_setzero_ps();
+    int64_t k = 0;
+    // Two chains per image: an FMA's latency is 4 cycles, and batch 1 would otherwise wait on one chain.
+    for (; k + 32 <= full; k += 32) {
+      const __m512 w0 = widen(_mm_loadu_si128(reinterpret_cast<const __m128i*>(row + k)));
+      const __m512 w1 = widen(_mm_loadu_si128(reinterpret_cast<const __m128i*>(row + k + 16)));
+      for (int b = 0; b < B; ++b) {
+        acc[b] = _mm512_fmadd_ps(w0, _mm512_loadu_ps(x + b * in + k), acc[b]);
+        acc2[b] = _mm512_fmadd_ps(w1, _mm512_loadu_ps(x + b * in + k + 16), acc2[b]);
+      }
+    }
+    for (; k < full; k += 16) {
+      const __m512 w0 = widen(_mm_loadu_si128(reinterpret_cast<const __m128i*>(row + k)));
+      for (int b = 0; b < B; ++b) acc[b] = _mm512_fmadd_ps(w0, _mm512_loadu_ps(x + b * in + k), acc[b]);
+    }
+    if (tail) {
+      const __m512 w0 = widen(_mm_maskz_loadu_epi8(tail, row + k));
+      for (int b = 0; b < B; ++b) acc[b] = _mm512_fmadd_ps(w0, _mm512_maskz_loadu_ps(tail, x + b * in + k), acc[b]);
+    }
+    for (int b = 0; b < B; ++b) y[b * ldy + j] = _mm512_reduce_add_ps(_mm512_add_ps(acc[b], acc2[b]));
+  }
+}
+
+void rows(const int8_t* q, int64_t in, int64_t j0, int64_t j1, const float* x, int64_t batch, float* y, int64_t ldy) {
+  switch (batch) {
+    case 1: return rows_batch<1>(q, in, j0, j1, x, y, ldy);
+    case 2: return rows_batch<2>(q, in, j0, j1, x, y, ldy);
+    case 3: return rows_batch<3>(q, in, j0, j1, x, y, ldy);
+    case 4: return rows_batch<4>(q, in, j0, j1, x, y, ldy);
+    case 5: return rows_batch<5>(q, in, j0, j1, x, y, ldy);
+    case 6: return rows_batch<6>(q, in, j0, j1, x, y, ldy);
+    case 7: return rows_batch<7>(q, in, j0, j1, x, y, ldy);
+    default: return rows_batch<8>(q, in, j0, j1, x, y, ldy);
+  }
+}
+
+}  // namespace
+
+RowsFn avx512_rows() { return rows; }
+
+}  // namespace omniloc::kernels::linear_int8_detail
