@@ -225,12 +225,14 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
     p.stem_direct.assign(w, w + g.out_channels * g.in_channels * g.kernel_area());
     return p;
   }
-  // F(2x2, 5x5) for AlexNet's 64 -> 192 5x5 (FP32; conv2d_winograd.h).
+  // F(2x2, 5x5) for AlexNet's 64 -> 192 5x5 (conv2d_winograd.h), FP32 in BF16 packing too: with U in BF16
+  // its error was 20x the BF16 GEMM's (the transforms' scales are not exact in bfloat16), and in FP32 it beats
+  // the BF16 im2col GEMM (two threads: 0.74-0.77 against 0.92 ms; AlexNet's pass 4.14-4.22 -> 4.01-4.05 ms with
+  // --int8-linear).
   if (p.algorithm == ConvAlgorithm::Im2colGemm && winograd5_supports(g) && g.in_channels >= 16 &&
-      g.out_channels >= 16 && conv_winograd_enabled() && winograd_5x5_enabled() &&
-      packing_precision() == Precision::Fp32) {
+      g.out_channels >= 16 && conv_winograd_enabled() && winograd_5x5_enabled()) {
     p.algorithm = ConvAlgorithm::Winograd;
-    if (conv_winograd_lean())
+    if (conv_winograd_lean() && packing_precision() == Precision::Fp32)
       p.winograd_source = winograd_prepare_source(g, w, 2);
     else
       p.winograd = winograd_pack_weights(g, w, Precision::Fp32, 2);

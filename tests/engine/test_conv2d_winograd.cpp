@@ -408,9 +408,10 @@ TEST(Winograd, F25RandomFloatsWithinItsBound) {
   EXPECT_LE(f25, 2.5e-5 * r.scale);
 }
 
-// F(2x2, 5x5) is what the FP32 packing gives a 5x5 stride-1 layer with >= 16 channels in and out, unless
-// switched off; BF16 packing and strided 5x5s keep the im2col GEMM.
-TEST(Winograd, F25ChosenForFp32FiveByFiveLayers) {
+// F(2x2, 5x5) is what the packing gives a 5x5 stride-1 layer with >= 16 channels in and out, unless switched
+// off; in BF16 packing too, with U in FP32 (conv2d.cpp: BF16 U's error was 20x the BF16 GEMM's); strided 5x5s
+// keep the im2col GEMM.
+TEST(Winograd, F25ChosenForFiveByFiveLayers) {
   Rng rng(30);
   ConvGeometry g = geom3x3(1, 64, 15, 63, 192, 2);
   g.kernel_h = g.kernel_w = 5;
@@ -425,7 +426,10 @@ TEST(Winograd, F25ChosenForFp32FiveByFiveLayers) {
   EXPECT_EQ(kernels::pack_conv_weights(g, w.data()).winograd.size(), 36u);
   {
     const kernels::ScopedPackingPrecision bf16(kernels::Precision::Bf16);
-    EXPECT_EQ(kernels::pack_conv_weights(g, w.data()).algorithm, ConvAlgorithm::Im2colGemm);
+    const kernels::PackedConvWeights p = kernels::pack_conv_weights(g, w.data());
+    EXPECT_EQ(p.algorithm, ConvAlgorithm::Winograd);
+    ASSERT_EQ(p.winograd.size(), 36u);
+    EXPECT_EQ(p.winograd[0].precision(), kernels::Precision::Fp32);
   }
   ConvGeometry strided = g;
   strided.stride_h = strided.stride_w = 2;
