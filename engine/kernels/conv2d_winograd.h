@@ -20,11 +20,11 @@ namespace omniloc::kernels {
 
 // The geometries the Winograd path runs: 3x3, stride 1, dilation 1, groups 1, padding 0..2.
 bool winograd_supports(const ConvGeometry& g);
-// F(2x2, 5x5) (FP32 arithmetic, in BF16 packing too; AlexNet's features.3): 5x5, stride 1, undilated, ungrouped, padding 0..4. 6x6 input
-// blocks give 2x2 outputs with 36 multiplies per channel pair instead of 100 (2.78x fewer); the same six points
-// as F(4x4, 3x3), so the same B^T and the same kind of rounding (bounded in the tests); U is 36/25 of the plain
-// weights. pack_conv_weights takes it for such layers with >= 16 channels in and out while switched on
-// (OMNILOC_WINOGRAD_5X5=0 or set_winograd_5x5(false) keeps the im2col GEMM).
+// F(2x2, 5x5) (AlexNet's features.3; FP32 arithmetic, in BF16 packing too): 5x5, stride 1, undilated,
+// ungrouped, padding 0..4. 6x6 input blocks give 2x2 outputs with 36 multiplies per channel pair instead of 100
+// (2.78x fewer); the same six points as F(4x4, 3x3), so the same B^T and the same kind of rounding (bounded in
+// the tests); U is 36/25 of the plain weights. pack_conv_weights takes it for such layers with >= 16 channels in
+// and out while switched on (OMNILOC_WINOGRAD_5X5=0 or set_winograd_5x5(false) keeps the im2col GEMM).
 bool winograd5_supports(const ConvGeometry& g);
 bool winograd_5x5_enabled();
 void set_winograd_5x5(bool enabled);
