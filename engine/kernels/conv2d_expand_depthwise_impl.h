@@ -161,19 +161,11 @@ template <class V, int Phases>
 void expand_row_padded(const float* x, int64_t x_stride, int64_t cin, int64_t width, int64_t channels,
                        const float* w, const float* b, ConvActivation act, float* rows, int64_t row_stride,
                        int64_t pad_w, int64_t phase_len) {
-  constexpr int CB = V::expand_channels;
-  auto run = [&](auto cb_c, int64_t c) {
+  over_channel_tiles<V::expand_channels>(channels, [&](auto cb_c, int64_t c) {
     constexpr int N = decltype(cb_c)::value;
     expand_row_block_padded<V, N, Phases>(x, x_stride, cin, width, w + c * cin, b ? b + c : nullptr, act,
                                           rows + c * row_stride, row_stride, pad_w, phase_len);
-  };
-  int64_t c = 0;
-  for (; c + CB <= channels; c += CB) run(std::integral_constant<int, CB>{}, c);
-  if constexpr (CB > 4)
-    if (c + 4 <= channels) run(std::integral_constant<int, 4>{}, c), c += 4;
-  if constexpr (CB > 2)
-    if (c + 2 <= channels) run(std::integral_constant<int, 2>{}, c), c += 2;
-  if (c < channels) run(std::integral_constant<int, 1>{}, c);
+  });
 }
 
 // CB channels of `pixels` consecutive pixels: whole tiles, single vectors, then the last pixels one by one
@@ -194,17 +186,10 @@ void expand_block(const float* x, int64_t x_stride, int64_t cin, int64_t pixels,
     }
 }
 
-// `channels` expanded channels (weights w [channels, cin], bias b) of `pixels` pixels of x (channel stride
-// x_stride) into dst (channel stride dst_stride): tiles of expand_channels, the rest by 4, 2 and 1.
-template <class V>
-void expand_pixels(const float* x, int64_t x_stride, int64_t cin, int64_t pixels, int64_t channels, const float* w,
-                   const float* b, ConvActivation act, float* dst, int64_t dst_stride) {
-  constexpr int CB = V::expand_channels;
-  auto run = [&](auto cb_c, int64_t c) {
-    constexpr int N = decltype(cb_c)::value;
-    expand_block<V, N>(x, x_stride, cin, pixels, w + c * cin, b ? b + c : nullptr, act, dst + c * dst_stride,
-                       dst_stride);
-  };
+// run(std::integral_constant<int, N>{}, c) over `channels` channels in tiles of N = CB from c = 0, then one
+// of 4, 2 and 1 for what is left (the register tile's channel count as a compile-time constant).
+template <int CB, class Run>
+void over_channel_tiles(int64_t channels, Run&& run) {
   int64_t c = 0;
   for (; c + CB <= channels; c += CB) run(std::integral_constant<int, CB>{}, c);
   if constexpr (CB > 4)
@@ -212,6 +197,18 @@ void expand_pixels(const float* x, int64_t x_stride, int64_t cin, int64_t pixels
   if constexpr (CB > 2)
     if (c + 2 <= channels) run(std::integral_constant<int, 2>{}, c), c += 2;
   if (c < channels) run(std::integral_constant<int, 1>{}, c);
+}
+
+// `channels` expanded channels (weights w [channels, cin], bias b) of `pixels` pixels of x (channel stride
+// x_stride) into dst (channel stride dst_stride): tiles of expand_channels, the rest by 4, 2 and 1.
+template <class V>
+void expand_pixels(const float* x, int64_t x_stride, int64_t cin, int64_t pixels, int64_t channels, const float* w,
+                   const float* b, ConvActivation act, float* dst, int64_t dst_stride) {
+  over_channel_tiles<V::expand_channels>(channels, [&](auto cb_c, int64_t c) {
+    constexpr int N = decltype(cb_c)::value;
+    expand_block<V, N>(x, x_stride, cin, pixels, w + c * cin, b ? b + c : nullptr, act, dst + c * dst_stride,
+                       dst_stride);
+  });
 }
 
 // The projection of one band's depthwise outputs (bandbuf [Ce][band_stride], the band's rows_out x wo pixels

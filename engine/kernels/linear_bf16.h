@@ -30,8 +30,8 @@ class LinearWeightsBf16 {
 void linear_forward_bf16(const LinearWeightsBf16& w, const float* x, int64_t batch, const float* bias, float* y);
 
 namespace linear_bf16_detail {
-// Raw sums for outputs [j0, j1) of images [0, batch) (batch <= kMaxBatch): y[b * ldy + j] = sum_k x[b][k] W[j][k].
-constexpr int kMaxBatch = 8;
+// Raw sums for outputs [j0, j1) of images [0, batch) (batch <= linear_rows_detail::kLinearMaxBatch):
+// y[b * ldy + j] = sum_k x[b][k] W[j][k].
 using RowsFn = void (*)(const uint16_t* w, int64_t in, int64_t j0, int64_t j1, const float* x, int64_t batch,
                         float* y, int64_t ldy);
 RowsFn avx512_rows();  // null when not built for it

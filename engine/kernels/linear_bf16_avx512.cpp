@@ -3,6 +3,7 @@
 #include <immintrin.h>
 
 #include "engine/kernels/linear_bf16.h"
+#include "engine/kernels/linear_rows.h"
 
 namespace omniloc::kernels::linear_bf16_detail {
 namespace {
@@ -42,16 +43,7 @@ void rows_batch(const uint16_t* w, int64_t in, int64_t j0, int64_t j1, const flo
 
 void rows(const uint16_t* w, int64_t in, int64_t j0, int64_t j1, const float* x, int64_t batch, float* y,
           int64_t ldy) {
-  switch (batch) {
-    case 1: return rows_batch<1>(w, in, j0, j1, x, y, ldy);
-    case 2: return rows_batch<2>(w, in, j0, j1, x, y, ldy);
-    case 3: return rows_batch<3>(w, in, j0, j1, x, y, ldy);
-    case 4: return rows_batch<4>(w, in, j0, j1, x, y, ldy);
-    case 5: return rows_batch<5>(w, in, j0, j1, x, y, ldy);
-    case 6: return rows_batch<6>(w, in, j0, j1, x, y, ldy);
-    case 7: return rows_batch<7>(w, in, j0, j1, x, y, ldy);
-    default: return rows_batch<8>(w, in, j0, j1, x, y, ldy);
-  }
+  linear_rows_detail::with_batch(batch, [&](auto b) { rows_batch<decltype(b)::value>(w, in, j0, j1, x, y, ldy); });
 }
 
 }  // namespace

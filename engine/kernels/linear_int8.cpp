@@ -1,8 +1,6 @@
-// The INT8 linear layer's driver (linear_int8.h): quantising the weights once, the batch cut into groups of at
-// most kMaxBatch images (each group reads the weights once), the outputs split over threads, scale and bias.
+// The INT8 linear layer's driver (linear_int8.h): quantising the weights once, the shared rows driver
+// (linear_rows.h), then scale and bias.
 #include "engine/kernels/linear_int8.h"
-
-#include <omp.h>
 
 #include <algorithm>
 #include <atomic>
@@ -13,6 +11,7 @@
 #include <string>
 
 #include "engine/kernels/cpu_features.h"
+#include "engine/kernels/linear_rows.h"
 #include "engine/threading.h"
 
 namespace omniloc::kernels {
@@ -71,17 +70,7 @@ void linear_forward_int8(const LinearWeightsInt8& w, const float* x, int64_t bat
   const int64_t out = w.out_features(), in = w.in_features();
   const Isa isa = active_isa();
   const RowsFn rows = isa == Isa::Avx512 ? avx512_rows() : isa == Isa::Avx2 ? avx2_rows() : plain_rows;
-  // Blocks of 64 outputs (64 rows of a 9216-wide layer: 590 KB of weights) handed out dynamically; one thread
-  // below 1 MB of weights, where waking the other costs more than it saves (as the BF16 layer, linear_bf16.cpp).
-  constexpr int64_t kBlock = 64;
-  const int64_t blocks = (out + kBlock - 1) / kBlock;
-  const bool parallel = !omp_in_parallel() && w.bytes() >= (int64_t(1) << 20) && num_threads() > 1;
-  for (int64_t b0 = 0; b0 < batch; b0 += kMaxBatch) {
-    const int64_t nb = std::min<int64_t>(kMaxBatch, batch - b0);
-#pragma omp parallel for schedule(dynamic, 1) num_threads(num_threads()) if (parallel)
-    for (int64_t blk = 0; blk < blocks; ++blk)
-      rows(w.data(), in, blk * kBlock, std::min(out, (blk + 1) * kBlock), x + b0 * in, nb, y + b0 * out, out);
-  }
+  linear_rows_detail::run_rows(rows, w.data(), out, in, w.bytes(), x, batch, y);
   const float* scales = w.scales();
   for (int64_t b = 0; b < batch; ++b)
     for (int64_t j = 0; j < out; ++j) y[b * out + j] = y[b * out + j] * scales[j] + (bias ? bias[j] : 0.0f);

@@ -44,9 +44,8 @@ class LinearWeightsInt8 {
 void linear_forward_int8(const LinearWeightsInt8& w, const float* x, int64_t batch, const float* bias, float* y);
 
 namespace linear_int8_detail {
-// Raw sums for outputs [j0, j1) of images [0, batch) (batch <= kMaxBatch), before the scale:
-// y[b * ldy + j] = sum_k x[b][k] q[j][k].
-constexpr int kMaxBatch = 8;
+// Raw sums for outputs [j0, j1) of images [0, batch) (batch <= linear_rows_detail::kLinearMaxBatch), before the
+// scale: y[b * ldy + j] = sum_k x[b][k] q[j][k].
 using RowsFn = void (*)(const int8_t* q, int64_t in, int64_t j0, int64_t j1, const float* x, int64_t batch,
                         float* y, int64_t ldy);
 RowsFn avx512_rows();

@@ -3,6 +3,7 @@
 #include <immintrin.h>
 
 #include "engine/kernels/linear_int8.h"
+#include "engine/kernels/linear_rows.h"
 
 namespace omniloc::kernels::linear_int8_detail {
 namespace {
@@ -40,17 +41,9 @@ void rows_batch(const int8_t* q, int64_t in, int64_t j0, int64_t j1, const float
   }
 }
 
-void rows(const int8_t* q, int64_t in, int64_t j0, int64_t j1, const float* x, int64_t batch, float* y, int64_t ldy) {
-  switch (batch) {
-    case 1: return rows_batch<1>(q, in, j0, j1, x, y, ldy);
-    case 2: return rows_batch<2>(q, in, j0, j1, x, y, ldy);
-    case 3: return rows_batch<3>(q, in, j0, j1, x, y, ldy);
-    case 4: return rows_batch<4>(q, in, j0, j1, x, y, ldy);
-    case 5: return rows_batch<5>(q, in, j0, j1, x, y, ldy);
-    case 6: return rows_batch<6>(q, in, j0, j1, x, y, ldy);
-    case 7: return rows_batch<7>(q, in, j0, j1, x, y, ldy);
-    default: return rows_batch<8>(q, in, j0, j1, x, y, ldy);
-  }
+void rows(const int8_t* q, int64_t in, int64_t j0, int64_t j1, const float* x, int64_t batch, float* y,
+          int64_t ldy) {
+  linear_rows_detail::with_batch(batch, [&](auto b) { rows_batch<decltype(b)::value>(q, in, j0, j1, x, y, ldy); });
 }
 
 }  // namespace

@@ -6,6 +6,7 @@
 #include <array>
 #include <cstdio>
 #include <filesystem>
+#include <cmath>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
@@ -134,6 +135,17 @@ int64_t argmax_row(const Tensor& t, int64_t row) {
   for (int64_t j = 1; j < c; ++j)
     if (v[row * c + j] > v[row * c + best]) best = j;
   return best;
+}
+
+double cosine_similarity(const Tensor& a, const Tensor& b) {
+  const std::vector<float> va = a.to_vector(), vb = b.to_vector();
+  double ab = 0, aa = 0, bb = 0;
+  for (size_t i = 0; i < va.size() && i < vb.size(); ++i) {
+    ab += double(va[i]) * vb[i];
+    aa += double(va[i]) * va[i];
+    bb += double(vb[i]) * vb[i];
+  }
+  return ab / std::sqrt(aa * bb);
 }
 
 std::vector<uint8_t> read_file_bytes(const std::string& path) {

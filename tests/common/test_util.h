@@ -37,6 +37,8 @@ int run_omniloc(const std::vector<std::string>& args, std::string* output = null
 Tensor oracle(const SafetensorsFile& file, const std::string& name);
 // The index of the largest entry of row `row` of a [N, C] tensor (the first on ties, as torch.argmax).
 int64_t argmax_row(const Tensor& t, int64_t row);
+// a . b / (|a| |b|) over all elements, in double: how issue 7 compares a lower precision's outputs to FP32's.
+double cosine_similarity(const Tensor& a, const Tensor& b);
 
 // Central differences of loss() in each of every `stride`-th entry of x (in double, x restored afterwards)
 // against analytic[i]: |analytic - numeric| <= abs_tol + rel_tol * |numeric|.

@@ -23,18 +23,6 @@
 namespace omniloc {
 namespace {
 
-double cosine(const Tensor& a, const Tensor& b) {
-  const Tensor ac = a.contiguous(), bc = b.contiguous();
-  const float* pa = ac.data();
-  const float* pb = bc.data();
-  double ab = 0, aa = 0, bb = 0;
-  for (int64_t i = 0; i < ac.numel(); ++i) {
-    ab += double(pa[i]) * pb[i];
-    aa += double(pa[i]) * pa[i];
-    bb += double(pb[i]) * pb[i];
-  }
-  return ab / std::sqrt(aa * bb);
-}
 
 // The first eval-mode call packs every layer in the precision set then; weights_changed() drops the packed
 // panels, so the same network (initialised once: the big four take seconds) packs again in the other precision.
@@ -68,7 +56,8 @@ TEST(Bf16Inference, OneOfEachFamilyStaysWithinCosine0999OfFp32) {
     net->eval();
     const BackboneOutput f = run(*net, kernels::Precision::Fp32, x);
     const BackboneOutput h = run(*net, kernels::Precision::Bf16, x);
-    const double cos_logits = cosine(f.logits, h.logits), cos_desc = cosine(f.descriptor, h.descriptor);
+    const double cos_logits = test::cosine_similarity(f.logits, h.logits),
+                 cos_desc = test::cosine_similarity(f.descriptor, h.descriptor);
     std::printf("%-20s cosine to fp32: logits %.6f, descriptor %.6f\n", arch.c_str(), cos_logits, cos_desc);
     EXPECT_GE(cos_logits, 0.999);
     EXPECT_GE(cos_desc, 0.999);

@@ -21,16 +21,6 @@
 namespace omniloc {
 namespace {
 
-double cosine(const Tensor& a, const Tensor& b) {
-  const Tensor ac = a.contiguous(), bc = b.contiguous();
-  double ab = 0, aa = 0, bb = 0;
-  for (int64_t i = 0; i < ac.numel(); ++i) {
-    ab += double(ac.data()[i]) * bc.data()[i];
-    aa += double(ac.data()[i]) * ac.data()[i];
-    bb += double(bc.data()[i]) * bc.data()[i];
-  }
-  return ab / std::sqrt(aa * bb);
-}
 
 struct ScopedInt8Linear {
   explicit ScopedInt8Linear(bool on) : was(kernels::linear_int8_enabled()) { kernels::set_linear_int8(on); }
@@ -54,7 +44,7 @@ TEST(Int8Linear, LogitsWithinCosine0999OfFp32AndTheWeightsReleased) {
       net->prepare_inference();  // quantises every Linear and drops its FP32 weights
       q = net->forward(x);
     }
-    const double cos_logits = cosine(f.logits, q.logits);
+    const double cos_logits = test::cosine_similarity(f.logits, q.logits);
     std::printf("%-20s int8 linear, cosine to fp32: logits %.6f\n", arch.c_str(), cos_logits);
     EXPECT_GE(cos_logits, 0.999);
     EXPECT_EQ(test::argmax_row(q.logits, 0), test::argmax_row(f.logits, 0));

@@ -32,6 +32,19 @@ void randomise_batch_norms(Module& m, Rng& rng) {
   m.weights_changed();
 }
 
+// The block's forward (fused or not) against its layers run one by one, within 1e-5 of the output's largest
+// magnitude (see the top).
+void expect_block_equals_its_layers(InvertedResidual& block, const Tensor& x) {
+  const Tensor fused = block.forward(x);
+  Tensor y = x;
+  for (size_t i = 0; i < block.block.size(); ++i) y = block.block[i].forward(y);
+  if (block.uses_residual()) y = ops::add(y, x);
+  ASSERT_EQ(fused.shape(), y.shape());
+  float scale = 0.0f;
+  for (int64_t i = 0; i < y.numel(); ++i) scale = std::max(scale, std::fabs(y.data()[i]));
+  for (int64_t i = 0; i < y.numel(); ++i) ASSERT_NEAR(fused.data()[i], y.data()[i], 1e-5f * scale) << "at " << i;
+}
+
 TEST(MobileNetV3Fused, ExpandDepthwiseEqualsTheBlockLayerByLayer) {
   using C = InvertedResidualConfig;
   // features.2 of MobileNetV3-L (ReLU, stride 2) and a Hardswish stride-1 block with the shortcut, on maps whose
@@ -51,14 +64,7 @@ TEST(MobileNetV3Fused, ExpandDepthwiseEqualsTheBlockLayerByLayer) {
     NoGradGuard no_grad;
     const Tensor x = Tensor::uniform(c.input, rng, -1.0f, 1.0f);
     ASSERT_TRUE(block.fuses_expand_depthwise(x));
-    const Tensor fused = block.forward(x);
-    Tensor y = x;
-    for (size_t i = 0; i < block.block.size(); ++i) y = block.block[i].forward(y);
-    if (block.uses_residual()) y = ops::add(y, x);
-    ASSERT_EQ(fused.shape(), y.shape());
-    float scale = 0.0f;
-    for (int64_t i = 0; i < y.numel(); ++i) scale = std::max(scale, std::fabs(y.data()[i]));
-    for (int64_t i = 0; i < y.numel(); ++i) ASSERT_NEAR(fused.data()[i], y.data()[i], 1e-5f * scale) << "at " << i;
+    expect_block_equals_its_layers(block, x);
   }
 }
 
@@ -85,14 +91,7 @@ TEST(MobileNetV3Fused, WholeBlockEqualsTheBlockLayerByLayer) {
     NoGradGuard no_grad;
     const Tensor x = Tensor::uniform(c.input, rng, -1.0f, 1.0f);
     ASSERT_TRUE(block.fuses_whole_block(x));
-    const Tensor fused = block.forward(x);
-    Tensor y = x;
-    for (size_t i = 0; i < block.block.size(); ++i) y = block.block[i].forward(y);
-    if (block.uses_residual()) y = ops::add(y, x);
-    ASSERT_EQ(fused.shape(), y.shape());
-    float scale = 0.0f;
-    for (int64_t i = 0; i < y.numel(); ++i) scale = std::max(scale, std::fabs(y.data()[i]));
-    for (int64_t i = 0; i < y.numel(); ++i) ASSERT_NEAR(fused.data()[i], y.data()[i], 1e-5f * scale) << "at " << i;
+    expect_block_equals_its_layers(block, x);
   }
   // Blocks with squeeze-excitation keep the projection apart (the scale needs the whole depthwise output).
   InvertedResidual se(C{24, 3, 72, 24, true, Activation::ReLU, 1});
