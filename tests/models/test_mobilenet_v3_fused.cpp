@@ -10,6 +10,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <vector>
 
 #include "engine/autograd.h"
 #include "engine/ops.h"
@@ -32,40 +33,44 @@ void randomise_batch_norms(Module& m, Rng& rng) {
   m.weights_changed();
 }
 
-// The block's forward (fused or not) against its layers run one by one, within 1e-5 of the output's largest
-// magnitude (see the top).
-void expect_block_equals_its_layers(InvertedResidual& block, const Tensor& x) {
-  const Tensor fused = block.forward(x);
-  Tensor y = x;
-  for (size_t i = 0; i < block.block.size(); ++i) y = block.block[i].forward(y);
-  if (block.uses_residual()) y = ops::add(y, x);
-  ASSERT_EQ(fused.shape(), y.shape());
-  float scale = 0.0f;
-  for (int64_t i = 0; i < y.numel(); ++i) scale = std::max(scale, std::fabs(y.data()[i]));
-  for (int64_t i = 0; i < y.numel(); ++i) ASSERT_NEAR(fused.data()[i], y.data()[i], 1e-5f * scale) << "at " << i;
-}
+struct BlockCase {
+  InvertedResidualConfig config;
+  Shape input;
+};
 
-TEST(MobileNetV3Fused, ExpandDepthwiseEqualsTheBlockLayerByLayer) {
-  using C = InvertedResidualConfig;
-  // features.2 of MobileNetV3-L (ReLU, stride 2) and a Hardswish stride-1 block with the shortcut, on maps whose
-  // expanded size passes kernels::expand_depthwise_pays, odd sizes included.
-  const struct {
-    C config;
-    Shape input;
-  } cases[] = {{C{16, 3, 64, 24, false, Activation::ReLU, 2}, {1, 16, 65, 131}},
-               {C{24, 3, 72, 24, false, Activation::Hardswish, 1}, {2, 24, 64, 120}},
-               {C{40, 3, 240, 80, false, Activation::Hardswish, 2}, {1, 40, 33, 70}}};
-  Rng rng(7);
-  for (const auto& c : cases) {
+// For each case: a block with random BatchNorm statistics, in eval mode, whose inference forward on a random
+// input must take the fused path `fuses` names and equal the block's layers run one by one, within 1e-5 of the
+// output's largest magnitude (see the top).
+template <class Fuses>
+void expect_fused_equals_layers(const std::vector<BlockCase>& cases, Rng& rng, Fuses fuses) {
+  for (const BlockCase& c : cases) {
     SCOPED_TRACE(shape_to_string(c.input) + " expanded " + std::to_string(c.config.expanded_channels));
     InvertedResidual block(c.config);
     randomise_batch_norms(block, rng);
     block.eval();
     NoGradGuard no_grad;
     const Tensor x = Tensor::uniform(c.input, rng, -1.0f, 1.0f);
-    ASSERT_TRUE(block.fuses_expand_depthwise(x));
-    expect_block_equals_its_layers(block, x);
+    ASSERT_TRUE(fuses(block, x));
+    const Tensor fused = block.forward(x);
+    Tensor y = x;
+    for (size_t i = 0; i < block.block.size(); ++i) y = block.block[i].forward(y);
+    if (block.uses_residual()) y = ops::add(y, x);
+    ASSERT_EQ(fused.shape(), y.shape());
+    float scale = 0.0f;
+    for (int64_t i = 0; i < y.numel(); ++i) scale = std::max(scale, std::fabs(y.data()[i]));
+    for (int64_t i = 0; i < y.numel(); ++i) ASSERT_NEAR(fused.data()[i], y.data()[i], 1e-5f * scale) << "at " << i;
   }
+}
+
+TEST(MobileNetV3Fused, ExpandDepthwiseEqualsTheBlockLayerByLayer) {
+  using C = InvertedResidualConfig;
+  // features.2 of MobileNetV3-L (ReLU, stride 2) and a Hardswish stride-1 block with the shortcut, on maps whose
+  // expanded size passes kernels::expand_depthwise_pays, odd sizes included.
+  Rng rng(7);
+  expect_fused_equals_layers({{C{16, 3, 64, 24, false, Activation::ReLU, 2}, {1, 16, 65, 131}},
+                              {C{24, 3, 72, 24, false, Activation::Hardswish, 1}, {2, 24, 64, 120}},
+                              {C{40, 3, 240, 80, false, Activation::Hardswish, 2}, {1, 40, 33, 70}}},
+                             rng, [](InvertedResidual& b, const Tensor& x) { return b.fuses_expand_depthwise(x); });
 }
 
 // The whole block in one kernel (InvertedResidual::fuses_whole_block: no squeeze-excitation, the depthwise
@@ -75,24 +80,12 @@ TEST(MobileNetV3Fused, WholeBlockEqualsTheBlockLayerByLayer) {
   using C = InvertedResidualConfig;
   // features.1 (no expansion, shortcut), features.2 (stride 2) and features.3 (shortcut) of MobileNetV3-L at
   // 3x128x512, and a Hardswish block on odd sizes.
-  const struct {
-    C config;
-    Shape input;
-  } cases[] = {{C{16, 3, 16, 16, false, Activation::ReLU, 1}, {1, 16, 64, 256}},
-               {C{16, 3, 64, 24, false, Activation::ReLU, 2}, {1, 16, 64, 256}},
-               {C{24, 3, 72, 24, false, Activation::ReLU, 1}, {1, 24, 32, 128}},
-               {C{24, 3, 72, 32, false, Activation::Hardswish, 1}, {2, 24, 41, 97}}};
   Rng rng(10);
-  for (const auto& c : cases) {
-    SCOPED_TRACE(shape_to_string(c.input) + " expanded " + std::to_string(c.config.expanded_channels));
-    InvertedResidual block(c.config);
-    randomise_batch_norms(block, rng);
-    block.eval();
-    NoGradGuard no_grad;
-    const Tensor x = Tensor::uniform(c.input, rng, -1.0f, 1.0f);
-    ASSERT_TRUE(block.fuses_whole_block(x));
-    expect_block_equals_its_layers(block, x);
-  }
+  expect_fused_equals_layers({{C{16, 3, 16, 16, false, Activation::ReLU, 1}, {1, 16, 64, 256}},
+                              {C{16, 3, 64, 24, false, Activation::ReLU, 2}, {1, 16, 64, 256}},
+                              {C{24, 3, 72, 24, false, Activation::ReLU, 1}, {1, 24, 32, 128}},
+                              {C{24, 3, 72, 32, false, Activation::Hardswish, 1}, {2, 24, 41, 97}}},
+                             rng, [](InvertedResidual& b, const Tensor& x) { return b.fuses_whole_block(x); });
   // Blocks with squeeze-excitation keep the projection apart (the scale needs the whole depthwise output).
   InvertedResidual se(C{24, 3, 72, 24, true, Activation::ReLU, 1});
   se.eval();
