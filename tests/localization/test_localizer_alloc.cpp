@@ -15,6 +15,7 @@
 #include <new>
 
 #include "engine/kernels/conv2d.h"
+#include "engine/kernels/linear_int8.h"
 #include "engine/random.h"
 #include "localization/localizer.h"
 #include "models/backbone.h"
@@ -194,6 +195,15 @@ TEST(LocalizerAllocationLeanWinograd, NoHeapAllocationPerCallOnceWarm) {
   kernels::set_conv_winograd_lean(true);
   for (const char* arch : {"alexnet", "resnet50"}) expect_no_allocation_once_warm(arch);
   kernels::set_conv_winograd_lean(previous);
+}
+
+// INT8 linear layers (--int8-linear: quantised once at prepare_inference, then read in place): no allocation,
+// on AlexNet (three big Linear layers) and MobileNetV3-L (two, and its whole-block fused kernels).
+TEST(LocalizerAllocationInt8Linear, NoHeapAllocationPerCallOnceWarm) {
+  const bool previous = kernels::linear_int8_enabled();
+  kernels::set_linear_int8(true);
+  for (const char* arch : {"alexnet", "mobilenet_v3_large"}) expect_no_allocation_once_warm(arch);
+  kernels::set_linear_int8(previous);
 }
 
 // By default one member per block type (every layer class the registry uses: AlexNet's plain convs and
