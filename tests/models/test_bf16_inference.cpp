@@ -4,8 +4,9 @@
 // type of the paper's six (AlexNet itself, MobileNetV3-L itself, and ResNet-50 / ResNeXt-50 / EfficientNetV2-S /
 // ConvNeXt-T for their big siblings, whose initialisation alone takes tens of seconds); random weights
 // (torchvision's initialisation) at 3x64x128. docs/performance.md has the six themselves and the trained
-// synthetic-building model. The direct kernels (depthwise, ResNeXt's grouped) and the linear layers stay FP32:
-// only the GEMM-based convolutions are rounded.
+// synthetic-building model. The GEMM-based convolutions (Winograd F(2x2, 3x3) included) and the linear layers
+// are rounded; the direct kernels (depthwise, ResNeXt's grouped, MobileNetV3's fused blocks) and AlexNet's 5x5
+// Winograd F(2x2, 5x5) stay FP32.
 #include <gtest/gtest.h>
 
 #include <cmath>
