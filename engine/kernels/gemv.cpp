@@ -84,11 +84,36 @@ void run_block(const GemvKernels& kern, const VectorProblem& vp, int64_t first, 
   finish_block(vp, first, count, sums);
 }
 
+// Threads worth waking for a matrix of `elements` floats (kParallelMinElements above).
+int threads_for(int64_t elements) {
+  if (omp_in_parallel() || elements < kParallelMinElements) return 1;
+  return static_cast<int>(std::min<int64_t>(num_threads(), elements / (kParallelMinElements / 2)));
+}
+
+// body(b) for b in [0, blocks), on min(threads, blocks) threads handing the blocks out dynamically.
+template <class Body>
+void for_blocks(int threads, int64_t blocks, Body body) {
+  threads = static_cast<int>(std::max<int64_t>(1, std::min<int64_t>(threads, blocks)));
+  if (threads == 1) {
+    for (int64_t b = 0; b < blocks; ++b) body(b);
+    return;
+  }
+#pragma omp parallel for schedule(dynamic, 1) num_threads(threads)
+  for (int64_t b = 0; b < blocks; ++b) body(b);
+}
+
+// The kernels read x contiguously: a strided vector (a column of a row-major matrix) is copied once into a
+// per-thread buffer.
+const float* contiguous_vector(const float* v, int64_t stride, int64_t k) {
+  if (stride == 1) return v;
+  static thread_local std::vector<float> gathered;
+  gathered.resize(static_cast<size_t>(k));
+  for (int64_t p = 0; p < k; ++p) gathered[static_cast<size_t>(p)] = v[p * stride];
+  return gathered.data();
+}
+
 void run(const GemvKernels& kern, const VectorProblem& vp) {
-  int threads = 1;
-  const int64_t elements = vp.outputs * vp.k;
-  if (!omp_in_parallel() && elements >= kParallelMinElements)
-    threads = static_cast<int>(std::min<int64_t>(num_threads(), elements / (kParallelMinElements / 2)));
+  const int threads = threads_for(vp.outputs * vp.k);
   // Blocks of whole 16-float vectors, about four per thread so a delayed thread does not hold the rest up.
   const int64_t max_block = vp.dot ? kMaxDotBlock : kMaxAxpyBlock;
   int64_t block = max_block;
@@ -97,14 +122,8 @@ void run(const GemvKernels& kern, const VectorProblem& vp) {
     block = std::clamp<int64_t>((want + 15) / 16 * 16, 16, max_block);
   }
   const int64_t blocks = (vp.outputs + block - 1) / block;
-  threads = static_cast<int>(std::max<int64_t>(1, std::min<int64_t>(threads, blocks)));
-  if (threads == 1) {
-    for (int64_t b = 0; b < blocks; ++b)
-      run_block(kern, vp, b * block, std::min(block, vp.outputs - b * block));
-    return;
-  }
-#pragma omp parallel for schedule(dynamic, 1) num_threads(threads)
-  for (int64_t b = 0; b < blocks; ++b) run_block(kern, vp, b * block, std::min(block, vp.outputs - b * block));
+  for_blocks(threads, blocks,
+             [&](int64_t b) { run_block(kern, vp, b * block, std::min(block, vp.outputs - b * block)); });
 }
 
 // A non-empty operand whose rows are `cols` wide: it must exist and its leading dimension cover a row.
@@ -156,15 +175,7 @@ bool sgemv_if_vector(const GemmShape& s, float alpha, const float* a, const floa
     vp.col_bias_step = 1;
     vp.residual_step = 1;
   }
-  // The kernels read x contiguously; a strided one (a column of a row-major matrix) is copied once.
-  static thread_local std::vector<float> gathered;
-  if (vec_stride == 1) {
-    vp.x = vec;
-  } else {
-    gathered.resize(static_cast<size_t>(s.k));
-    for (int64_t p = 0; p < s.k; ++p) gathered[static_cast<size_t>(p)] = vec[p * vec_stride];
-    vp.x = gathered.data();
-  }
+  vp.x = contiguous_vector(vec, vec_stride, s.k);
   run(kernels_for(active_isa()), vp);
   return true;
 }
@@ -185,24 +196,15 @@ void sgemv_packed_panels(const PackedPanelsView& a, const float* b, int64_t b_st
   vp.residual = epilogue.residual;
   vp.residual_step = epilogue.ldr;
   vp.relu = epilogue.activation == GemmActivation::Relu;
-  static thread_local std::vector<float> gathered;
-  const float* x = b;
-  if (b_stride != 1) {
-    gathered.resize(static_cast<size_t>(a.k));
-    for (int64_t p = 0; p < a.k; ++p) gathered[static_cast<size_t>(p)] = b[p * b_stride];
-    x = gathered.data();
-  }
+  const float* x = contiguous_vector(b, b_stride, a.k);
   const GemvKernels& kern = kernels_for(active_isa());
   const int64_t m_padded = (a.m + a.mr - 1) / a.mr * a.mr;
   // Blocks of whole panels, at most kMaxDotBlock rows (the sum buffer) and about four per thread.
-  int threads = 1;
-  if (!omp_in_parallel() && a.m * a.k >= kParallelMinElements)
-    threads = static_cast<int>(std::min<int64_t>(num_threads(), a.m * a.k / (kParallelMinElements / 2)));
+  const int threads = threads_for(a.m * a.k);
   const int64_t max_panels = std::max<int64_t>(1, kMaxDotBlock / a.mr), panels = m_padded / a.mr;
   const int64_t per_block = std::clamp<int64_t>((panels + 4 * threads - 1) / (4 * threads), 1, max_panels);
   const int64_t blocks = (panels + per_block - 1) / per_block;
-  threads = static_cast<int>(std::max<int64_t>(1, std::min<int64_t>(threads, blocks)));
-  const auto run_panel_block = [&](int64_t blk) {
+  for_blocks(threads, blocks, [&](int64_t blk) {
     float sums[kMaxDotBlock + 64];
     const int64_t r0 = blk * per_block, r1 = std::min(panels, r0 + per_block);
     std::fill(sums, sums + (r1 - r0) * a.mr, 0.0f);
@@ -213,13 +215,7 @@ void sgemv_packed_panels(const PackedPanelsView& a, const float* b, int64_t b_st
     }
     const int64_t first = r0 * a.mr;
     finish_block(vp, first, std::min(a.m, r1 * a.mr) - first, sums);
-  };
-  if (threads == 1) {
-    for (int64_t blk = 0; blk < blocks; ++blk) run_panel_block(blk);
-    return;
-  }
-#pragma omp parallel for schedule(dynamic, 1) num_threads(threads)
-  for (int64_t blk = 0; blk < blocks; ++blk) run_panel_block(blk);
+  });
 }
 
 }  // namespace omniloc::kernels
