@@ -231,14 +231,7 @@ void project_band(const ExpandDepthwiseArgs& a, int64_t n, int64_t oh0, int64_t 
   for (int64_t b0 = 0; b0 < full; b0 += chunk)
     column_blocks<V, NV>(pl, 0, m, bandbuf + b0 * BLOCK, band_stride, b0 * BLOCK, full - b0 < chunk ? full - b0 : chunk,
                          BLOCK);
-  const int64_t j0 = full * BLOCK;
-  if (single > 0) column_blocks<V, 1>(pl, 0, m, bandbuf + j0, band_stride, j0, single, W);
-  if (tail > 0) {
-    const int64_t jt = j0 + single * W;
-    for (int64_t p = 0; p < ce; ++p)
-      for (int64_t j = 0; j < W; ++j) xbuf[p * W + j] = j < tail ? bandbuf[p * band_stride + jt + j] : 0.0f;
-    column_blocks<V, 1>(pl, 0, m, xbuf, W, jt, 1, tail);
-  }
+  pointwise_detail::column_rest<V>(pl, 0, m, full * BLOCK, single, tail, xbuf);
 }
 
 template <class V>
@@ -332,45 +325,32 @@ void forward(const ExpandDepthwiseArgs& a) {
   const int64_t macs = g.batch * ce * (ho * wo * taps + (expand ? in_plane * cin : 0)) +
                        (project ? g.batch * a.out_channels * ce * ho * wo : 0);
   const bool serial_size = omp_in_parallel() || macs < depthwise_detail::kParallelMinMacs;
-  if (!project) {
-    // Work item = (image, band, channel block), straight into y.
-    auto run = [&](int64_t item, float* scratch, float* tmp) {
+  // Work item: without the projection (image, band, channel block), straight into y; with it (image, band),
+  // every channel block's depthwise outputs into the band's buffer, which the projection then reads while it is
+  // still in L2: the expanded map and the depthwise output never reach memory, only the block's input and output
+  // (and residual) do.
+  const int64_t band_stride = band * wo;
+  const int64_t items = project ? g.batch * bands : g.batch * bands * cblocks;
+  auto run = [&](int64_t item, float* scratch, float* tmp, float* bandbuf, float* xbuf) {
+    if (!project) {
       const int64_t n = item / (bands * cblocks), bi = item / cblocks % bands, cb = item % cblocks;
       band_channels(n, bi, cb, scratch, tmp, a.y + (n * ce * ho + bi * band) * wo, ho * wo);
-    };
-    const int64_t items = g.batch * bands * cblocks;
-    if (serial_size || items < 2) {
-      Buffer<V> scratch(cblk * plane), tmp(cblk * tmp_stride);
-      for (int64_t i = 0; i < items; ++i) run(i, scratch.data, tmp.data);
       return;
     }
-#pragma omp parallel
-    {
-      Buffer<V> scratch(cblk * plane), tmp(cblk * tmp_stride);
-#pragma omp for schedule(static)
-      for (int64_t i = 0; i < items; ++i) run(i, scratch.data, tmp.data);
-    }
-    return;
-  }
-  // Projected: work item = (image, band). Every channel block's depthwise outputs go to the band's buffer, which
-  // the projection then reads while it is still in L2: the expanded map and the depthwise output never reach
-  // memory, only the block's input and output (and residual) do.
-  const int64_t band_stride = band * wo;
-  auto run = [&](int64_t item, float* scratch, float* tmp, float* bandbuf, float* xbuf) {
     const int64_t n = item / bands, bi = item % bands;
     for (int64_t cb = 0; cb < cblocks; ++cb) band_channels(n, bi, cb, scratch, tmp, bandbuf, band_stride);
     const int64_t oh0 = bi * band, rows_out = ho - oh0 < band ? ho - oh0 : band;
     project_band<V>(a, n, oh0, rows_out * wo, bandbuf, band_stride, xbuf);
   };
-  const int64_t items = g.batch * bands;
+  const int64_t bandbuf_floats = project ? ce * band_stride : 0, xbuf_floats = project ? ce * V::width : 0;
   if (serial_size || items < 2) {
-    Buffer<V> scratch(cblk * plane), tmp(cblk * tmp_stride), bandbuf(ce * band_stride), xbuf(ce * V::width);
+    Buffer<V> scratch(cblk * plane), tmp(cblk * tmp_stride), bandbuf(bandbuf_floats), xbuf(xbuf_floats);
     for (int64_t i = 0; i < items; ++i) run(i, scratch.data, tmp.data, bandbuf.data, xbuf.data);
     return;
   }
 #pragma omp parallel
   {
-    Buffer<V> scratch(cblk * plane), tmp(cblk * tmp_stride), bandbuf(ce * band_stride), xbuf(ce * V::width);
+    Buffer<V> scratch(cblk * plane), tmp(cblk * tmp_stride), bandbuf(bandbuf_floats), xbuf(xbuf_floats);
 #pragma omp for schedule(static)
     for (int64_t i = 0; i < items; ++i) run(i, scratch.data, tmp.data, bandbuf.data, xbuf.data);
   }

@@ -112,6 +112,22 @@ inline void column_blocks(const Plane& pl, int64_t i_begin, int64_t i_end, const
   if constexpr (MR > 7) if (rest == 7) row_tile_over_blocks<V, NV, 7>(pl, xp, ldx, i, j0, blocks, cols);
 }
 
+// Output channels i_begin .. i_end - 1 of a plane's pixels from j0 on that do not fill a block of NV vectors:
+// `single` whole vectors (x columns from pl.x, rows pl.ldx apart), then the last `tail` (< width) pixels, whose
+// x columns are copied to xbuf ([K, width], zero-padded) first.
+template <class V>
+inline void column_rest(const Plane& pl, int64_t i_begin, int64_t i_end, int64_t j0, int64_t single, int64_t tail,
+                        float* xbuf) {
+  constexpr int64_t W = V::width;
+  if (single > 0) column_blocks<V, 1>(pl, i_begin, i_end, pl.x + j0, pl.ldx, j0, single, W);
+  if (tail > 0) {
+    const int64_t jt = j0 + single * W;
+    for (int64_t p = 0; p < pl.k; ++p)
+      for (int64_t j = 0; j < W; ++j) xbuf[p * W + j] = j < tail ? pl.x[p * pl.ldx + jt + j] : 0.0f;
+    column_blocks<V, 1>(pl, i_begin, i_end, xbuf, W, jt, 1, tail);
+  }
+}
+
 // How many floats of x columns one work item keeps in L1 (K x its pixels).
 constexpr int64_t kChunkFloats = 4096;
 
@@ -166,14 +182,7 @@ void forward(const PointwiseDirectArgs& a) {
       column_blocks<V, NV>(pl, i_begin, i_end, pl.x + b0 * BLOCK, n_px, b0 * BLOCK, blocks, BLOCK);
       return;
     }
-    const int64_t j0 = full_blocks * BLOCK;
-    if (single > 0) column_blocks<V, 1>(pl, i_begin, i_end, pl.x + j0, n_px, j0, single, W);
-    if (tail > 0) {
-      const int64_t jt = j0 + single * W;
-      for (int64_t p = 0; p < k; ++p)
-        for (int64_t j = 0; j < W; ++j) xbuf[p * W + j] = j < tail ? pl.x[p * n_px + jt + j] : 0.0f;
-      column_blocks<V, 1>(pl, i_begin, i_end, xbuf, W, jt, 1, tail);
-    }
+    column_rest<V>(pl, i_begin, i_end, full_blocks * BLOCK, single, tail, xbuf);
   };
   const int64_t items = pixel_items * groups;
   if (threads == 1 || items < 2) {
