@@ -95,17 +95,23 @@ bool InvertedResidual::fusable_convs(const Tensor& x) const {
   return true;
 }
 
-bool InvertedResidual::fuses_expand_depthwise(const Tensor& x) const {
-  if (!has_expansion() || !fusable_convs(x)) return false;
+bool InvertedResidual::expand_depthwise_pays(const Tensor& x) const {
+  if (!has_expansion()) return false;
   auto& depthwise = const_cast<Sequential&>(block).get<Conv2dNormActivation>(1);
   return kernels::expand_depthwise_pays(depthwise_geometry(config_, depthwise.conv(), x));
 }
 
-bool InvertedResidual::fuses_whole_block(const Tensor& x) const {
-  if (config_.squeeze_excitation || !fusable_convs(x)) return false;
+bool InvertedResidual::whole_block_pays(const Tensor& x) const {
+  if (config_.squeeze_excitation) return false;
   auto& depthwise = const_cast<Sequential&>(block).get<Conv2dNormActivation>(has_expansion() ? 1 : 0);
   return kernels::expand_depthwise_project_pays(depthwise_geometry(config_, depthwise.conv(), x));
 }
+
+bool InvertedResidual::fuses_expand_depthwise(const Tensor& x) const {
+  return fusable_convs(x) && expand_depthwise_pays(x);
+}
+
+bool InvertedResidual::fuses_whole_block(const Tensor& x) const { return fusable_convs(x) && whole_block_pays(x); }
 
 bool InvertedResidual::take_fused_weights() {
   if (fused_.ready) return true;
@@ -196,10 +202,12 @@ Tensor InvertedResidual::forward_expand_depthwise(const Tensor& x, bool whole_bl
 Tensor InvertedResidual::forward(const Tensor& x) {
   // The whole block as one kernel where it pays (no squeeze-excitation), else the expansion and the depthwise
   // conv as one (inference), else layer by layer.
-  if (fuses_whole_block(x) && take_fused_weights()) return forward_expand_depthwise(x, /*whole_block=*/true);
+  const bool fusable = fusable_convs(x);
+  if (fusable && whole_block_pays(x) && take_fused_weights())
+    return forward_expand_depthwise(x, /*whole_block=*/true);
   size_t first = 0;
   Tensor y = x;
-  if (fuses_expand_depthwise(x) && take_fused_weights()) {
+  if (fusable && expand_depthwise_pays(x) && take_fused_weights()) {
     y = forward_expand_depthwise(x, /*whole_block=*/false);
     first = 2;
   }

@@ -63,6 +63,8 @@ class InvertedResidual : public Layer {
   };
   bool has_expansion() const { return config_.expanded_channels != config_.in_channels; }
   bool fusable_convs(const Tensor& x) const;  // every conv of the block BN-folded, in FP32 inference
+  bool expand_depthwise_pays(const Tensor& x) const;  // on x's size (fuses_expand_depthwise without the above)
+  bool whole_block_pays(const Tensor& x) const;       // the same for fuses_whole_block
   bool take_fused_weights();
   Tensor forward_expand_depthwise(const Tensor& x, bool whole_block);
 
