@@ -29,6 +29,7 @@
 #include <stdexcept>
 #include <type_traits>
 
+#include "engine/balanced_range.h"
 #include "engine/kernels/conv2d.h"
 #include "engine/kernels/conv2d_pointwise_activation.h"
 
@@ -615,11 +616,12 @@ void forward(const ConvGeometry& g, const float* x, const float* w, const float*
     for (int64_t p = 0; p < planes; ++p) run(p, scratch.data);
     return;
   }
-#pragma omp parallel
+  const int threads = omp_get_max_threads();
+  BalancedRange range(planes, threads);
+#pragma omp parallel num_threads(threads)
   {
     Buffer<V> scratch(l.size());
-#pragma omp for schedule(static)
-    for (int64_t p = 0; p < planes; ++p) run(p, scratch.data);
+    range.run(omp_get_thread_num(), [&](int64_t p) { run(p, scratch.data); });
   }
 }
 

@@ -348,11 +348,12 @@ void forward(const ExpandDepthwiseArgs& a) {
     for (int64_t i = 0; i < items; ++i) run(i, scratch.data, tmp.data, bandbuf.data, xbuf.data);
     return;
   }
-#pragma omp parallel
+  const int threads = omp_get_max_threads();
+  BalancedRange range(items, threads);
+#pragma omp parallel num_threads(threads)
   {
     Buffer<V> scratch(cblk * plane), tmp(cblk * tmp_stride), bandbuf(bandbuf_floats), xbuf(xbuf_floats);
-#pragma omp for schedule(static)
-    for (int64_t i = 0; i < items; ++i) run(i, scratch.data, tmp.data, bandbuf.data, xbuf.data);
+    range.run(omp_get_thread_num(), [&](int64_t i) { run(i, scratch.data, tmp.data, bandbuf.data, xbuf.data); });
   }
 }
 

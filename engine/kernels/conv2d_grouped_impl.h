@@ -10,6 +10,7 @@
 // so most of each tile's FMAs are wasted and the panels cost more memory traffic than the arithmetic.
 #pragma once
 
+#include "engine/balanced_range.h"
 #include "engine/kernels/conv2d_depthwise_impl.h"
 
 namespace omniloc::kernels::depthwise_detail {
@@ -160,17 +161,18 @@ void grouped_forward(const ConvGeometry& g, const float* x, const float* w, cons
   // features.0 130-139 -> 125-129 us, AlexNet's 11x11 on the grouped kernel 1353-1365 -> 1335-1337 us).
   const int64_t span = (g.kernel_h - 1) * g.dilation_h + 1;
   const bool banded = cin_g * l.size() * static_cast<int64_t>(sizeof(float)) > kBandedScratchBytes && ho > 8;
-#pragma omp parallel if (!omp_in_parallel() && tasks > 1)
+  const int team = tasks > 1 ? threads : 1;
+  BalancedRange range(tasks, team);
+#pragma omp parallel num_threads(team) if (team > 1)
   {
     Buffer<V> scratch(cin_g * l.size());
-#pragma omp for schedule(static)
-    for (int64_t task = 0; task < tasks; ++task) {
+    auto body = [&](int64_t task) {
       const int64_t n = task / g.groups, grp = task % g.groups;
       const float* xg = x + (n * g.in_channels + grp * cin_g) * in_plane;
       if (!banded) {
         for (int64_t ic = 0; ic < cin_g; ++ic) fill_padded<V>(g, l, xg + ic * in_plane, scratch.data + ic * l.size());
         task_rows(n, grp, scratch.data, 0, g.out_h());
-        continue;
+        return;
       }
       int64_t filled = 0;  // input rows [0, filled) are in the scratch
       for (int64_t oh0 = 0; oh0 < ho; oh0 += kBandRows) {
@@ -182,7 +184,8 @@ void grouped_forward(const ConvGeometry& g, const float* x, const float* w, cons
                                scratch.data + ic * l.size() + (filled + g.pad_h) * l.row_len());
         task_rows(n, grp, scratch.data, oh0, oh1);
       }
-    }
+    };
+    range.run(omp_get_thread_num(), body);
   }
 }
 

@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <stdexcept>
 
+#include "engine/balanced_range.h"
 #include "engine/kernels/conv2d_pointwise.h"
 #include "engine/kernels/conv2d_pointwise_activation.h"
 
@@ -190,11 +191,11 @@ void forward(const PointwiseDirectArgs& a) {
     for (int64_t i = 0; i < items; ++i) run(i, xbuf);
     return;
   }
-#pragma omp parallel
+  BalancedRange range(items, threads);
+#pragma omp parallel num_threads(threads)
   {
     alignas(64) float xbuf[kMaxK * W];
-#pragma omp for schedule(static)
-    for (int64_t i = 0; i < items; ++i) run(i, xbuf);
+    range.run(omp_get_thread_num(), [&](int64_t i) { run(i, xbuf); });
   }
 }
 

@@ -14,6 +14,7 @@
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/pointwise.h"
 #include "engine/kernels/scratch_buffer.h"
+#include "engine/balanced_range.h"
 #include "engine/threading.h"
 
 namespace omniloc::kernels {
@@ -315,8 +316,10 @@ void winograd_forward_rows(const ConvGeometry& g, const float* x, const std::vec
     return forward_split_output_channels(plan, threads);
   if (threads == 1 || jobs >= 2 * threads || jobs % threads == 0) {
     // Enough blocks: each thread transforms, multiplies and writes back whole blocks on its own scratch (each
-    // streams all of U, but no barriers), a fixed contiguous share of them: thread t keeps the part of the map
-    // it had in the layer before (see the GEMM driver's run_parallel).
+    // streams all of U, but no barriers), starting on a contiguous share of them: thread t keeps the part of
+    // the map it had in the layer before (see the GEMM driver's run_parallel) but for what a faster core takes
+    // off its end (BalancedRange, docs/threading.md).
+    BalancedRange range(jobs, threads);
 #pragma omp parallel num_threads(threads) if (threads > 1)
     {
       static thread_local ScratchBuffer vm_scratch, transform_scratch;
@@ -327,13 +330,12 @@ void winograd_forward_rows(const ConvGeometry& g, const float* x, const std::vec
       // of all waiting on the same lines. Idle machine, two threads, ResNet-152's layer3 3x3s (64 tiles, one
       // block per thread): 23.5 -> 21.0 ms in all, the whole network 80.1 -> 77.6 ms (three alternating runs).
       const int first_xi = P * omp_get_thread_num() / omp_get_num_threads();
-#pragma omp for schedule(static)
-      for (int64_t job = 0; job < jobs; ++job) {
+      range.run(omp_get_thread_num(), [&](int64_t job) {
         const WinogradBlock b = plan.block(job);
         for (int64_t c = 0; c < g.in_channels; ++c) plan.input(job, b, c, vm, tmp);
         for (int i = 0; i < P; ++i) plan.gemm(b, (first_xi + i) % P, vm, vm + vm_offset);
         for (int64_t co = 0; co < rows; ++co) plan.output(job, b, co, vm + vm_offset, tmp);
-      }
+      });
     }
     return;
   }

@@ -15,6 +15,7 @@
 #include <cstring>
 #include <stdexcept>
 
+#include "engine/balanced_range.h"
 #include "engine/kernels/conv2d_winograd.h"
 #include "engine/kernels/gemm_bf16.h"
 #include "engine/kernels/gemm_bf16_microkernel.h"
@@ -135,8 +136,10 @@ void winograd_forward_bf16(const ConvGeometry& g, const float* x, const std::vec
   const int threads = omp_in_parallel() ? 1 : std::max(1, num_threads());
 
   if (threads == 1 || jobs >= 2 * threads || jobs % threads == 0) {
-    // Whole blocks per thread, a contiguous share (static, as the FP32 driver); each thread starts at its own share of the output-channel
-    // panels so the threads pull different parts of U at the same time.
+    // Whole blocks per thread, each thread starting on its own contiguous share (BalancedRange, as the FP32
+    // driver); each thread starts at its own share of the output-channel panels so the threads pull different
+    // parts of U at the same time.
+    BalancedRange range(jobs, threads);
 #pragma omp parallel num_threads(threads) if (threads > 1)
     {
       static thread_local BasicScratchBuffer<uint32_t> vp_scratch;
@@ -146,12 +149,11 @@ void winograd_forward_bf16(const ConvGeometry& g, const float* x, const std::vec
       float* m = m_scratch.get(m_floats);
       float* tmp = transform_scratch.get(transform_floats);
       const int64_t first = panels_m * omp_get_thread_num() / omp_get_num_threads();
-#pragma omp for schedule(static)
-      for (int64_t job = 0; job < jobs; ++job) {
+      range.run(omp_get_thread_num(), [&](int64_t job) {
         const WinogradBlock b = layer.block(job);
         for (int64_t q = 0; q < kp; ++q) layer.input_pair(job, b, q, vp, stage, tmp);
         for (int64_t i = 0; i < panels_m; ++i) layer.panel(job, b, (first + i) % panels_m * kMr, vp, m, tmp);
-      }
+      });
     }
     return;
   }

@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "engine/balanced_range.h"
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/gemm.h"
 #include "engine/kernels/gemm_bf16.h"
@@ -281,7 +282,8 @@ void scale_only(const Problem& pr) {
 // 672 -> 160 projection on its 4x16 map, 6.9 M, ran on one thread: 0.09 ms, 0.05 ms on two.)
 constexpr int64_t kSerialBelowMacs = int64_t(1) << 21;
 
-// Splits C over threads along one dimension, each thread taking a fixed, contiguous share (a static schedule):
+// Splits C over threads along one dimension, each thread starting on a fixed, contiguous share (as a static
+// schedule would give it; a faster core then takes chunks off the end of a slower one's share, BalancedRange):
 // consecutive layers then give a thread the same part of the image, whose activations are still in its own
 // L2. A dynamic hand-out let the threads swap halves from one layer to the next, every read then crossing to
 // the other core: ResNet-152 on two threads, idle machine, three alternating runs, 75.7-76.2 -> 73.0-75.1 ms.
@@ -324,10 +326,12 @@ void run_parallel(const Problem& pr) {
     run_tile_range(pr, 0, pr.m, 0, pr.n);
     return;
   }
-  // Up to three chunks per thread, none narrower than 4 micro-tiles (128 columns / 56 rows with AVX-512) unless
+  // Up to eight chunks per thread, none narrower than 2 micro-tiles (64 columns / 28 rows with AVX-512) unless
   // the whole extent is, and always a multiple of the thread count with sizes differing by at most one unit:
-  // equal threads then finish together. (Chunks of a fixed size left a short last chunk, so one thread did
-  // 18 of 32 units in ResNet-152's 512x1024x128 layer2 pointwise: 1.41x on two threads.)
+  // equal threads then finish together, and a core that runs slower (docs/threading.md: this host's two are
+  // not always equal) gives its last chunks to the other. (Chunks of a fixed size left a short last chunk, so
+  // one thread did 18 of 32 units in ResNet-152's 512x1024x128 layer2 pointwise: 1.41x on two threads. Three
+  // chunks per thread of at least 4 tiles were too coarse to hand over: a 4 % slower core still set the pace.)
   // Neither operand pre-packed and at least kPrivateMinExtent rows or columns per thread: one chunk per thread,
   // run as one thread would run it, packing the operand every chunk needs itself inside its own loop (twice the
   // packing of that operand in all, but overlapped with the arithmetic and with no barrier), where packing it
@@ -336,7 +340,7 @@ void run_parallel(const Problem& pr) {
   // noise. With 512 per thread 1024^3 gained too (404-425 -> 420-428) but ResNet-152's training step lost 1.2 %
   // (5.42 -> 5.49 s); at 1024 it is unchanged (5.58-5.65 s both ways).
   const bool pack_privately = !pr.a_packed && !pr.b_packed && extent / threads >= kPrivateMinExtent;
-  const int64_t per_thread = pack_privately ? 1 : std::clamp<int64_t>(units / (4 * threads), 1, 3);
+  const int64_t per_thread = pack_privately ? 1 : std::clamp<int64_t>(units / (2 * threads), 1, 8);
   const int64_t chunks = threads * per_thread;
 
   // The shared operand, packed in full: K blocks of kc, each with every panel of the whole extent.
@@ -351,6 +355,7 @@ void run_parallel(const Problem& pr) {
   const int64_t k_blocks = (pr.k + pr.kc - 1) / pr.kc;
   const int64_t shared_panels = shared_padded / shared_panel;
 
+  BalancedRange range(chunks, threads);
 #pragma omp parallel num_threads(threads)
   {
     if (pack_shared) {
@@ -364,12 +369,12 @@ void run_parallel(const Problem& pr) {
           else pack_b(pr, pc, kc, first, rows, mk.nr, dst);
         }
     }  // the implicit barrier of the omp for: the shared panels are complete
-#pragma omp for schedule(static)
-    for (int64_t chunk = 0; chunk < chunks; ++chunk) {
+    auto body = [&](int64_t chunk) {
       const int64_t lo = chunk * units / chunks * unit, hi = std::min(extent, (chunk + 1) * units / chunks * unit);
       if (split_n) run_tile_range(run, 0, pr.m, lo, hi);
       else run_tile_range(run, lo, hi, 0, pr.n);
-    }
+    };
+    range.run(omp_get_thread_num(), body);
   }
 }
 
