@@ -22,6 +22,7 @@
 #include "engine/kernels/gemm.h"
 #include "engine/kernels/gemm_bf16.h"
 #include "engine/kernels/pointwise.h"
+#include "engine/kernels/scratch_buffer.h"
 #include "engine/tensor.h"
 
 namespace omniloc::kernels {
@@ -105,6 +106,11 @@ bool lean_from_environment() {
   return v && (std::string(v) == "1" || std::string(v) == "on" || std::string(v) == "true");
 }
 std::atomic<bool> winograd_lean{lean_from_environment()};
+bool winograd_training_from_environment() {
+  const char* v = std::getenv("OMNILOC_WINOGRAD_TRAINING");
+  return !(v && (std::string(v) == "0" || std::string(v) == "off" || std::string(v) == "false"));
+}
+std::atomic<bool> winograd_training{winograd_training_from_environment()};
 
 // Winograd's 16 GEMMs have K = Cin and M = Cout: with fewer than 16 channels they cannot fill the
 // micro-kernel's tile, and the im2col GEMM (K = 9 Cin) is faster.
@@ -129,6 +135,8 @@ bool conv_winograd_enabled() { return winograd_enabled.load(); }
 void set_conv_winograd(bool enabled) { winograd_enabled.store(enabled); }
 bool conv_winograd_lean() { return winograd_lean.load(); }
 void set_conv_winograd_lean(bool lean) { winograd_lean.store(lean); }
+bool conv_winograd_training() { return winograd_training.load(); }
+void set_conv_winograd_training(bool enabled) { winograd_training.store(enabled); }
 
 namespace {
 
@@ -139,6 +147,49 @@ ConvAlgorithm resolve(const ConvGeometry& g, ConvAlgorithm a) {
     throw std::invalid_argument(std::string("conv2d: algorithm ") + conv_algorithm_name(a) +
                                 " cannot run " + g.to_string());
   return a;
+}
+
+// Auto on the unpacked entry points (training): Winograd F(2x2, 3x3) where it pays and is switched on, U made
+// from the kernels inside the driver (the lean driver's WinogradSource: packing all of U first cost more than the
+// GEMM it saves, 12 ms for a 256 x 256 layer whose batch-16 GEMM takes 14). Not from kLeanGemmMinInChannels input
+// channels on: on their small maps (ResNet-152's layer4, 4x16) U made at each call costs what the GEMM saves.
+bool training_winograd(const ConvGeometry& g, ConvAlgorithm requested) {
+  return requested == ConvAlgorithm::Auto && conv_winograd_training() && conv_winograd_enabled() &&
+         winograd_pays(g) && g.in_channels < kLeanGemmMinInChannels;
+}
+
+void winograd_training_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
+                               ConvActivation act) {
+  winograd_forward(g, x, winograd_prepare_source(g, w, 2), bias, y, act, nullptr);
+}
+
+// The input gradient of a 3x3 stride-1 convolution with padding p is the stride-1 convolution of grad_y, padded
+// by 2 - p, with each kernel turned by 180 degrees and the channels' roles swapped: w_t[ci][co] = rot180(w[co][ci]).
+ConvGeometry input_gradient_geometry(const ConvGeometry& g) {
+  ConvGeometry t = g;
+  t.in_channels = g.out_channels;
+  t.out_channels = g.in_channels;
+  t.in_h = g.out_h();
+  t.in_w = g.out_w();
+  t.pad_h = g.kernel_h - 1 - g.pad_h;
+  t.pad_w = g.kernel_w - 1 - g.pad_w;
+  return t;
+}
+
+void winograd_backward_input(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x) {
+  const ConvGeometry t = input_gradient_geometry(g);
+  const int64_t taps = g.kernel_area();
+  // Kept between calls: a fresh 2.4 MB buffer for a 256 x 256 layer cost more in page faults than the
+  // Winograd saves over the GEMM.
+  static thread_local ScratchBuffer flipped_scratch;
+  float* w_t = flipped_scratch.get(g.in_channels * g.out_channels * taps);
+  for (int64_t co = 0; co < g.out_channels; ++co)
+    for (int64_t ci = 0; ci < g.in_channels; ++ci) {
+      const float* src = w + (co * g.in_channels + ci) * taps;
+      float* dst = w_t + (ci * g.out_channels + co) * taps;
+      for (int64_t k = 0; k < taps; ++k) dst[k] = src[taps - 1 - k];
+    }
+  winograd_training_forward(t, grad_y, w_t, nullptr, grad_x, ConvActivation::None);
 }
 
 DepthwiseKernels depthwise_for_active_isa() {
@@ -188,6 +239,7 @@ bool activation_after(ConvActivation act, Precision precision = Precision::Fp32)
 
 void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
                     ConvAlgorithm algo, ConvActivation act) {
+  if (training_winograd(g, algo)) return winograd_training_forward(g, x, w, bias, y, act);
   switch (resolve(g, algo)) {
     case ConvAlgorithm::Reference:
       conv2d_forward_reference<float>(g, x, w, bias, y);
@@ -338,6 +390,8 @@ void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedCo
 
 void conv2d_backward_input(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x,
                            ConvAlgorithm algo) {
+  if (training_winograd(g, algo) && winograd_pays(input_gradient_geometry(g)))
+    return winograd_backward_input(g, grad_y, w, grad_x);
   switch (resolve(g, algo)) {
     case ConvAlgorithm::Reference: conv2d_backward_input_reference<float>(g, grad_y, w, grad_x); return;
     case ConvAlgorithm::Depthwise: depthwise_for_active_isa().backward_input(g, grad_y, w, grad_x); return;

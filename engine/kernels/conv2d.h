@@ -59,7 +59,8 @@ enum class ConvAlgorithm {
   Winograd,    // F(2x2, 3x3) for 3x3 stride-1 kernels (conv2d_winograd.h); forward only, backward = Im2colGemm
 };
 const char* conv_algorithm_name(ConvAlgorithm a);
-// The algorithm Auto runs for this shape (conv2d_forward, training and backward: never Winograd).
+// The algorithm Auto chooses for this shape: the direct, pointwise or GEMM kernels (conv2d_forward and
+// conv2d_backward_input then take Winograd where conv_winograd_training() says so).
 ConvAlgorithm choose_conv_algorithm(const ConvGeometry& g);
 // Whether pack_conv_weights may choose Winograd for the inference path (in the packing precision). On by default;
 // OMNILOC_WINOGRAD=0 in the environment, or set_conv_winograd(false), keeps the im2col GEMM (16/9 less
@@ -75,6 +76,15 @@ void set_conv_winograd(bool enabled);
 bool conv_winograd_lean();
 void set_conv_winograd_lean(bool lean);
 constexpr int64_t kLeanGemmMinInChannels = 512;
+// Winograd F(2x2, 3x3) in training: conv2d_forward and conv2d_backward_input with Auto run the 3x3, stride-1
+// layers with at least 16 channels in and out (ResNet's bottleneck 3x3s, EfficientNetV2's fused-MBConv 3x3s)
+// through it, U made from the current weights at each call; the input gradient as the forward convolution of
+// grad_y with the kernels flipped and Cin, Cout swapped. F(2x2) only: exact on small integers like the GEMM,
+// its rounding below the GEMM's (conv2d_winograd.h); the weight gradient stays on the GEMM. On by default (with
+// conv_winograd_enabled()); OMNILOC_WINOGRAD_TRAINING=0, or set_conv_winograd_training(false), keeps the im2col
+// GEMM. docs/training.md has the measurements.
+bool conv_winograd_training();
+void set_conv_winograd_training(bool enabled);
 // True if `a` can run this shape (Reference, Im2colGemm and Auto run any shape).
 bool conv_algorithm_supports(ConvAlgorithm a, const ConvGeometry& g);
 

@@ -568,5 +568,98 @@ TEST(Winograd, LeanPackingKeepsThePlainKernels) {
   EXPECT_THROW(kernels::winograd_prepare_source(five, w5.data(), 4), std::invalid_argument);
 }
 
+// Training (conv2d_forward and conv2d_backward_input with Auto): Winograd F(2x2, 3x3) for 3x3 stride-1 layers
+// with 16 to 511 input channels, U made from the plain kernels at each call; the input gradient through the
+// flipped, transposed kernels. Exact on small integers against the reference (forward and input gradient,
+// padding 0-2, batch 2, every ISA, 1 and 2 threads), and switched off it gives the im2col GEMM's bits.
+class ScopedWinogradTraining {
+ public:
+  explicit ScopedWinogradTraining(bool on) : previous_(kernels::conv_winograd_training()) {
+    kernels::set_conv_winograd_training(on);
+  }
+  ~ScopedWinogradTraining() { kernels::set_conv_winograd_training(previous_); }
+
+ private:
+  bool previous_;
+};
+
+TEST(Winograd, TrainingForwardAndInputGradientEqualTheReferenceExactlyOnSmallIntegers) {
+  Rng rng(31);
+  const ScopedWinogradTraining on(true);
+  for (const ConvGeometry& g : {geom3x3(2, 16, 5, 7, 24, 1), geom3x3(2, 19, 9, 33, 21, 0),
+                                geom3x3(1, 24, 11, 17, 40, 2), geom3x3(2, 64, 6, 40, 48, 1)}) {
+    const int64_t ny = output_size(g), nx = input_size(g);
+    const auto x = small_ints(nx, rng), w = small_ints(weight_size(g), rng), b = small_ints(g.out_channels, rng);
+    const auto gy = small_ints(ny, rng);
+    std::vector<float> y_ref(ny), gx_ref(nx);
+    kernels::conv2d_forward_reference<float>(g, x.data(), w.data(), b.data(), y_ref.data());
+    kernels::conv2d_backward_input_reference<float>(g, gy.data(), w.data(), gx_ref.data());
+    for (kernels::Isa isa : kernels::supported_isas()) {
+      kernels::ScopedIsa scoped(isa);
+      for (int threads : {1, 2}) {
+        ScopedNumThreads scoped_threads(threads);
+        SCOPED_TRACE(g.to_string() + " isa " + kernels::isa_name(isa) + " threads " + std::to_string(threads));
+        std::vector<float> y(ny, NAN), gx(nx, NAN);
+        kernels::conv2d_forward(g, x.data(), w.data(), b.data(), y.data());
+        EXPECT_EQ(y, y_ref);
+        kernels::conv2d_backward_input(g, gy.data(), w.data(), gx.data());
+        EXPECT_EQ(gx, gx_ref);
+      }
+    }
+  }
+}
+
+// Random floats: the training path's forward and input gradient against the reference in double, within 4x the
+// im2col GEMM's largest error on the same data (as the inference path's bound above); switched off, and for
+// layers it does not take (512 input channels, stride 2, 8 channels), Auto gives the GEMM's bits.
+TEST(Winograd, TrainingPathWithinAFewTimesTheGemmErrorAndOffGivesTheGemm) {
+  Rng rng(32);
+  const ConvGeometry g = geom3x3(2, 64, 16, 32, 96, 1);
+  const RandomLayer r = random_layer(g, rng);
+  std::vector<float> gy(output_size(g));
+  for (auto& v : gy) v = static_cast<float>(rng.uniform(-1.0, 1.0));
+  std::vector<double> gyd(gy.begin(), gy.end()), wd(r.w.begin(), r.w.end()), gx_ref(input_size(g));
+  kernels::conv2d_backward_input_reference<double>(g, gyd.data(), wd.data(), gx_ref.data());
+  auto gx_error = [&](const std::vector<float>& gx) {
+    double e = 0;
+    for (size_t i = 0; i < gx.size(); ++i) e = std::max(e, std::abs(gx[i] - gx_ref[i]));
+    return e;
+  };
+  std::vector<float> y_gemm(output_size(g)), gx_gemm(input_size(g)), y(y_gemm.size()), gx(gx_gemm.size());
+  kernels::conv2d_forward(g, r.x.data(), r.w.data(), r.b.data(), y_gemm.data(), ConvAlgorithm::Im2colGemm);
+  kernels::conv2d_backward_input(g, gy.data(), r.w.data(), gx_gemm.data(), ConvAlgorithm::Im2colGemm);
+  {
+    const ScopedWinogradTraining on(true);
+    kernels::conv2d_forward(g, r.x.data(), r.w.data(), r.b.data(), y.data());
+    kernels::conv2d_backward_input(g, gy.data(), r.w.data(), gx.data());
+  }
+  const double fwd = r.max_error(y), fwd_gemm = r.max_error(y_gemm), bwd = gx_error(gx), bwd_gemm = gx_error(gx_gemm);
+  std::printf("  training %s: forward max |error| winograd %.3g, gemm %.3g; input gradient %.3g, gemm %.3g\n",
+              g.to_string().c_str(), fwd, fwd_gemm, bwd, bwd_gemm);
+  EXPECT_NE(y, y_gemm);  // Winograd ran: its rounding differs from the GEMM's
+  EXPECT_LE(fwd, 4.0 * fwd_gemm);
+  EXPECT_LE(bwd, 4.0 * bwd_gemm);
+  {
+    const ScopedWinogradTraining off(false);
+    kernels::conv2d_forward(g, r.x.data(), r.w.data(), r.b.data(), y.data());
+    kernels::conv2d_backward_input(g, gy.data(), r.w.data(), gx.data());
+    EXPECT_EQ(y, y_gemm);
+    EXPECT_EQ(gx, gx_gemm);
+  }
+  const ScopedWinogradTraining on(true);
+  ConvGeometry deep = geom3x3(1, 512, 4, 8, 16, 1), strided = g, thin = geom3x3(1, 8, 8, 8, 32, 1);
+  strided.stride_h = strided.stride_w = 2;
+  for (const ConvGeometry& other : {deep, strided, thin}) {
+    SCOPED_TRACE(other.to_string());
+    const auto x = small_ints(input_size(other), rng), w = small_ints(weight_size(other), rng);
+    std::vector<float> a(output_size(other)), c(output_size(other));
+    for (auto& v : a) v = 0.5f;  // the GEMM and Auto must both overwrite it
+    c = a;
+    kernels::conv2d_forward(other, x.data(), w.data(), nullptr, a.data());
+    kernels::conv2d_forward(other, x.data(), w.data(), nullptr, c.data(), ConvAlgorithm::Im2colGemm);
+    EXPECT_EQ(a, c);
+  }
+}
+
 }  // namespace
 }  // namespace omniloc
