@@ -158,6 +158,14 @@ bool training_winograd(const ConvGeometry& g, ConvAlgorithm requested) {
          winograd_pays(g) && g.in_channels < kLeanGemmMinInChannels;
 }
 
+// The weight gradient's 16 GEMMs ([Cout, T] x [T, Cin], T the tiles) pack (Cout + Cin) T floats for Cout Cin T
+// multiply-adds: below Cout Cin / (Cout + Cin) = 128 the packing costs what the 2.25x fewer products save (batch
+// 16, two threads, GEMM / Winograd: 64 -> 64 on 32x128 18.0 / 22.1 ms, 128 -> 128 on 16x64 14.9 / 15.1,
+// 256 -> 256 on 8x32 14.4 / 10.4).
+bool training_winograd_weight_gradient(const ConvGeometry& g, ConvAlgorithm requested) {
+  return training_winograd(g, requested) && g.in_channels * g.out_channels >= 128 * (g.in_channels + g.out_channels);
+}
+
 void winograd_training_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
                                ConvActivation act) {
   winograd_forward(g, x, winograd_prepare_source(g, w, 2), bias, y, act, nullptr);
@@ -405,6 +413,7 @@ void conv2d_backward_input(const ConvGeometry& g, const float* grad_y, const flo
 
 void conv2d_backward_weight(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w,
                             ConvAlgorithm algo) {
+  if (training_winograd_weight_gradient(g, algo)) return winograd_backward_weight(g, x, grad_y, grad_w);
   switch (resolve(g, algo)) {
     case ConvAlgorithm::Reference: conv2d_backward_weight_reference<float>(g, x, grad_y, grad_w); return;
     case ConvAlgorithm::Depthwise: depthwise_for_active_isa().backward_weight(g, x, grad_y, grad_w); return;

@@ -76,11 +76,12 @@ void set_conv_winograd(bool enabled);
 bool conv_winograd_lean();
 void set_conv_winograd_lean(bool lean);
 constexpr int64_t kLeanGemmMinInChannels = 512;
-// Winograd F(2x2, 3x3) in training: conv2d_forward and conv2d_backward_input with Auto run the 3x3, stride-1
-// layers with at least 16 channels in and out (ResNet's bottleneck 3x3s, EfficientNetV2's fused-MBConv 3x3s)
-// through it, U made from the current weights at each call; the input gradient as the forward convolution of
-// grad_y with the kernels flipped and Cin, Cout swapped. F(2x2) only: exact on small integers like the GEMM,
-// its rounding below the GEMM's (conv2d_winograd.h); the weight gradient stays on the GEMM. On by default (with
+// Winograd F(2x2, 3x3) in training: conv2d_forward, conv2d_backward_input and conv2d_backward_weight with Auto
+// run the 3x3, stride-1 layers with 16 to 511 input and at least 16 output channels (ResNet's bottleneck 3x3s,
+// EfficientNetV2's fused-MBConv 3x3s) through it: the forward with U made from the current weights at each call,
+// the input gradient as the forward convolution of grad_y with the kernels flipped and Cin, Cout swapped, the
+// weight gradient as 16 GEMMs in the transform domain (winograd_backward_weight). F(2x2) only: exact on small
+// integers like the GEMM, its rounding below the GEMM's (conv2d_winograd.h). On by default (with
 // conv_winograd_enabled()); OMNILOC_WINOGRAD_TRAINING=0, or set_conv_winograd_training(false), keeps the im2col
 // GEMM. docs/training.md has the measurements.
 bool conv_winograd_training();

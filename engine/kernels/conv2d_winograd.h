@@ -57,6 +57,14 @@ constexpr int64_t kWinogradUChunkBytes = int64_t(9) << 19;  // 4.5 MiB: ResNet-1
 void winograd_forward(const ConvGeometry& g, const float* x, const WinogradSource& w, const float* bias, float* y,
                       ConvActivation act, const float* residual);
 
+// The weight gradient of a 3x3 stride-1 layer (winograd_supports(g)) through F(2x2, 3x3), for training:
+// grad_w [Cout, Cin, 3, 3] (overwritten) from x [N, Cin, H, W] and grad_y [N, Cout, Ho, Wo]; 16 GEMMs over the
+// tiles of a chunk of images whose transformed input and gradient take at most chunk_floats
+// (conv2d_winograd_backward.cpp). Exact on small integers, as the forward.
+constexpr int64_t kWinogradWeightGradChunkFloats = int64_t(4) << 20;  // 16 MiB
+void winograd_backward_weight(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w,
+                              int64_t chunk_floats = kWinogradWeightGradChunkFloats);
+
 // The output tile (2 or 4) of g's packed weights `u`: 16 matrices F(2x2, 3x3), 36 F(4x4, 3x3) or, for a 5x5
 // kernel, F(2x2, 5x5).
 int winograd_tile(const ConvGeometry& g, const std::vector<PackedA>& u);

@@ -609,42 +609,95 @@ TEST(Winograd, TrainingForwardAndInputGradientEqualTheReferenceExactlyOnSmallInt
   }
 }
 
-// Random floats: the training path's forward and input gradient against the reference in double, within 4x the
-// im2col GEMM's largest error on the same data (as the inference path's bound above); switched off, and for
+// The weight gradient through F(2x2, 3x3) equals the reference exactly on small integers: padding 0-2, odd map
+// sizes (half-used tiles, whose outputs past the edge have no gradient), batch 3 in one chunk and in chunks of
+// one image (a chunk budget below one image's transforms), every ISA, 1 and 2 threads; and Auto in training,
+// which takes it for wide layers only.
+TEST(Winograd, TrainingWeightGradientEqualsTheReferenceExactlyOnSmallIntegers) {
+  Rng rng(33);
+  const ScopedWinogradTraining on(true);
+  for (const ConvGeometry& g : {geom3x3(3, 16, 5, 7, 24, 1), geom3x3(3, 19, 9, 33, 21, 0),
+                                geom3x3(3, 24, 11, 17, 40, 2), geom3x3(3, 32, 1, 1, 16, 1)}) {
+    const auto x = small_ints(input_size(g), rng), gy = small_ints(output_size(g), rng);
+    const auto w = small_ints(weight_size(g), rng);
+    std::vector<float> gw_ref(weight_size(g));
+    kernels::conv2d_backward_weight_reference<float>(g, x.data(), gy.data(), gw_ref.data());
+    for (kernels::Isa isa : kernels::supported_isas()) {
+      kernels::ScopedIsa scoped(isa);
+      for (int threads : {1, 2}) {
+        ScopedNumThreads scoped_threads(threads);
+        SCOPED_TRACE(g.to_string() + " isa " + kernels::isa_name(isa) + " threads " + std::to_string(threads));
+        std::vector<float> gw(weight_size(g), NAN);
+        kernels::winograd_backward_weight(g, x.data(), gy.data(), gw.data());
+        EXPECT_EQ(gw, gw_ref);
+        std::fill(gw.begin(), gw.end(), NAN);
+        kernels::winograd_backward_weight(g, x.data(), gy.data(), gw.data(), /*chunk_floats=*/1);
+        EXPECT_EQ(gw, gw_ref);
+      }
+    }
+  }
+  // Auto takes it from Cin Cout / (Cin + Cout) = 128 on (256 -> 256), and the GEMM below (the same bits: exact).
+  for (const ConvGeometry& g : {geom3x3(2, 256, 3, 5, 256, 1), geom3x3(2, 128, 3, 5, 128, 1)}) {
+    const auto x = small_ints(input_size(g), rng), gy = small_ints(output_size(g), rng);
+    std::vector<float> gw_ref(weight_size(g)), gw(weight_size(g), NAN);
+    kernels::conv2d_backward_weight_reference<float>(g, x.data(), gy.data(), gw_ref.data());
+    kernels::conv2d_backward_weight(g, x.data(), gy.data(), gw.data());
+    EXPECT_EQ(gw, gw_ref) << g.to_string();
+  }
+  ConvGeometry strided = geom3x3(1, 16, 8, 8, 16, 1);
+  strided.stride_h = strided.stride_w = 2;
+  std::vector<float> buf(1024);
+  EXPECT_THROW(kernels::winograd_backward_weight(strided, buf.data(), buf.data(), buf.data()), std::invalid_argument);
+}
+
+// Random floats: the training path's forward, input and weight gradients against the reference in double, within
+// 4x the im2col GEMM's largest error on the same data (as the inference path's bound above); switched off, and for
 // layers it does not take (512 input channels, stride 2, 8 channels), Auto gives the GEMM's bits.
 TEST(Winograd, TrainingPathWithinAFewTimesTheGemmErrorAndOffGivesTheGemm) {
   Rng rng(32);
-  const ConvGeometry g = geom3x3(2, 64, 16, 32, 96, 1);
+  const ConvGeometry g = geom3x3(2, 256, 8, 16, 384, 1);
   const RandomLayer r = random_layer(g, rng);
   std::vector<float> gy(output_size(g));
   for (auto& v : gy) v = static_cast<float>(rng.uniform(-1.0, 1.0));
   std::vector<double> gyd(gy.begin(), gy.end()), wd(r.w.begin(), r.w.end()), gx_ref(input_size(g));
   kernels::conv2d_backward_input_reference<double>(g, gyd.data(), wd.data(), gx_ref.data());
-  auto gx_error = [&](const std::vector<float>& gx) {
+  std::vector<double> xd(r.x.begin(), r.x.end()), gw_ref(weight_size(g));
+  kernels::conv2d_backward_weight_reference<double>(g, xd.data(), gyd.data(), gw_ref.data());
+  auto error_against = [](const std::vector<float>& got, const std::vector<double>& want) {
     double e = 0;
-    for (size_t i = 0; i < gx.size(); ++i) e = std::max(e, std::abs(gx[i] - gx_ref[i]));
+    for (size_t i = 0; i < got.size(); ++i) e = std::max(e, std::abs(got[i] - want[i]));
     return e;
   };
-  std::vector<float> y_gemm(output_size(g)), gx_gemm(input_size(g)), y(y_gemm.size()), gx(gx_gemm.size());
+  auto gx_error = [&](const std::vector<float>& gx) { return error_against(gx, gx_ref); };
+  std::vector<float> y_gemm(output_size(g)), gx_gemm(input_size(g)), gw_gemm(weight_size(g));
+  std::vector<float> y(y_gemm.size()), gx(gx_gemm.size()), gw(gw_gemm.size());
   kernels::conv2d_forward(g, r.x.data(), r.w.data(), r.b.data(), y_gemm.data(), ConvAlgorithm::Im2colGemm);
   kernels::conv2d_backward_input(g, gy.data(), r.w.data(), gx_gemm.data(), ConvAlgorithm::Im2colGemm);
+  kernels::conv2d_backward_weight(g, r.x.data(), gy.data(), gw_gemm.data(), ConvAlgorithm::Im2colGemm);
   {
     const ScopedWinogradTraining on(true);
     kernels::conv2d_forward(g, r.x.data(), r.w.data(), r.b.data(), y.data());
     kernels::conv2d_backward_input(g, gy.data(), r.w.data(), gx.data());
+    kernels::conv2d_backward_weight(g, r.x.data(), gy.data(), gw.data());
   }
   const double fwd = r.max_error(y), fwd_gemm = r.max_error(y_gemm), bwd = gx_error(gx), bwd_gemm = gx_error(gx_gemm);
-  std::printf("  training %s: forward max |error| winograd %.3g, gemm %.3g; input gradient %.3g, gemm %.3g\n",
-              g.to_string().c_str(), fwd, fwd_gemm, bwd, bwd_gemm);
+  const double wgt = error_against(gw, gw_ref), wgt_gemm = error_against(gw_gemm, gw_ref);
+  std::printf("  training %s: max |error| forward winograd %.3g, gemm %.3g; input gradient %.3g, gemm %.3g; weight "
+              "gradient %.3g, gemm %.3g\n",
+              g.to_string().c_str(), fwd, fwd_gemm, bwd, bwd_gemm, wgt, wgt_gemm);
   EXPECT_NE(y, y_gemm);  // Winograd ran: its rounding differs from the GEMM's
+  EXPECT_NE(gw, gw_gemm);
   EXPECT_LE(fwd, 4.0 * fwd_gemm);
   EXPECT_LE(bwd, 4.0 * bwd_gemm);
+  EXPECT_LE(wgt, 4.0 * wgt_gemm);
   {
     const ScopedWinogradTraining off(false);
     kernels::conv2d_forward(g, r.x.data(), r.w.data(), r.b.data(), y.data());
     kernels::conv2d_backward_input(g, gy.data(), r.w.data(), gx.data());
+    kernels::conv2d_backward_weight(g, r.x.data(), gy.data(), gw.data());
     EXPECT_EQ(y, y_gemm);
     EXPECT_EQ(gx, gx_gemm);
+    EXPECT_EQ(gw, gw_gemm);
   }
   const ScopedWinogradTraining on(true);
   ConvGeometry deep = geom3x3(1, 512, 4, 8, 16, 1), strided = g, thin = geom3x3(1, 8, 8, 8, 32, 1);
