@@ -154,6 +154,7 @@ ConvAlgorithm resolve(const ConvGeometry& g, ConvAlgorithm a) {
 // GEMM it saves, 12 ms for a 256 x 256 layer whose batch-16 GEMM takes 14). Not from kLeanGemmMinInChannels input
 // channels on: on their small maps (ResNet-152's layer4, 4x16) U made at each call costs what the GEMM saves.
 bool training_winograd(const ConvGeometry& g, ConvAlgorithm requested) {
+  g.validate();
   return requested == ConvAlgorithm::Auto && conv_winograd_training() && conv_winograd_enabled() &&
          winograd_pays(g) && g.in_channels < kLeanGemmMinInChannels;
 }
@@ -398,7 +399,8 @@ void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedCo
 
 void conv2d_backward_input(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x,
                            ConvAlgorithm algo) {
-  if (training_winograd(g, algo) && winograd_pays(input_gradient_geometry(g)))
+  // The rule of the convolution it runs: the transposed one's input channels are this layer's outputs.
+  if (training_winograd(g, algo) && training_winograd(input_gradient_geometry(g), algo))
     return winograd_backward_input(g, grad_y, w, grad_x);
   switch (resolve(g, algo)) {
     case ConvAlgorithm::Reference: conv2d_backward_input_reference<float>(g, grad_y, w, grad_x); return;
