@@ -568,10 +568,13 @@ TEST(Winograd, LeanPackingKeepsThePlainKernels) {
   EXPECT_THROW(kernels::winograd_prepare_source(five, w5.data(), 4), std::invalid_argument);
 }
 
-// Training (conv2d_forward and conv2d_backward_input with Auto): Winograd F(2x2, 3x3) for 3x3 stride-1 layers
-// with 16 to 511 input channels, U made from the plain kernels at each call; the input gradient through the
-// flipped, transposed kernels. Exact on small integers against the reference (forward and input gradient,
-// padding 0-2, batch 2, every ISA, 1 and 2 threads), and switched off it gives the im2col GEMM's bits.
+// Training (conv2d_forward, conv2d_backward_input and conv2d_backward_weight with Auto): Winograd F(2x2, 3x3)
+// for 3x3 stride-1 layers with 16 to 511 input channels, U made from the plain kernels at each call; the input
+// gradient through the flipped, transposed kernels; the weight gradient in the transform domain
+// (winograd_backward_weight), which Auto takes for wide layers only. All three exact on small integers against
+// the reference: padding 0-2, odd map sizes (half-used tiles, whose outputs past the edge have no gradient), a
+// 1x1 map, batch 3 (the weight gradient in one chunk and in chunks of one image, a budget below one image's
+// transforms), every ISA, 1 and 2 threads.
 class ScopedWinogradTraining {
  public:
   explicit ScopedWinogradTraining(bool on) : previous_(kernels::conv_winograd_training()) {
@@ -583,51 +586,29 @@ class ScopedWinogradTraining {
   bool previous_;
 };
 
-TEST(Winograd, TrainingForwardAndInputGradientEqualTheReferenceExactlyOnSmallIntegers) {
+TEST(Winograd, TrainingPassesEqualTheReferenceExactlyOnSmallIntegers) {
   Rng rng(31);
   const ScopedWinogradTraining on(true);
-  for (const ConvGeometry& g : {geom3x3(2, 16, 5, 7, 24, 1), geom3x3(2, 19, 9, 33, 21, 0),
-                                geom3x3(1, 24, 11, 17, 40, 2), geom3x3(2, 64, 6, 40, 48, 1)}) {
-    const int64_t ny = output_size(g), nx = input_size(g);
-    const auto x = small_ints(nx, rng), w = small_ints(weight_size(g), rng), b = small_ints(g.out_channels, rng);
+  for (const ConvGeometry& g : {geom3x3(3, 16, 5, 7, 24, 1), geom3x3(3, 19, 9, 33, 21, 0),
+                                geom3x3(3, 24, 11, 17, 40, 2), geom3x3(2, 64, 6, 40, 48, 1),
+                                geom3x3(3, 32, 1, 1, 16, 1)}) {
+    const int64_t ny = output_size(g), nx = input_size(g), nw = weight_size(g);
+    const auto x = small_ints(nx, rng), w = small_ints(nw, rng), b = small_ints(g.out_channels, rng);
     const auto gy = small_ints(ny, rng);
-    std::vector<float> y_ref(ny), gx_ref(nx);
+    std::vector<float> y_ref(ny), gx_ref(nx), gw_ref(nw);
     kernels::conv2d_forward_reference<float>(g, x.data(), w.data(), b.data(), y_ref.data());
     kernels::conv2d_backward_input_reference<float>(g, gy.data(), w.data(), gx_ref.data());
-    for (kernels::Isa isa : kernels::supported_isas()) {
-      kernels::ScopedIsa scoped(isa);
-      for (int threads : {1, 2}) {
-        ScopedNumThreads scoped_threads(threads);
-        SCOPED_TRACE(g.to_string() + " isa " + kernels::isa_name(isa) + " threads " + std::to_string(threads));
-        std::vector<float> y(ny, NAN), gx(nx, NAN);
-        kernels::conv2d_forward(g, x.data(), w.data(), b.data(), y.data());
-        EXPECT_EQ(y, y_ref);
-        kernels::conv2d_backward_input(g, gy.data(), w.data(), gx.data());
-        EXPECT_EQ(gx, gx_ref);
-      }
-    }
-  }
-}
-
-// The weight gradient through F(2x2, 3x3) equals the reference exactly on small integers: padding 0-2, odd map
-// sizes (half-used tiles, whose outputs past the edge have no gradient), batch 3 in one chunk and in chunks of
-// one image (a chunk budget below one image's transforms), every ISA, 1 and 2 threads; and Auto in training,
-// which takes it for wide layers only.
-TEST(Winograd, TrainingWeightGradientEqualsTheReferenceExactlyOnSmallIntegers) {
-  Rng rng(33);
-  const ScopedWinogradTraining on(true);
-  for (const ConvGeometry& g : {geom3x3(3, 16, 5, 7, 24, 1), geom3x3(3, 19, 9, 33, 21, 0),
-                                geom3x3(3, 24, 11, 17, 40, 2), geom3x3(3, 32, 1, 1, 16, 1)}) {
-    const auto x = small_ints(input_size(g), rng), gy = small_ints(output_size(g), rng);
-    const auto w = small_ints(weight_size(g), rng);
-    std::vector<float> gw_ref(weight_size(g));
     kernels::conv2d_backward_weight_reference<float>(g, x.data(), gy.data(), gw_ref.data());
     for (kernels::Isa isa : kernels::supported_isas()) {
       kernels::ScopedIsa scoped(isa);
       for (int threads : {1, 2}) {
         ScopedNumThreads scoped_threads(threads);
         SCOPED_TRACE(g.to_string() + " isa " + kernels::isa_name(isa) + " threads " + std::to_string(threads));
-        std::vector<float> gw(weight_size(g), NAN);
+        std::vector<float> y(ny, NAN), gx(nx, NAN), gw(nw, NAN);
+        kernels::conv2d_forward(g, x.data(), w.data(), b.data(), y.data());
+        EXPECT_EQ(y, y_ref);
+        kernels::conv2d_backward_input(g, gy.data(), w.data(), gx.data());
+        EXPECT_EQ(gx, gx_ref);
         kernels::winograd_backward_weight(g, x.data(), gy.data(), gw.data());
         EXPECT_EQ(gw, gw_ref);
         std::fill(gw.begin(), gw.end(), NAN);
@@ -636,7 +617,8 @@ TEST(Winograd, TrainingWeightGradientEqualsTheReferenceExactlyOnSmallIntegers) {
       }
     }
   }
-  // Auto takes it from Cin Cout / (Cin + Cout) = 128 on (256 -> 256), and the GEMM below (the same bits: exact).
+  // Auto's weight gradient: Winograd from Cin Cout / (Cin + Cout) = 128 on (256 -> 256), the GEMM below; both
+  // exact here, so both equal the reference.
   for (const ConvGeometry& g : {geom3x3(2, 256, 3, 5, 256, 1), geom3x3(2, 128, 3, 5, 128, 1)}) {
     const auto x = small_ints(input_size(g), rng), gy = small_ints(output_size(g), rng);
     std::vector<float> gw_ref(weight_size(g)), gw(weight_size(g), NAN);
