@@ -160,9 +160,9 @@ bool training_winograd(const ConvGeometry& g, ConvAlgorithm requested) {
 }
 
 // The weight gradient's 16 GEMMs ([Cout, T] x [T, Cin], T the tiles) pack (Cout + Cin) T floats for Cout Cin T
-// multiply-adds: below Cout Cin / (Cout + Cin) = 128 the packing costs what the 2.25x fewer products save (batch
-// 16, two threads, GEMM / Winograd: 64 -> 64 on 32x128 18.0 / 22.1 ms, 128 -> 128 on 16x64 14.9 / 15.1,
-// 256 -> 256 on 8x32 14.4 / 10.4).
+// multiply-adds: below Cout Cin / (Cout + Cin) = 128 the packing and the transforms cost what the 2.25x fewer
+// products save (batch 16, two threads, GEMM / Winograd: 64 -> 64 on 32x128 18.0 / 18.3 ms, 128 -> 128 on 16x64
+// 15.0 / 14.6, 256 -> 256 on 8x32 15.0 / 9.6-10.2).
 bool training_winograd_weight_gradient(const ConvGeometry& g, ConvAlgorithm requested) {
   return training_winograd(g, requested) && g.in_channels * g.out_channels >= 128 * (g.in_channels + g.out_channels);
 }

@@ -27,29 +27,49 @@ namespace {
 
 // Z = A gy A^T for one output channel of one image: the 2x2 gradient of tile t (zero past the map's edge)
 // spread over the 4x4 positions, z[xi * xi_stride + t]. A^T = [1 1 1 0; 0 1 -1 -1] (the output transform's).
+// A row of tiles at a time, its two gradient rows split into even and odd columns first, so the 16 outputs
+// are 16 contiguous runs over the row's tiles (vectorised; one output at a time with bounds checks per
+// element was 18 % of the weight gradient's time).
 void gradient_transform(const float* gy_plane, int64_t out_h, int64_t out_w, int64_t tiles_h, int64_t tiles_w,
-                        float* z, int64_t xi_stride) {
-  for (int64_t ty = 0; ty < tiles_h; ++ty)
+                        float* z, int64_t xi_stride, float* scratch) {
+  float* __restrict e0 = scratch;  // row 2ty: even columns, odd columns; row 2ty + 1 the same
+  float* __restrict o0 = e0 + tiles_w;
+  float* __restrict e1 = o0 + tiles_w;
+  float* __restrict o1 = e1 + tiles_w;
+  for (int64_t ty = 0; ty < tiles_h; ++ty) {
+    for (int a = 0; a < 2; ++a) {
+      float* __restrict even = a == 0 ? e0 : e1;
+      float* __restrict odd = a == 0 ? o0 : o1;
+      const int64_t oy = 2 * ty + a;
+      if (oy >= out_h) {
+        for (int64_t tx = 0; tx < tiles_w; ++tx) even[tx] = odd[tx] = 0.0f;
+        continue;
+      }
+      const float* row = gy_plane + oy * out_w;
+      const int64_t full = out_w / 2;  // tiles whose two columns are both inside the map
+#pragma omp simd
+      for (int64_t tx = 0; tx < full; ++tx) {
+        even[tx] = row[2 * tx];
+        odd[tx] = row[2 * tx + 1];
+      }
+      if (full < tiles_w) even[full] = row[2 * full], odd[full] = 0.0f;  // an odd width: half a tile
+    }
+    float* __restrict zr = z + ty * tiles_w;
+#pragma omp simd
     for (int64_t tx = 0; tx < tiles_w; ++tx) {
-      float g[2][2];
-      for (int a = 0; a < 2; ++a)
-        for (int c = 0; c < 2; ++c) {
-          const int64_t oy = 2 * ty + a, ox = 2 * tx + c;
-          g[a][c] = oy < out_h && ox < out_w ? gy_plane[oy * out_w + ox] : 0.0f;
-        }
       // Rows: h[i][c] = sum_a A^T[a][i] g[a][c]; then columns the same way.
-      const float h[4][2] = {{g[0][0], g[0][1]},
-                             {g[0][0] + g[1][0], g[0][1] + g[1][1]},
-                             {g[0][0] - g[1][0], g[0][1] - g[1][1]},
-                             {-g[1][0], -g[1][1]}};
-      const int64_t t = ty * tiles_w + tx;
+      const float h[4][2] = {{e0[tx], o0[tx]},
+                             {e0[tx] + e1[tx], o0[tx] + o1[tx]},
+                             {e0[tx] - e1[tx], o0[tx] - o1[tx]},
+                             {-e1[tx], -o1[tx]}};
       for (int i = 0; i < 4; ++i) {
-        z[(4 * i + 0) * xi_stride + t] = h[i][0];
-        z[(4 * i + 1) * xi_stride + t] = h[i][0] + h[i][1];
-        z[(4 * i + 2) * xi_stride + t] = h[i][0] - h[i][1];
-        z[(4 * i + 3) * xi_stride + t] = -h[i][1];
+        zr[(4 * i + 0) * xi_stride + tx] = h[i][0];
+        zr[(4 * i + 1) * xi_stride + tx] = h[i][0] + h[i][1];
+        zr[(4 * i + 2) * xi_stride + tx] = h[i][0] - h[i][1];
+        zr[(4 * i + 3) * xi_stride + tx] = -h[i][1];
       }
     }
+  }
 }
 
 // dw (3x3) = G^T du G for one channel pair, du the 16 values du[xi * xi_stride].
@@ -98,21 +118,26 @@ void winograd_backward_weight(const ConvGeometry& g, const float* x, const float
 
   for (int64_t n0 = 0; n0 < g.batch; n0 += images) {
     const int64_t nb = std::min(images, g.batch - n0), t_count = nb * tiles;
-    // V_xi [Cin][T] and Z_xi [Cout][T] for the chunk, tile (image i, t) at column i * tiles + t.
+    // V_xi [Cin][T] and Z_xi [Cout][T] for the chunk, tile (image i, t) at column i * tiles + t; an item is
+    // up to kChannelsPerItem channels of one image (one channel each made claiming an item a few per cent).
     {
-      BalancedRange range(nb * (cin + cout), threads);
+      constexpr int64_t kChannelsPerItem = 16;
+      const int64_t per_image = (cin + cout + kChannelsPerItem - 1) / kChannelsPerItem;
+      BalancedRange range(nb * per_image, threads);
 #pragma omp parallel num_threads(threads) if (threads > 1)
       {
         static thread_local ScratchBuffer transform_scratch;
-        float* tmp = transform_scratch.get(transform_floats);
+        float* tmp = transform_scratch.get(std::max(transform_floats, 4 * tiles_w));
         range.run(omp_get_thread_num(), [&](int64_t item) {
-          const int64_t image = item / (cin + cout), c = item % (cin + cout);
-          if (c < cin)
-            transforms.input(whole, x + ((n0 + image) * cin + c) * in_plane, v + c * t_count + image * tiles,
-                             v_stride, tmp);
-          else
-            gradient_transform(grad_y + ((n0 + image) * cout + (c - cin)) * out_plane, out_h, out_w, tiles_h,
-                               tiles_w, z + (c - cin) * t_count + image * tiles, z_stride);
+          const int64_t image = item / per_image, c0 = item % per_image * kChannelsPerItem;
+          for (int64_t c = c0; c < std::min(c0 + kChannelsPerItem, cin + cout); ++c) {
+            if (c < cin)
+              transforms.input(whole, x + ((n0 + image) * cin + c) * in_plane, v + c * t_count + image * tiles,
+                               v_stride, tmp);
+            else
+              gradient_transform(grad_y + ((n0 + image) * cout + (c - cin)) * out_plane, out_h, out_w, tiles_h,
+                                 tiles_w, z + (c - cin) * t_count + image * tiles, z_stride, tmp);
+          }
         });
       }
     }
