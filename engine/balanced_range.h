@@ -1,6 +1,7 @@
 // Work sharing for the kernels' parallel loops: each thread of a team starts on its own contiguous share of
 // the items, as a static schedule would give it, and a thread that runs out takes items from the far end of
-// the share with the most left.
+// the share with the most left, but never the first item of another team member's share: so every thread runs
+// at least one item of its own at every call, and its lazily grown scratch is sized by the warm-up calls.
 //
 //   BalancedRange range(items, threads);
 //   #pragma omp parallel num_threads(threads)
@@ -28,8 +29,12 @@ class BalancedRange {
   BalancedRange(const BalancedRange&) = delete;
   BalancedRange& operator=(const BalancedRange&) = delete;
 
-  // The next item for thread `thread` of the team, or -1 once every item has been handed out. Each item is
-  // handed out exactly once, whichever threads of the team call this and in whatever order.
+  // The next item for thread `thread` of a team of `team` threads, or -1 when nothing is left for it. Each item
+  // is handed out exactly once, whichever threads call this and in whatever order. The first item of the share
+  // of a thread in the team (thread id < team) is never taken by another: each thread of the team runs at least
+  // one of its own items (see take_back), and a share whose owner is not in the team can be taken whole.
+  int64_t next(int thread, int team);
+  // The same with the calling OpenMP team's size (1 outside a parallel region).
   int64_t next(int thread);
 
   template <class Body>
@@ -44,10 +49,11 @@ class BalancedRange {
   // agree through one compare-exchange. Each on its own cache line: the owner updates it once per item.
   struct alignas(64) Share {
     std::atomic<uint64_t> range{0};
+    uint32_t first = 0;  // the share's first item, kept for its owner
   };
   static uint64_t pack(uint32_t begin, uint32_t end) { return uint64_t(end) << 32 | begin; }
   bool take_front(int share, int64_t& item);
-  bool take_back(int share, int64_t& item);
+  bool take_back(int share, bool owner_in_team, int64_t& item);
 
   Share shares_[kMaxShares];
   int count_ = 1;

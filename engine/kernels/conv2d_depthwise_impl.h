@@ -582,7 +582,9 @@ void forward(const ConvGeometry& g, const float* x, const float* w, const float*
              ConvActivation act) {
   const int64_t planes = g.batch * g.in_channels, c_n = g.in_channels;
   const int64_t in_plane = g.in_h * g.in_w, out_plane = g.out_h() * g.out_w(), taps = g.kernel_area();
-  const bool parallel = !omp_in_parallel() && planes >= 2 && planes * out_plane * taps >= kParallelMinMacs;
+  // One thread: no region at all (a one-thread region costs ~1 us, docs/threading.md).
+  const bool parallel = !omp_in_parallel() && omp_get_max_threads() > 1 && planes >= 2 &&
+                        planes * out_plane * taps >= kParallelMinMacs;
   if constexpr (HasNarrowRows<V>) {
     if (const int64_t nv = narrow_vectors<V>(g); nv > 0) {
       forward_narrow<V>(g, nv, x, w, bias, y, act, parallel);

@@ -324,7 +324,7 @@ void forward(const ExpandDepthwiseArgs& a) {
 
   const int64_t macs = g.batch * ce * (ho * wo * taps + (expand ? in_plane * cin : 0)) +
                        (project ? g.batch * a.out_channels * ce * ho * wo : 0);
-  const bool serial_size = omp_in_parallel() || macs < depthwise_detail::kParallelMinMacs;
+  const bool serial_size = omp_in_parallel() || omp_get_max_threads() == 1 || macs < depthwise_detail::kParallelMinMacs;
   // Work item: without the projection (image, band, channel block), straight into y; with it (image, band),
   // every channel block's depthwise outputs into the band's buffer, which the projection then reads while it is
   // still in L2: the expanded map and the depthwise output never reach memory, only the block's input and output

@@ -163,8 +163,7 @@ void grouped_forward(const ConvGeometry& g, const float* x, const float* w, cons
   const bool banded = cin_g * l.size() * static_cast<int64_t>(sizeof(float)) > kBandedScratchBytes && ho > 8;
   const int team = tasks > 1 ? threads : 1;
   BalancedRange range(tasks, team);
-#pragma omp parallel num_threads(team) if (team > 1)
-  {
+  auto work = [&](int thread) {
     Buffer<V> scratch(cin_g * l.size());
     auto body = [&](int64_t task) {
       const int64_t n = task / g.groups, grp = task % g.groups;
@@ -185,8 +184,11 @@ void grouped_forward(const ConvGeometry& g, const float* x, const float* w, cons
         task_rows(n, grp, scratch.data, oh0, oh1);
       }
     };
-    range.run(omp_get_thread_num(), body);
-  }
+    range.run(thread, body);
+  };
+  if (team == 1) return work(0);  // no one-thread region (~1 us, docs/threading.md)
+#pragma omp parallel num_threads(team)
+  work(omp_get_thread_num());
 }
 
 // Copies the group's grad_y planes [cout_g][ho][wo] into rows padded with zeros to whole vectors ([cout_g][ho]

@@ -84,7 +84,11 @@ void col2im_add(const ConvGeometry& g, const float* col, float* grad_x, int64_t 
   }
 }
 
-void Im2colPanels::pack(int64_t p0, int64_t kc, int64_t j0, int64_t cols, int nr, float* dst) const {
+// Aligned to a cache line: where the linker happened to place it moved AlexNet's 11x11 stem (its gather loops
+// run here) between 1.50 and 1.82 ms on one thread with no change to this file (session 14, after an unrelated
+// edit to pool_fast.cpp).
+__attribute__((aligned(64))) void Im2colPanels::pack(int64_t p0, int64_t kc, int64_t j0, int64_t cols, int nr,
+                                                     float* dst) const {
   // The geometry in locals: the float stores below cannot alias them, so they stay in registers.
   const int64_t wo = g_.out_w(), kk = g_.kernel_area(), in_h = g_.in_h, in_w = g_.in_w, plane = in_h * in_w;
   const int64_t kernel_h = g_.kernel_h, kernel_w = g_.kernel_w, stride_h = g_.stride_h, stride_w = g_.stride_w;

@@ -108,14 +108,19 @@ void global_avg_pool2d_fast(const PoolGeometry& g, const float* x, float* y) {
   const PoolKernels* kern = kernels_for(active_isa());
   const int64_t n = g.in_h * g.in_w;
   const bool parallel = !omp_in_parallel() && num_threads() > 1 && g.planes * n > (1 << 15);
-#pragma omp parallel for schedule(static) num_threads(num_threads()) if (parallel)
-  for (int64_t p = 0; p < g.planes; ++p) {
+  auto plane_mean = [&](int64_t p) {
     const float* in = x + p * n;
     int64_t done = 0;
     float sum = kern ? kern->plane_sum(in, n, &done) : 0.0f;
     for (int64_t i = done; i < n; ++i) sum += in[i];
     y[p] = sum / static_cast<float>(n);
+  };
+  if (!parallel) {  // no one-thread region (~1 us each; MobileNetV3-L has nine of these pools)
+    for (int64_t p = 0; p < g.planes; ++p) plane_mean(p);
+    return;
   }
+#pragma omp parallel for schedule(static) num_threads(num_threads())
+  for (int64_t p = 0; p < g.planes; ++p) plane_mean(p);
 }
 
 }  // namespace omniloc::kernels

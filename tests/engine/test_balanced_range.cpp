@@ -1,5 +1,5 @@
 // BalancedRange (engine/balanced_range.h): every item handed out exactly once, each thread starting on its
-// own share, a thread that finishes taking from the end of another's share.
+// own share, a thread that finishes taking from the end of another's share, but never a team member's first.
 #include <gtest/gtest.h>
 #include <omp.h>
 
@@ -41,7 +41,7 @@ TEST(BalancedRange, EveryItemExactlyOnce) {
 }
 
 TEST(BalancedRange, OneThreadTakesItemsInOrder) {
-  BalancedRange range(6, 1);
+  BalancedRange range(6, 1);  // outside a parallel region: a team of one
   std::vector<int64_t> order;
   range.run(0, [&](int64_t item) { order.push_back(item); });
   EXPECT_EQ(order, (std::vector<int64_t>{0, 1, 2, 3, 4, 5}));
@@ -52,20 +52,38 @@ TEST(BalancedRange, OneThreadTakesItemsInOrder) {
 // the share with the most left. Items 0-9 in shares [0, 3) [3, 6) [6, 10) for three threads.
 TEST(BalancedRange, OwnShareFirstThenTheFullestShareFromItsEnd) {
   BalancedRange range(10, 3);
-  EXPECT_EQ(range.next(0), 0);
-  EXPECT_EQ(range.next(1), 3);
-  EXPECT_EQ(range.next(2), 6);
-  EXPECT_EQ(range.next(0), 1);
-  EXPECT_EQ(range.next(0), 2);
+  EXPECT_EQ(range.next(0, 3), 0);
+  EXPECT_EQ(range.next(1, 3), 3);
+  EXPECT_EQ(range.next(2, 3), 6);
+  EXPECT_EQ(range.next(0, 3), 1);
+  EXPECT_EQ(range.next(0, 3), 2);
   // Thread 0's share is done: [4, 6) and [7, 10) are left, the larger gives its last item; then they tie at
   // two items each and the first share gives its last.
-  EXPECT_EQ(range.next(0), 9);
-  EXPECT_EQ(range.next(0), 5);
-  EXPECT_EQ(range.next(1), 4);
-  EXPECT_EQ(range.next(1), 8);
-  EXPECT_EQ(range.next(2), 7);
-  EXPECT_EQ(range.next(2), -1);
-  EXPECT_EQ(range.next(0), -1);
+  EXPECT_EQ(range.next(0, 3), 9);
+  EXPECT_EQ(range.next(0, 3), 5);
+  EXPECT_EQ(range.next(1, 3), 4);
+  EXPECT_EQ(range.next(1, 3), 8);
+  EXPECT_EQ(range.next(2, 3), 7);
+  EXPECT_EQ(range.next(2, 3), -1);
+  EXPECT_EQ(range.next(0, 3), -1);
+}
+
+// A thread of the team that has not started yet keeps its share's first item: the others take the rest of its
+// share and then get nothing, and it runs that one item when it comes. A share whose owner is not in the team
+// (a team of one for a range made for two) is taken whole.
+TEST(BalancedRange, AThreadThatComesLateStillRunsItsFirstItem) {
+  BalancedRange range(10, 2);
+  std::vector<int64_t> early;
+  for (int64_t item = range.next(1, 2); item >= 0; item = range.next(1, 2)) early.push_back(item);
+  EXPECT_EQ(early, (std::vector<int64_t>{5, 6, 7, 8, 9, 4, 3, 2, 1}));
+  EXPECT_EQ(range.next(0, 2), 0);
+  EXPECT_EQ(range.next(0, 2), -1);
+  EXPECT_EQ(range.next(1, 2), -1);
+
+  BalancedRange alone(10, 2);
+  std::vector<int64_t> all;
+  for (int64_t item = alone.next(0, 1); item >= 0; item = alone.next(0, 1)) all.push_back(item);
+  EXPECT_EQ(all, (std::vector<int64_t>{0, 1, 2, 3, 4, 9, 8, 7, 6, 5}));
 }
 
 // A slow thread keeps a prefix of its share, the fast one takes the rest of it from the end: the split point
@@ -105,11 +123,11 @@ TEST(BalancedRange, MoreThreadsThanSharesStillHandsOutEachItemOnce) {
   BalancedRange range(500, threads);
   std::vector<int> seen(500, 0);
   for (int round = 0; round < 500; ++round) {
-    const int64_t item = range.next(round % threads);
+    const int64_t item = range.next(round % threads, threads);
     ASSERT_GE(item, 0);
     ++seen[static_cast<size_t>(item)];
   }
-  EXPECT_EQ(range.next(threads - 1), -1);
+  EXPECT_EQ(range.next(threads - 1, threads), -1);
   for (int s : seen) EXPECT_EQ(s, 1);
 }
 
