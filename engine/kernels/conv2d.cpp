@@ -153,8 +153,8 @@ ConvAlgorithm resolve(const ConvGeometry& g, ConvAlgorithm a) {
 // from the kernels inside the driver (the lean driver's WinogradSource: packing all of U first cost more than the
 // GEMM it saves, 12 ms for a 256 x 256 layer whose batch-16 GEMM takes 14). Not from kLeanGemmMinInChannels input
 // channels on: on their small maps (ResNet-152's layer4, 4x16) U made at each call costs what the GEMM saves.
+// g already validated (resolve).
 bool training_winograd(const ConvGeometry& g, ConvAlgorithm requested) {
-  g.validate();
   return requested == ConvAlgorithm::Auto && conv_winograd_training() && conv_winograd_enabled() &&
          winograd_pays(g) && g.in_channels < kLeanGemmMinInChannels;
 }
@@ -248,8 +248,9 @@ bool activation_after(ConvActivation act, Precision precision = Precision::Fp32)
 
 void conv2d_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,
                     ConvAlgorithm algo, ConvActivation act) {
+  const ConvAlgorithm chosen = resolve(g, algo);
   if (training_winograd(g, algo)) return winograd_training_forward(g, x, w, bias, y, act);
-  switch (resolve(g, algo)) {
+  switch (chosen) {
     case ConvAlgorithm::Reference:
       conv2d_forward_reference<float>(g, x, w, bias, y);
       apply_activation(g, act, y);
@@ -400,9 +401,10 @@ void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedCo
 void conv2d_backward_input(const ConvGeometry& g, const float* grad_y, const float* w, float* grad_x,
                            ConvAlgorithm algo) {
   // The rule of the convolution it runs: the transposed one's input channels are this layer's outputs.
+  const ConvAlgorithm chosen = resolve(g, algo);
   if (training_winograd(g, algo) && training_winograd(input_gradient_geometry(g), algo))
     return winograd_backward_input(g, grad_y, w, grad_x);
-  switch (resolve(g, algo)) {
+  switch (chosen) {
     case ConvAlgorithm::Reference: conv2d_backward_input_reference<float>(g, grad_y, w, grad_x); return;
     case ConvAlgorithm::Depthwise: depthwise_for_active_isa().backward_input(g, grad_y, w, grad_x); return;
     case ConvAlgorithm::Grouped: depthwise_for_active_isa().grouped_backward_input(g, grad_y, w, grad_x); return;
@@ -415,8 +417,9 @@ void conv2d_backward_input(const ConvGeometry& g, const float* grad_y, const flo
 
 void conv2d_backward_weight(const ConvGeometry& g, const float* x, const float* grad_y, float* grad_w,
                             ConvAlgorithm algo) {
+  const ConvAlgorithm chosen = resolve(g, algo);
   if (training_winograd_weight_gradient(g, algo)) return winograd_backward_weight(g, x, grad_y, grad_w);
-  switch (resolve(g, algo)) {
+  switch (chosen) {
     case ConvAlgorithm::Reference: conv2d_backward_weight_reference<float>(g, x, grad_y, grad_w); return;
     case ConvAlgorithm::Depthwise: depthwise_for_active_isa().backward_weight(g, x, grad_y, grad_w); return;
     case ConvAlgorithm::Grouped:
