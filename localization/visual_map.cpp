@@ -77,13 +77,16 @@ MapMatch VisualMap::nearest(const float* query, int room) const {
   const int64_t count = subset ? static_cast<int64_t>(subset->size()) : static_cast<int64_t>(entries_.size());
   thread_local std::vector<double> d2;
   d2.resize(static_cast<size_t>(count));
-  // Each distance is independent, so threads change no result; below ~1 M floats the fork costs more than it saves.
-#pragma omp parallel for schedule(static) if (count * dim_ >= (int64_t(1) << 20) && !omp_in_parallel())
+  double* distances = d2.data();  // the caller's: d2 is thread_local, so a worker naming it would get its own
+  // Each distance is independent, so threads change no result. A room of AlexNet's map (112 x 9216 floats, 4 MB,
+  // mostly from memory after the classifier's weights went through the cache) reads at ~2x the rate on two
+  // threads; below 64 K floats (256 KB) the fork costs more than it saves.
+#pragma omp parallel for schedule(static) if (count * dim_ >= (int64_t(1) << 16) && !omp_in_parallel())
   for (int64_t t = 0; t < count; ++t) {
     const int64_t i = subset ? (*subset)[static_cast<size_t>(t)] : t;
     // One fixed order of operations on every ISA (engine/kernels/distance.h): a near-tie between two map
     // images is decided the same way on every CPU.
-    d2[static_cast<size_t>(t)] = kernels::squared_distance_f64(query, descriptor(static_cast<size_t>(i)), dim_);
+    distances[t] = kernels::squared_distance_f64(query, descriptor(static_cast<size_t>(i)), dim_);
   }
   MapMatch best;
   double best_d2 = std::numeric_limits<double>::infinity();
