@@ -121,9 +121,9 @@ const omniloc::cli::Command kInfer{
      "  linear layers in bfloat16 with FP32 sums (AVX512_BF16). --winograd off: 3x3 and 5x5 stride-1\n"
      "  convolutions by im2col GEMM instead of Winograd (slower; their weights 16/9 to 4x smaller); lean:\n"
      "  Winograd with its transformed weights made at each forward from the plain ones (as little memory as\n"
-     "  off, a few per cent slower than on). --int8-linear: the linear layers' weights quantised to INT8 (per-row\n"
-     "  scales, FP32 inputs and sums; a quarter of FP32's bytes: AlexNet's classifier 218 -> 55 MB), outputs within\n"
-     "  max|w| / 254 per weight of FP32's; the convolutions keep --precision.",
+     "  off, a few per cent slower than on). --int8-linear: the linear layers in INT8 (weights with a scale per\n"
+     "  output row, inputs with a scale per 64 at each call, int32 dot products, FP32 sums of the groups; a quarter\n"
+     "  of FP32's bytes: AlexNet's classifier 218 -> 55 MB); the convolutions keep --precision.",
      run_infer}};
 
 }  // namespace

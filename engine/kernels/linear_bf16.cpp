@@ -42,7 +42,8 @@ void linear_forward_bf16(const LinearWeightsBf16& w, const float* x, int64_t bat
   if (batch < 0) throw std::invalid_argument("linear_forward_bf16: negative batch");
   const int64_t out = w.out_features(), in = w.in_features();
   const RowsFn rows = active_isa() == Isa::Avx512 ? avx512_rows() : plain_rows;
-  linear_rows_detail::run_rows(rows, w.data(), out, in, w.bytes(), x, batch, y);
+  linear_rows_detail::run_rows(rows, w.data(), out, in, w.bytes(), [&](int64_t b0, int64_t) { return x + b0 * in; },
+                               batch, y);
   if (bias)
     for (int64_t b = 0; b < batch; ++b)
       for (int64_t j = 0; j < out; ++j) y[b * out + j] += bias[j];

@@ -1,5 +1,7 @@
-// AVX2 rows of the INT8 linear layer: 8 weights at a time sign-extended to int32 and converted to FP32, one FMA
-// per image of the batch; the last in % 8 weights of a row one by one.
+// AVX2 rows of the W8A8 linear layer (linear_int8.h): weights and inputs sign-extended to 16 bits, VPMADDWD gives
+// 8 int32 lanes of 2 products (exact), four of them add up one input group of 64, converted to FP32 and added in
+// with the group's input scale. No unsigned trick here, so no offsets; the last partial group goes through a
+// zero-padded copy of the row's end.
 #include <immintrin.h>
 
 #include <cstring>
@@ -10,12 +12,6 @@
 namespace omniloc::kernels::linear_int8_detail {
 namespace {
 
-inline __m256 widen(const int8_t* p) {
-  int64_t eight;
-  std::memcpy(&eight, p, sizeof eight);
-  return _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_cvtsi64_si128(eight)));
-}
-
 float hsum(__m256 v) {
   __m128 s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
   s = _mm_add_ps(s, _mm_movehl_ps(s, s));
@@ -23,34 +19,37 @@ float hsum(__m256 v) {
   return _mm_cvtss_f32(s);
 }
 
+// 16 products of int8 pairs summed into 8 int32 lanes.
+inline __m256i dot16(const int8_t* a, const int8_t* b) {
+  const __m256i a16 = _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(a)));
+  const __m256i b16 = _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(b)));
+  return _mm256_madd_epi16(a16, b16);
+}
+
 template <int B>
-void rows_batch(const int8_t* q, int64_t in, int64_t j0, int64_t j1, const float* x, float* y, int64_t ldy) {
-  const int64_t full = in / 8 * 8;
+void rows_batch(const int8_t* q, int64_t in, int64_t j0, int64_t j1, const QuantisedInputs& x, float* y,
+                int64_t ldy) {
+  const int64_t full = in / kInputGroup, groups = x.padded / kInputGroup;
   for (int64_t j = j0; j < j1; ++j) {
     const int8_t* row = q + j * in;
-    __m256 acc[B], acc2[B];
-    for (int b = 0; b < B; ++b) acc[b] = acc2[b] = _mm256_setzero_ps();
-    int64_t k = 0;
-    for (; k + 16 <= full; k += 16) {
-      const __m256 w0 = widen(row + k), w1 = widen(row + k + 8);
+    alignas(32) int8_t last[kInputGroup] = {};
+    if (full < groups) std::memcpy(last, row + full * kInputGroup, static_cast<size_t>(in - full * kInputGroup));
+    __m256 acc[B];
+    for (int b = 0; b < B; ++b) acc[b] = _mm256_setzero_ps();
+    for (int64_t g = 0; g < groups; ++g) {
+      const int8_t* w = g < full ? row + g * kInputGroup : last;
       for (int b = 0; b < B; ++b) {
-        acc[b] = _mm256_fmadd_ps(w0, _mm256_loadu_ps(x + b * in + k), acc[b]);
-        acc2[b] = _mm256_fmadd_ps(w1, _mm256_loadu_ps(x + b * in + k + 8), acc2[b]);
+        const int8_t* p = x.p + b * x.padded + g * kInputGroup;
+        const __m256i lanes = _mm256_add_epi32(_mm256_add_epi32(dot16(w, p), dot16(w + 16, p + 16)),
+                                               _mm256_add_epi32(dot16(w + 32, p + 32), dot16(w + 48, p + 48)));
+        acc[b] = _mm256_fmadd_ps(_mm256_cvtepi32_ps(lanes), _mm256_set1_ps(x.t[b * groups + g]), acc[b]);
       }
     }
-    for (; k < full; k += 8) {
-      const __m256 w0 = widen(row + k);
-      for (int b = 0; b < B; ++b) acc[b] = _mm256_fmadd_ps(w0, _mm256_loadu_ps(x + b * in + k), acc[b]);
-    }
-    for (int b = 0; b < B; ++b) {
-      float s = hsum(_mm256_add_ps(acc[b], acc2[b]));
-      for (int64_t t = full; t < in; ++t) s += x[b * in + t] * static_cast<float>(row[t]);
-      y[b * ldy + j] = s;
-    }
+    for (int b = 0; b < B; ++b) y[b * ldy + j] = hsum(acc[b]);
   }
 }
 
-void rows(const int8_t* q, int64_t in, int64_t j0, int64_t j1, const float* x, int64_t batch, float* y,
+void rows(const int8_t* q, int64_t in, int64_t j0, int64_t j1, const QuantisedInputs& x, int64_t batch, float* y,
           int64_t ldy) {
   linear_rows_detail::with_batch(batch, [&](auto b) { rows_batch<decltype(b)::value>(q, in, j0, j1, x, y, ldy); });
 }

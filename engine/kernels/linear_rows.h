@@ -16,21 +16,23 @@ namespace omniloc::kernels::linear_rows_detail {
 // Images per pass over the weights: the rows kernels keep one or two accumulators per image in registers.
 constexpr int kLinearMaxBatch = 8;
 
-// y [batch, out] = the rows kernel's raw sums, rows(w, in, j0, j1, x_group, images, y_group, out) for outputs
-// [j0, j1) of a group of at most kLinearMaxBatch images. Blocks of 64 outputs (64 rows of a 9216-wide layer:
-// 0.6-1.2 MB of weights) handed out dynamically; one thread below 1 MB of weights, where waking the other costs
-// more than it saves.
-template <class Weight, class Rows>
-void run_rows(Rows rows, const Weight* w, int64_t out, int64_t in, int64_t weight_bytes, const float* x,
+// y [batch, out] = the rows kernel's raw sums, rows(w, in, j0, j1, inputs(b0, images), images, y_group, out) for
+// outputs [j0, j1) of a group of at most kLinearMaxBatch images from b0; inputs(b0, images) gives what the kernel
+// reads for them (the FP32 rows themselves, or linear_int8's quantised copy made once per group). Blocks of 64
+// outputs (64 rows of a 9216-wide layer: 0.6-1.2 MB of weights) handed out dynamically; one thread below 1 MB of
+// weights, where waking the other costs more than it saves.
+template <class Weight, class Rows, class Inputs>
+void run_rows(Rows rows, const Weight* w, int64_t out, int64_t in, int64_t weight_bytes, Inputs inputs,
               int64_t batch, float* y) {
   constexpr int64_t kBlock = 64;
   const int64_t blocks = (out + kBlock - 1) / kBlock;
   const bool parallel = !omp_in_parallel() && weight_bytes >= (int64_t(1) << 20) && num_threads() > 1;
   for (int64_t b0 = 0; b0 < batch; b0 += kLinearMaxBatch) {
     const int64_t nb = std::min<int64_t>(kLinearMaxBatch, batch - b0);
+    const auto x = inputs(b0, nb);
 #pragma omp parallel for schedule(dynamic, 1) num_threads(num_threads()) if (parallel)
     for (int64_t blk = 0; blk < blocks; ++blk)
-      rows(w, in, blk * kBlock, std::min(out, (blk + 1) * kBlock), x + b0 * in, nb, y + b0 * out, out);
+      rows(w, in, blk * kBlock, std::min(out, (blk + 1) * kBlock), x, nb, y + b0 * out, out);
   }
 }
 
