@@ -74,13 +74,26 @@ inline int64_t adaptive_end(int64_t i, int64_t in, int64_t out) { return ((i + 1
 
 template <class T>
 void adaptive_avg_pool2d_forward(const PoolGeometry& g, const T* x, T* y) {
+  // The bins' bounds once per call where they fit (AlexNet's 3x15 -> 6x6: its four divisions per output, for 256
+  // planes, cost more than the sums), else computed in place.
+  constexpr int64_t kBins = 64;
+  int64_t h_bins[2 * kBins], w_bins[2 * kBins];
+  const bool table = g.out_h <= kBins && g.out_w <= kBins;
+  if (table) {
+    for (int64_t o = 0; o < g.out_h; ++o)
+      h_bins[2 * o] = adaptive_start(o, g.in_h, g.out_h), h_bins[2 * o + 1] = adaptive_end(o, g.in_h, g.out_h);
+    for (int64_t o = 0; o < g.out_w; ++o)
+      w_bins[2 * o] = adaptive_start(o, g.in_w, g.out_w), w_bins[2 * o + 1] = adaptive_end(o, g.in_w, g.out_w);
+  }
 #pragma omp parallel for schedule(static) if (!omp_in_parallel() && g.planes * g.in_h * g.in_w > (1 << 15))
   for (int64_t p = 0; p < g.planes; ++p) {
     const T* in = x + p * g.in_h * g.in_w;
     for (int64_t oh = 0; oh < g.out_h; ++oh) {
-      const int64_t h0 = adaptive_start(oh, g.in_h, g.out_h), h1 = adaptive_end(oh, g.in_h, g.out_h);
+      const int64_t h0 = table ? h_bins[2 * oh] : adaptive_start(oh, g.in_h, g.out_h);
+      const int64_t h1 = table ? h_bins[2 * oh + 1] : adaptive_end(oh, g.in_h, g.out_h);
       for (int64_t ow = 0; ow < g.out_w; ++ow) {
-        const int64_t w0 = adaptive_start(ow, g.in_w, g.out_w), w1 = adaptive_end(ow, g.in_w, g.out_w);
+        const int64_t w0 = table ? w_bins[2 * ow] : adaptive_start(ow, g.in_w, g.out_w);
+        const int64_t w1 = table ? w_bins[2 * ow + 1] : adaptive_end(ow, g.in_w, g.out_w);
         T acc = T(0);
         for (int64_t ih = h0; ih < h1; ++ih)
           for (int64_t iw = w0; iw < w1; ++iw) acc += in[ih * g.in_w + iw];

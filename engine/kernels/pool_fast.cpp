@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "engine/kernels/cpu_features.h"
+#include "engine/kernels/scratch_buffer.h"
 #include "engine/threading.h"
 
 namespace omniloc::kernels {
@@ -92,12 +93,22 @@ void max_pool2d_forward_fast(const PoolGeometry& g, const float* x, float* y) {
   const PoolKernels* kern = kernels_for(active_isa());
   const int64_t in_plane = g.in_h * g.in_w, out_plane = g.out_h * g.out_w;
   const bool parallel = !omp_in_parallel() && num_threads() > 1 && g.planes * out_plane > (1 << 14);
+  // The vector plane (stride_w 1 or 2) works in one flat scratch: a padded row (max_pool_plane's bound above,
+  // rounded up to whole vectors) and the plane's rows of horizontal maxima.
+  const bool vector_plane = kern && (g.stride_w == 1 || g.stride_w == 2);
+  const int64_t width = round_up(g.out_w, kVectorFloats);
+  const int64_t padded_len = round_up((width - 1) * g.stride_w + g.kernel_w + 2 * kVectorFloats, kVectorFloats);
 #pragma omp parallel num_threads(num_threads()) if (parallel)
   {
-    // Per thread and kept across calls (the rows only grow), so a warm inference allocates nothing here.
+    // Per thread and kept across calls (they only grow), so a warm inference allocates nothing here.
     static thread_local MaxPoolScratch scratch;
+    static thread_local ScratchBuffer flat;
+    float* rows = vector_plane ? flat.get(padded_len + g.in_h * width) : nullptr;
 #pragma omp for schedule(static)
-    for (int64_t p = 0; p < g.planes; ++p) max_pool_plane(g, kern, x + p * in_plane, y + p * out_plane, scratch);
+    for (int64_t p = 0; p < g.planes; ++p) {
+      if (vector_plane) kern->max_pool_plane(g, x + p * in_plane, y + p * out_plane, width, padded_len, rows);
+      else max_pool_plane(g, kern, x + p * in_plane, y + p * out_plane, scratch);
+    }
   }
 }
 

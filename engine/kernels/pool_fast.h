@@ -38,6 +38,9 @@ struct PoolKernels {
   void (*row_max_stride2)(const float* row, int kw, int64_t n, float* out);
   // acc[i] = max_step(acc[i], row[i]), i < n
   void (*accumulate_max)(float* acc, const float* row, int64_t n);
+  // A whole plane for stride_w 1 or 2 (pool_simd.h's max_pool_plane).
+  void (*max_pool_plane)(const PoolGeometry& g, const float* in, float* out, int64_t width, int64_t padded_len,
+                         float* scratch);
   // sum of x[0 .. n / width * width); *done = that count
   float (*plane_sum)(const float* x, int64_t n, int64_t* done);
 };

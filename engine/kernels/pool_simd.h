@@ -6,7 +6,11 @@
 // pool_detail::max_step), and evens(p) = {p[0], p[2], ..., p[2 * kWidth - 2]}.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
+#include <limits>
+
+#include "engine/kernels/pool.h"
 
 namespace omniloc::kernels::pool_simd {
 
@@ -29,6 +33,54 @@ void row_max_stride2(const float* row, int kw, int64_t n, float* out) {
     typename V::type best = V::evens(base);
     for (int j = 1; j < kw; ++j) best = V::max_step(best, V::evens(base + j));
     V::store(out + o, best);
+  }
+}
+
+// One plane of max_pool2d_forward_fast for stride_w 1 or 2, the driver's separable algorithm with every step
+// inlined (through per-row calls and library copies, ~90 a plane, AlexNet's first pool took 97 us on one core). scratch holds padded_len floats (one input row between -inf padding; padded_len a
+// multiple of the width, at least the driver's bound), then in_h rows of `width` horizontal maxima.
+template <class V>
+void max_pool_plane(const PoolGeometry& g, const float* in, float* out, int64_t width, int64_t padded_len,
+                    float* scratch) {
+  constexpr int64_t W = V::kWidth;
+  float* padded = scratch;
+  float* maxima = scratch + padded_len;
+  const int64_t copy = std::min(g.in_w, padded_len - g.pad_w);
+  for (int64_t i = 0; i < padded_len; ++i) padded[i] = -std::numeric_limits<float>::infinity();
+  // Without horizontal padding, and when every window ends inside the row (not so in ceil mode), a row is read in
+  // place while the furthest vector read (past out_w: those lanes are dropped) stays inside the plane; copying it
+  // first made each read wait on the copy's stores (AlexNet's first pool 97 -> 40 us on one core).
+  const bool in_place = g.pad_w == 0 && (g.out_w - 1) * g.stride_w + g.kernel_w <= g.in_w;
+  const int64_t reach = g.stride_w * width + g.kernel_w;
+  for (int64_t ih = 0; ih < g.in_h; ++ih) {
+    const float* src = in + ih * g.in_w;
+    const float* row = src;
+    if (!in_place || ih * g.in_w + reach > g.in_h * g.in_w) {
+      float* dst = padded + g.pad_w;
+      int64_t k = 0;
+      for (; k + W <= copy; k += W) V::store(dst + k, V::load(src + k));
+      for (; k < copy; ++k) dst[k] = src[k];
+      row = padded;
+    }
+    if (g.stride_w == 1) row_max_stride1<V>(row, static_cast<int>(g.kernel_w), width, maxima + ih * width);
+    else row_max_stride2<V>(row, static_cast<int>(g.kernel_w), width, maxima + ih * width);
+  }
+  alignas(64) float last[W];
+  for (int64_t oh = 0; oh < g.out_h; ++oh) {
+    const int64_t h0 = oh * g.stride_h - g.pad_h;
+    const int64_t first = std::max<int64_t>(h0, 0), end = std::min(h0 + g.kernel_h, g.in_h);
+    float* dst = out + oh * g.out_w;
+    for (int64_t o = 0; o < width; o += W) {
+      // The reference starts from -inf; max_step(-inf, v) is v for every v, so the first row's maxima can start.
+      typename V::type best = V::load(maxima + first * width + o);
+      for (int64_t ih = first + 1; ih < end; ++ih) best = V::max_step(best, V::load(maxima + ih * width + o));
+      if (o + W <= g.out_w) {
+        V::store(dst + o, best);
+      } else {
+        V::store(last, best);
+        for (int64_t i = 0; o + i < g.out_w; ++i) dst[o + i] = last[i];
+      }
+    }
   }
 }
 

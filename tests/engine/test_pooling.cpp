@@ -183,13 +183,15 @@ struct PoolCase {
 };
 
 // The stem (3x3 s2 p1) at odd and vector-edge widths, AlexNet's 3x3 s2 (ceil too), stride 1, asymmetric
-// kernels and strides, stride 3 (the scalar row path), 1x1, and planes narrower than one vector.
+// kernels and strides, stride 3 (the scalar row path), 1x1, planes narrower than one vector, and unpadded rows
+// read in place (AlexNet's first pool exactly, stride 1, ceil mode's window past the row's end).
 std::vector<PoolCase> max_pool_cases() {
   return {{3, 64, 256, 3, 3, 2, 2, 1, 1, false}, {5, 9, 37, 3, 3, 2, 2, 1, 1, false}, {2, 17, 33, 3, 3, 2, 2, 1, 1, true},
           {4, 15, 31, 3, 3, 2, 2, 0, 0, false},  {3, 14, 30, 3, 3, 2, 2, 0, 0, true},  {2, 7, 40, 3, 3, 1, 1, 1, 1, false},
           {2, 6, 17, 2, 2, 2, 2, 0, 0, false},   {3, 8, 19, 2, 3, 1, 2, 1, 1, true},   {2, 11, 23, 5, 5, 3, 3, 2, 2, false},
           {2, 10, 10, 3, 3, 3, 3, 1, 1, true},   {1, 5, 5, 1, 1, 1, 1, 0, 0, false},   {6, 3, 2, 3, 2, 2, 1, 1, 1, true},
-          {2, 1, 1, 1, 1, 1, 1, 0, 0, false},    {2, 4, 70, 4, 4, 2, 2, 2, 2, true}};
+          {2, 1, 1, 1, 1, 1, 1, 0, 0, false},    {2, 4, 70, 4, 4, 2, 2, 2, 2, true},   {64, 31, 127, 3, 3, 2, 2, 0, 0, false},
+          {3, 9, 45, 3, 3, 1, 1, 0, 0, false},   {2, 5, 33, 2, 2, 1, 1, 0, 0, true}};
 }
 
 TEST(PoolFastPath, MaxPoolEqualsReferenceBitForBitOnEveryIsa) {
