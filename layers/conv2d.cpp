@@ -67,6 +67,12 @@ Tensor Conv2d::forward_with(const Tensor& x, const Tensor& w, const Tensor& b, P
   return y;
 }
 
+Tensor Conv2d::forward_fused_activation(const Tensor& x, kernels::ConvActivation activation) {
+  if (is_training() || config_.vector_input || layer_trace::shape_only() || any_requires_grad({&x, &weight, &bias}))
+    return Tensor();
+  return forward_with(x, weight, bias, &packed_, activation, Tensor());
+}
+
 void Conv2d::on_prepare_inference() {
   if (!weight.has_storage() || config_.vector_input) return;
   packed_.get(weight, options_);

@@ -35,6 +35,11 @@ class Conv2d : public Layer {
   // The same with any of the inference kernels' fused activations (ReLU, Hardswish; None with a residual).
   Tensor forward_with(const Tensor& x, const Tensor& weight, const Tensor& bias, PackedConvCache* packed,
                       kernels::ConvActivation activation, const Tensor& residual) const;
+  // On the inference path (eval mode, nothing requiring grad), this layer's convolution with `activation` in its
+  // store, for a model whose Conv2d is followed by a plain activation layer (AlexNet's ReLUs): the same values as
+  // the two layers, one pass less over the map. Elsewhere (training, a tape, the FLOP counter's dry run, a
+  // vector-input layer) an undefined tensor, and the caller runs the two layers.
+  Tensor forward_fused_activation(const Tensor& x, kernels::ConvActivation activation);
   void reset_default(Rng& rng);  // nn.Conv2d.reset_parameters
 
   const Conv2dConfig& config() const { return config_; }

@@ -49,8 +49,24 @@ AlexNet::AlexNet(int num_classes) : num_classes_(num_classes) {
 BackboneOutput AlexNet::forward(const Tensor& x) {
   if (x.dim() != 4 || x.size(1) != 3)
     throw std::invalid_argument("alexnet: input of shape " + shape_to_string(x.shape()) + ", expected [N, 3, H, W]");
+  // features.forward(x), but in inference each Conv2d's ReLU runs in the convolution's store (the ReLU modules
+  // stay where torchvision has them, features.1 ... 11; they just have nothing left to do).
+  Tensor y = x;
+  for (size_t i = 0; i < features.size(); ++i) {
+    auto* conv = dynamic_cast<Conv2d*>(&features[i]);
+    auto* relu = i + 1 < features.size() ? dynamic_cast<ActivationLayer*>(&features[i + 1]) : nullptr;
+    if (conv && relu && relu->kind() == Activation::ReLU) {
+      Tensor fused = conv->forward_fused_activation(y, kernels::ConvActivation::Relu);
+      if (fused.defined()) {
+        y = std::move(fused);
+        ++i;
+        continue;
+      }
+    }
+    y = features[i].forward(y);
+  }
   BackboneOutput out;
-  out.descriptor = ops::flatten(avgpool.forward(features.forward(x)), 1);
+  out.descriptor = ops::flatten(avgpool.forward(y), 1);
   out.logits = classifier.forward(out.descriptor);
   return out;
 }

@@ -17,6 +17,7 @@
 #include "engine/kernels/conv2d_pointwise.h"
 #include "engine/kernels/conv2d_pointwise_activation.h"
 #include "engine/kernels/conv2d_reference.h"
+#include "engine/kernels/conv2d_space_to_depth.h"
 #include "engine/kernels/conv2d_winograd.h"
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/gemm.h"
@@ -287,6 +288,17 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
     p.stem_direct.assign(w, w + g.out_channels * g.in_channels * g.kernel_area());
     return p;
   }
+  // AlexNet's 11x11 stride-4 stem as a 3x3 layer of 48 channels on Winograd (conv2d_space_to_depth.h).
+  if (p.algorithm == ConvAlgorithm::Im2colGemm && space_to_depth_supports(g) && conv_space_to_depth_enabled() &&
+      conv_winograd_enabled()) {
+    ConvGeometry g2 = space_to_depth_geometry(g);
+    g2.batch = 1;
+    auto inner = std::make_shared<PackedConvWeights>(pack_conv_weights(g2, space_to_depth_weights(g, w).data()));
+    if (inner->algorithm == ConvAlgorithm::Winograd && inner->holds_weights()) {
+      p.space_to_depth = std::move(inner);
+      return p;
+    }
+  }
   // F(2x2, 5x5) for AlexNet's 64 -> 192 5x5 (conv2d_winograd.h), FP32 in BF16 packing too: with U in BF16
   // its error was 20x the BF16 GEMM's (the transforms' scales are not exact in bfloat16), and in FP32 it beats
   // the BF16 im2col GEMM (two threads: 0.74-0.77 against 0.92 ms; AlexNet's pass 4.14-4.22 -> 4.01-4.05 ms with
@@ -330,6 +342,13 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
 void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedConvWeights& packed, const float* w,
                            const float* bias, float* y, ConvActivation act, const float* residual) {
   g.validate();
+  if (packed.space_to_depth && space_to_depth_supports(g)) {
+    const ConvGeometry g2 = space_to_depth_geometry(g);
+    static thread_local ScratchBuffer rearranged;
+    float* x2 = rearranged.get(g2.batch * g2.in_channels * g2.in_h * g2.in_w);
+    space_to_depth_input(g, x, x2);
+    return conv2d_forward_packed(g2, x2, *packed.space_to_depth, nullptr, bias, y, act, residual);
+  }
   const bool stem = packed.algorithm == ConvAlgorithm::Grouped && stem_direct_pays(g) &&
                     static_cast<int64_t>(packed.stem_direct.size()) ==
                         g.out_channels * g.in_channels * g.kernel_area();

@@ -13,6 +13,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -118,12 +119,15 @@ struct PackedConvWeights {
   std::vector<float> pointwise_direct;
   // A 3-channel stem on the direct grouped kernel (inference): its plain weights, so the layer may release its own.
   std::vector<float> stem_direct;
+  // A strided layer rewritten as a 3x3 stride-1 one on its input rearranged space-to-depth (AlexNet's stem,
+  // conv2d_space_to_depth.h): that layer's own packing, which holds its weights.
+  std::shared_ptr<const PackedConvWeights> space_to_depth;
   int64_t out_channels = 0, in_per_group = 0, kernel_h = 0, kernel_w = 0;  // the weights' [Cout, Cin/G, Kh, Kw]
   bool empty() const { return algorithm == ConvAlgorithm::Auto; }
   // True when the packed panels are all the forward pass needs: the plain weights may then be released.
   bool holds_weights() const {
     return !groups.empty() || !winograd.empty() || !winograd_source.empty() || !pointwise_direct.empty() ||
-           !stem_direct.empty();
+           !stem_direct.empty() || space_to_depth != nullptr;
   }
 };
 PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w);
