@@ -13,15 +13,24 @@ namespace omniloc::kernels::gemv_simd {
 
 // R rows at a time, two accumulators per row: 2R independent FMA chains (8 for R = 4, enough to cover two FMA
 // pipes of 4-cycle latency) and one load of x shared by R rows.
+// `next` (null for the last rows): the R rows that come after, whose lines are prefetched as these are read. The
+// hardware prefetcher alone keeps too few lines in flight for a matrix streamed once from memory (a read-only
+// test loop over 54.5 MB on two cores: 57 GB/s without, 80 with a software prefetch a row ahead).
 template <class V, int R>
-void dot_rows(const float* rows, int64_t ld, const float* x, int64_t k, float* out) {
+void dot_rows(const float* rows, int64_t ld, const float* x, int64_t k, float* out, const float* next) {
   using T = typename V::type;
   constexpr int64_t W = V::kWidth;
+  constexpr int64_t kLineFloats = 16;
   T acc[R][2];
 #pragma GCC unroll 4
   for (int i = 0; i < R; ++i) acc[i][0] = acc[i][1] = V::zero();
   int64_t p = 0;
   for (; p + 2 * W <= k; p += 2 * W) {
+    if (next)
+#pragma GCC unroll 4
+      for (int i = 0; i < R; ++i)
+        for (int64_t l = 0; l < 2 * W; l += kLineFloats)
+          __builtin_prefetch(next + i * ld + p + l, 0, 0);  // read, non-temporal
     const T x0 = V::load(x + p), x1 = V::load(x + p + W);
 #pragma GCC unroll 4
     for (int i = 0; i < R; ++i) {
@@ -48,8 +57,9 @@ void dot_rows(const float* rows, int64_t ld, const float* x, int64_t k, float* o
 template <class V>
 void dot(const float* rows, int64_t ld, int64_t count, const float* x, int64_t k, float* out) {
   int64_t r = 0;
-  for (; r + 4 <= count; r += 4) dot_rows<V, 4>(rows + r * ld, ld, x, k, out + r);
-  for (; r < count; ++r) dot_rows<V, 1>(rows + r * ld, ld, x, k, out + r);
+  for (; r + 4 <= count; r += 4)
+    dot_rows<V, 4>(rows + r * ld, ld, x, k, out + r, r + 8 <= count ? rows + (r + 4) * ld : nullptr);
+  for (; r < count; ++r) dot_rows<V, 1>(rows + r * ld, ld, x, k, out + r, nullptr);
 }
 
 // out += sum over the R rows of x[p] * mat[p * ld + j], j < count: the block of outputs stays in L1 while R rows

@@ -16,12 +16,12 @@ void rows_batch(const uint16_t* w, int64_t in, int64_t j0, int64_t j1, const flo
   const __mmask16 tail = static_cast<__mmask16>((1u << (in - full)) - 1u);
   for (int64_t j = j0; j < j1; ++j) {
     const uint16_t* row = w + j * in;
-    _mm_prefetch(reinterpret_cast<const char*>(row + in), _MM_HINT_T0);
     __m512 acc[B], acc2[B];
     for (int b = 0; b < B; ++b) acc[b] = acc2[b] = _mm512_setzero_ps();
     int64_t k = 0;
     // Two chains per image: an FMA's latency is 4 cycles, and batch 1 would otherwise wait on one chain.
     for (; k + 32 <= full; k += 32) {
+      linear_rows_detail::prefetch_line(row, 2 * (in + k));  // the next row's same line
       const __m512 w0 = widen(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(row + k)));
       const __m512 w1 = widen(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(row + k + 16)));
       for (int b = 0; b < B; ++b) {

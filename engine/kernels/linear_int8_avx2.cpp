@@ -37,6 +37,7 @@ void rows_batch(const int8_t* q, int64_t in, int64_t j0, int64_t j1, const Quant
     __m256 acc[B];
     for (int b = 0; b < B; ++b) acc[b] = _mm256_setzero_ps();
     for (int64_t g = 0; g < groups; ++g) {
+      linear_rows_detail::prefetch_line(row, in + g * kInputGroup);  // the next row's same line
       const int8_t* w = g < full ? row + g * kInputGroup : last;
       for (int b = 0; b < B; ++b) {
         const int8_t* p = x.p + b * x.padded + g * kInputGroup;

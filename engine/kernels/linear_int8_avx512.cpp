@@ -27,6 +27,7 @@ void rows_batch(const int8_t* q, int64_t in, int64_t j0, int64_t j1, const Quant
     for (int b = 0; b < B; ++b) acc[b][0] = acc[b][1] = _mm512_setzero_ps();
     // The chain must be known at compile time, or the sums leave the registers.
     const auto group = [&](int64_t g, __m512i w, auto chain) {
+      linear_rows_detail::prefetch_line(row, in + g * kInputGroup);  // the next row's same line
       w = _mm512_xor_si512(w, sign);  // q + 128
       for (int b = 0; b < B; ++b) {
         const __m512i lanes =

@@ -13,6 +13,15 @@
 
 namespace omniloc::kernels::linear_rows_detail {
 
+// A read prefetch of the line at p + offset bytes, non-temporal (weights read once a call need not displace the
+// network's activations), computed on integers since it may lie past the array's end: a hint never faults. The
+// rows kernels fetch the next row's line as they read each line of this one: the hardware prefetcher alone kept
+// too few lines in flight (a read-only loop over 54.5 MB of rows on two cores: 57 GB/s, 80 with this).
+inline void prefetch_line(const void* p, int64_t offset) {
+  __builtin_prefetch(reinterpret_cast<const void*>(reinterpret_cast<uintptr_t>(p) + static_cast<uintptr_t>(offset)),
+                     0, 0);
+}
+
 // Images per pass over the weights: the rows kernels keep one or two accumulators per image in registers.
 constexpr int kLinearMaxBatch = 8;
 
