@@ -71,7 +71,7 @@ void quantise_inputs(const float* x, int64_t batch, int64_t in, int8_t* p, float
       const float scale = finite ? peak / 127.0f : std::numeric_limits<float>::quiet_NaN();
       t[b * groups + g] = scale;
       for (int64_t k = k0; k < k0 + kInputGroup; ++k) {
-        const float v = k < k1 && scale > 0.0f ? std::round(xb[k] / scale) : 0.0f;
+        const float v = k < k1 && scale > 0.0f ? std::nearbyint(xb[k] / scale) : 0.0f;  // ties to even
         pb[k] = static_cast<int8_t>(std::clamp(v, -127.0f, 127.0f));
       }
     }
@@ -116,8 +116,9 @@ void linear_forward_int8(const LinearWeightsInt8& w, const float* x, int64_t bat
   int8_t* p = p_buffer.get(kLinearMaxBatch * padded);
   float* t = t_buffer.get(kLinearMaxBatch * padded / kInputGroup);
   int32_t* offset = offset_buffer.get(kLinearMaxBatch * padded / 4);
+  const QuantiseFn quantise = rows == avx512_vnni_rows() ? avx512_vnni_quantise() : quantise_inputs;
   const auto inputs = [&](int64_t b0, int64_t images) {
-    quantise_inputs(x + b0 * in, images, in, p, t, offset);
+    quantise(x + b0 * in, images, in, p, t, offset);
     return QuantisedInputs{p, t, offset, padded};
   };
   linear_rows_detail::run_rows(rows, w.data(), out, in, w.bytes(), inputs, batch, y);

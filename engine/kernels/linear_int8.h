@@ -7,7 +7,8 @@
 // Weights, per output row j, symmetric: scale[j] = max_k |W[j][k]| / 127 and q[j][k] = W[j][k] / scale[j] rounded
 // to nearest (ties away from zero), so |W - scale * q| <= scale / 2 = max |W[j]| / 254 for every weight; an
 // all-zero row has scale 0 and q 0. Inputs, per image and group of kInputGroup = 64 consecutive inputs, the same
-// at each call: t[b][g] = max |x[b][k in g]| / 127, p[b][k] in -127..127 (a scale per 64 inputs, not per image, so
+// at each call: t[b][g] = max |x[b][k in g]| / 127, p[b][k] = x[b][k] / t[b][g] rounded to nearest (ties to even),
+// in -127..127 (a scale per 64 inputs, not per image, so
 // one large input coarsens only its group). y[b][j] = scale[j] sum_g t[b][g] sum_{k in g} q[j][k] p[b][k] +
 // bias[j]: each group's sum exact in int32, the sum over groups in FP32.
 //
@@ -62,8 +63,12 @@ struct QuantisedInputs {
   int64_t padded;
 };
 
-// Quantises images [0, batch) of x [batch][in] into the buffers (sized as QuantisedInputs says).
+// Quantises images [0, batch) of x [batch][in] into the buffers (sized as QuantisedInputs says): the plain loops,
+// and the same bits with AVX-512 (a 9216-input image 43 -> ~2 us: the plain division and rounding per input were
+// 0.08 ms of AlexNet's query).
 void quantise_inputs(const float* x, int64_t batch, int64_t in, int8_t* p, float* t, int32_t* offset);
+using QuantiseFn = void (*)(const float* x, int64_t batch, int64_t in, int8_t* p, float* t, int32_t* offset);
+QuantiseFn avx512_vnni_quantise();  // needs AVX512_VNNI, as avx512_vnni_rows
 
 // Raw sums for outputs [j0, j1) of images [0, batch) (batch <= linear_rows_detail::kLinearMaxBatch), before the
 // row scale: y[b * ldy + j] = sum_g t[b][g] sum_{k in g} q[j][k] p[b][k].

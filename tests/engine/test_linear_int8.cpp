@@ -116,6 +116,42 @@ TEST(LinearInt8, InputsArePerGroupOf64SymmetricWithOffsetsAndPadding) {
     }
 }
 
+// The AVX-512 quantisation (the one the VNNI rows use) gives the plain loops' bits: scales, bytes and offsets, for
+// widths around the 16- and 64-wide steps, several images, an all-zero group, values on rounding ties, and
+// non-finite inputs.
+TEST(LinearInt8, VectorQuantisationGivesThePlainBits) {
+  using namespace linear_int8_detail;
+  if (!cpu_features().avx512_vnni) GTEST_SKIP() << "this CPU has no AVX512_VNNI";
+  Rng rng(9);
+  for (const int64_t in : {1, 15, 16, 17, 63, 64, 65, 150, 4096, 9216})
+    for (const int64_t batch : {1, 3}) {
+      std::vector<float> x(static_cast<size_t>(batch * in));
+      for (float& v : x) v = rng.uniform(-5.0f, 5.0f);
+      if (in >= 128)
+        for (int64_t k = 64; k < 128; ++k) x[static_cast<size_t>(k)] = 0.0f;  // an all-zero group
+      if (in >= 64) {
+        x[0] = 127.0f;  // scale 1 for group 0: the other inputs on halves are ties
+        for (int64_t k = 1; k < 20; ++k) x[static_cast<size_t>(k)] = static_cast<float>(k) - 9.5f;
+      }
+      if (batch == 3) {
+        x[static_cast<size_t>(in + in / 2)] = std::numeric_limits<float>::quiet_NaN();
+        x[static_cast<size_t>(2 * in)] = -std::numeric_limits<float>::infinity();
+      }
+      const int64_t padded = (in + 63) / 64 * 64;
+      std::vector<int8_t> p0(static_cast<size_t>(batch * padded)), p1(p0.size(), 99);
+      std::vector<float> t0(static_cast<size_t>(batch * padded / 64)), t1(t0.size(), -1.0f);
+      std::vector<int32_t> o0(static_cast<size_t>(batch * padded / 4)), o1(o0.size(), 7);
+      quantise_inputs(x.data(), batch, in, p0.data(), t0.data(), o0.data());
+      avx512_vnni_quantise()(x.data(), batch, in, p1.data(), t1.data(), o1.data());
+      EXPECT_EQ(p1, p0) << "in " << in << " batch " << batch;
+      EXPECT_EQ(o1, o0) << "in " << in << " batch " << batch;
+      for (size_t i = 0; i < t0.size(); ++i) {
+        if (std::isnan(t0[i])) EXPECT_TRUE(std::isnan(t1[i])) << "in " << in << " group " << i;
+        else EXPECT_EQ(t1[i], t0[i]) << "in " << in << " group " << i;
+      }
+    }
+}
+
 TEST(LinearInt8, EveryIsaEqualsTheExactSumsOnSmallIntegers) {
   Rng rng(6);
   for (const Shape& s : kShapes) {
