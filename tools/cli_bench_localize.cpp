@@ -65,7 +65,9 @@ int run_bench_localize(const std::vector<std::string>& args) {
             d.data());
   }
   Localizer loc(std::move(model), std::move(map));
-  const Tensor x = Tensor::uniform({3, height, width}, rng, 0.0f, 1.0f);
+  // A batch of one, as Localizer::localize(Image) hands the network its own input buffer: a [3, H, W] tensor
+  // would be copied into that buffer first (0.8 MB, ~0.03 ms), which is neither network nor search.
+  const Tensor x = Tensor::uniform({1, 3, height, width}, rng, 0.0f, 1.0f);
   for (int i = 0; i < warmup; ++i) loc.localize_tensor(x);
   std::vector<double> net_ms, search_ms, total_ms;
   for (int i = 0; i < runs; ++i) {

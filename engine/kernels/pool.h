@@ -85,7 +85,8 @@ void adaptive_avg_pool2d_forward(const PoolGeometry& g, const T* x, T* y) {
     for (int64_t o = 0; o < g.out_w; ++o)
       w_bins[2 * o] = adaptive_start(o, g.in_w, g.out_w), w_bins[2 * o + 1] = adaptive_end(o, g.in_w, g.out_w);
   }
-#pragma omp parallel for schedule(static) if (!omp_in_parallel() && g.planes * g.in_h * g.in_w > (1 << 15))
+  // Two threads from 8 K inputs: AlexNet's 256 x 3 x 15 took 30 us on one (small windows, a division each).
+#pragma omp parallel for schedule(static) if (!omp_in_parallel() && g.planes * g.in_h * g.in_w > (1 << 13))
   for (int64_t p = 0; p < g.planes; ++p) {
     const T* in = x + p * g.in_h * g.in_w;
     for (int64_t oh = 0; oh < g.out_h; ++oh) {
