@@ -342,7 +342,11 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
 void conv2d_forward_packed(const ConvGeometry& g, const float* x, const PackedConvWeights& packed, const float* w,
                            const float* bias, float* y, ConvActivation act, const float* residual) {
   g.validate();
-  if (packed.space_to_depth && space_to_depth_supports(g)) {
+  if (packed.space_to_depth) {
+    if (!space_to_depth_supports(g) || packed.out_channels != g.out_channels || packed.in_per_group != g.in_channels ||
+        packed.kernel_h != g.kernel_h)
+      throw std::invalid_argument("conv2d_forward_packed: space-to-depth weights packed for another layer than " +
+                                  g.to_string());
     const ConvGeometry g2 = space_to_depth_geometry(g);
     static thread_local ScratchBuffer rearranged;
     float* x2 = rearranged.get(g2.batch * g2.in_channels * g2.in_h * g2.in_w);
