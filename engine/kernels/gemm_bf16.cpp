@@ -12,6 +12,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "engine/balanced_range.h"
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/gemm_bf16.h"
 #include "engine/kernels/gemm_bf16_microkernel.h"
@@ -214,18 +215,20 @@ void run_parallel(const Problem& pr) {
   const int64_t units = (extent + unit - 1) / unit;
   threads = static_cast<int>(std::max<int64_t>(1, std::min<int64_t>(threads, units)));
   if (threads == 1) return run_tile_range(pr, 0, pr.m, 0, pr.n);
-  // As the FP32 driver: up to three chunks per thread of at least 4 micro-tiles, a multiple of the thread count,
-  // sizes within one unit of each other.
+  // Up to three chunks per thread of at least 4 micro-tiles (a chunk of rows converts all of B: the FP32
+  // driver's eight of 2 made EfficientNetV2-L slower here), a multiple of the thread count, sizes within one unit
+  // of each other, handed out by BalancedRange: each thread starts on its own share (it keeps its part of the
+  // image from one layer to the next: a dynamic schedule lost EfficientNetV2-L 57.9-58.4 -> 62.8-63.6 ms on two
+  // threads), and a thread that is done takes chunks off the end of the other's share.
   const int64_t per_thread = std::clamp<int64_t>(units / (4 * threads), 1, 3);
   const int64_t chunks = threads * per_thread;
-  // A static schedule, as the FP32 driver's: each thread keeps its part of the image from one layer to the next
-  // (two threads, idle: EfficientNetV2-L 62.8-63.6 -> 57.9-58.4 ms, ResNet-152 45.3-45.6 -> 43.2).
-#pragma omp parallel for num_threads(threads) schedule(static)
-  for (int64_t chunk = 0; chunk < chunks; ++chunk) {
+  BalancedRange range(chunks, threads);
+#pragma omp parallel num_threads(threads)
+  range.run(omp_get_thread_num(), [&](int64_t chunk) {
     const int64_t lo = chunk * units / chunks * unit, hi = std::min(extent, (chunk + 1) * units / chunks * unit);
     if (split_n) run_tile_range(pr, 0, pr.m, lo, hi);
     else run_tile_range(pr, lo, hi, 0, pr.n);
-  }
+  });
 }
 
 }  // namespace
