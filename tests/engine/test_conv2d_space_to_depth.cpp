@@ -19,6 +19,7 @@
 #include "engine/kernels/gemm_bf16.h"
 #include "engine/random.h"
 #include "engine/threading.h"
+#include "conv_reference_bound.h"
 
 namespace omniloc {
 namespace {
@@ -85,16 +86,9 @@ TEST(SpaceToDepth, PackedPathWithinTheWinogradBoundFp32AndExactInBf16) {
     const int64_t ny = output_size(g);
     const auto x = small_ints(input_size(g), rng), w = small_ints(weight_size(g), rng);
     const auto b = small_ints(g.out_channels, rng), residual = small_ints(ny, rng);
-    std::vector<double> xd(x.begin(), x.end()), wd(w.begin(), w.end()), bd(b.begin(), b.end()), ref(ny), mag(ny);
-    kernels::conv2d_forward_reference<double>(g, xd.data(), wd.data(), bd.data(), ref.data());
-    for (auto& v : xd) v = std::abs(v);
-    for (auto& v : wd) v = std::abs(v);
-    for (auto& v : bd) v = std::abs(v);
-    kernels::conv2d_forward_reference<double>(g, xd.data(), wd.data(), bd.data(), mag.data());
-    for (int64_t i = 0; i < ny; ++i) {
-      ref[i] = std::max(0.0, ref[i] + residual[i]);
-      mag[i] += std::abs(residual[i]);
-    }
+    const test::ConvReferenceBound bound_terms = test::conv_reference_relu_residual(g, x, w, b, residual);
+    const std::vector<double>& ref = bound_terms.y;
+    const std::vector<double>& mag = bound_terms.magnitude;
     for (const kernels::Precision precision : {kernels::Precision::Fp32, kernels::Precision::Bf16}) {
       kernels::ScopedPackingPrecision scoped_precision(precision);
       const kernels::PackedConvWeights packed = kernels::pack_conv_weights(g, w.data());
