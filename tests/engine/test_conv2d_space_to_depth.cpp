@@ -19,7 +19,7 @@
 #include "engine/kernels/gemm_bf16.h"
 #include "engine/random.h"
 #include "engine/threading.h"
-#include "conv_reference_bound.h"
+#include "conv_test_util.h"
 
 namespace omniloc {
 namespace {
@@ -44,15 +44,10 @@ std::vector<ConvGeometry> cases() {
           strided(1, 2, 20, 31, 33, 9, 3, 4),   strided(1, 3, 23, 29, 24, 10, 4, 5)};
 }
 
-std::vector<float> small_ints(int64_t n, Rng& rng) {
-  std::vector<float> v(static_cast<size_t>(n));
-  for (auto& x : v) x = static_cast<float>(rng.uniform_int(7) - 3);  // -3..3
-  return v;
-}
-
-int64_t input_size(const ConvGeometry& g) { return g.batch * g.in_channels * g.in_h * g.in_w; }
-int64_t weight_size(const ConvGeometry& g) { return g.out_channels * g.in_channels * g.kernel_area(); }
-int64_t output_size(const ConvGeometry& g) { return g.batch * g.out_channels * g.out_h() * g.out_w(); }
+using test::input_size;
+using test::output_size;
+using test::small_ints;
+using test::weight_size;
 
 TEST(SpaceToDepth, TheRewrittenLayerEqualsTheOriginalExactlyOnSmallIntegers) {
   Rng rng(41);

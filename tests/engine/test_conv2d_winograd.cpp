@@ -19,7 +19,7 @@
 #include "engine/kernels/gemm_bf16.h"
 #include "engine/random.h"
 #include "engine/threading.h"
-#include "conv_reference_bound.h"
+#include "conv_test_util.h"
 
 namespace omniloc {
 namespace {
@@ -35,15 +35,10 @@ ConvGeometry geom3x3(int64_t n, int64_t cin, int64_t h, int64_t w, int64_t cout,
   return g;
 }
 
-std::vector<float> small_ints(int64_t n, Rng& rng) {
-  std::vector<float> v(static_cast<size_t>(n));
-  for (auto& x : v) x = static_cast<float>(rng.uniform_int(7) - 3);  // -3..3
-  return v;
-}
-
-int64_t input_size(const ConvGeometry& g) { return g.batch * g.in_channels * g.in_h * g.in_w; }
-int64_t weight_size(const ConvGeometry& g) { return g.out_channels * g.in_channels * g.kernel_area(); }
-int64_t output_size(const ConvGeometry& g) { return g.batch * g.out_channels * g.out_h() * g.out_w(); }
+using test::input_size;
+using test::output_size;
+using test::small_ints;
+using test::weight_size;
 
 // A layer of random floats whose outputs are O(1) (x in [-1, 1], w scaled by 1 / sqrt(9 Cin), b in +-0.1), its
 // output in double by the reference, and the largest |output|.

@@ -1,6 +1,7 @@
-// For the tests of convolution kernels whose transforms round (Winograd, space-to-depth on Winograd): the plain
-// reference in double with the residual and ReLU applied, and each output's sum of |terms|, against which the
-// error is bounded (a wrong tap or tile misses by whole terms; rounding stays a small fraction of that sum).
+// What the Winograd and space-to-depth tests share: the layer's sizes, small-integer operands, and for kernels
+// whose transforms round the plain reference in double with the residual and ReLU applied and each output's sum
+// of |terms|, against which the error is bounded (a wrong tap or tile misses by whole terms; rounding stays a
+// small fraction of that sum).
 #pragma once
 
 #include <algorithm>
@@ -10,8 +11,24 @@
 
 #include "engine/kernels/conv2d.h"
 #include "engine/kernels/conv2d_reference.h"
+#include "engine/random.h"
 
 namespace omniloc::test {
+
+inline int64_t input_size(const kernels::ConvGeometry& g) { return g.batch * g.in_channels * g.in_h * g.in_w; }
+inline int64_t weight_size(const kernels::ConvGeometry& g) {
+  return g.out_channels * g.in_per_group() * g.kernel_area();
+}
+inline int64_t output_size(const kernels::ConvGeometry& g) {
+  return g.batch * g.out_channels * g.out_h() * g.out_w();
+}
+
+// n values in -3..3: every product and sum of a test layer exact in float.
+inline std::vector<float> small_ints(int64_t n, Rng& rng) {
+  std::vector<float> v(static_cast<size_t>(n));
+  for (auto& x : v) x = static_cast<float>(rng.uniform_int(7) - 3);
+  return v;
+}
 
 struct ConvReferenceBound {
   std::vector<double> y;          // max(0, conv(x, w) + b + residual)
