@@ -26,7 +26,7 @@ class Linear : public Layer {
   void on_prepare_inference() override;
 
  private:
-  // The weights for inference in INT8 (kernels::linear_int8_enabled(), --linear-weights int8) or else in BF16
+  // The weights for inference in INT8 (kernels::linear_int8_enabled(), --int8-linear) or else in BF16
   // (--precision bf16), made on the first such call or at prepare_inference(); null otherwise (FP32).
   const kernels::LinearWeightsInt8* int8_weights();
   const kernels::LinearWeightsBf16* bf16_weights();

@@ -37,8 +37,10 @@ void row_max_stride2(const float* row, int kw, int64_t n, float* out) {
 }
 
 // One plane of max_pool2d_forward_fast for stride_w 1 or 2, the driver's separable algorithm with every step
-// inlined (through per-row calls and library copies, ~90 a plane, AlexNet's first pool took 97 us on one core). scratch holds padded_len floats (one input row between -inf padding; padded_len a
-// multiple of the width, at least the driver's bound), then in_h rows of `width` horizontal maxima.
+// inlined (through per-row calls and library copies, ~90 a plane, AlexNet's first pool took 97 us on one core).
+// scratch holds padded_len floats (one input row between -inf padding; padded_len a multiple of the width, at
+// least the driver's bound), then in_h rows of `width` horizontal maxima. Every window holds at least one input
+// row (PyTorch's padding is at most half the kernel), so the vertical pass starts from its first.
 template <class V>
 void max_pool_plane(const PoolGeometry& g, const float* in, float* out, int64_t width, int64_t padded_len,
                     float* scratch) {
