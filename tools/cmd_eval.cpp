@@ -20,7 +20,7 @@ share of queries within 0.5 m and 1 m; the mean time per query. Writes DIR/resul
 DIR/errors.csv (every query: the box plots' data) and DIR/report.html (one self-contained file).
 --precision bf16 runs the network's GEMM convolutions in bfloat16 with FP32 accumulation (AVX512_BF16).
 --winograd lean / off and --int8-linear: as for omniloc infer (less memory for Winograd's weights; the linear
-layers on INT8 weights).)";
+layers in INT8: weights and inputs quantised, int32 dot products).)";
 
 std::vector<std::string> split_commas(const std::string& s) {
   std::vector<std::string> out;

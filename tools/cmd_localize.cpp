@@ -17,7 +17,7 @@ room's images by exact L2 on the descriptors (fine step), its position as the es
 network and search. --global searches the whole map instead of the predicted room (a baseline).
 --json prints one JSON object per image (JSON lines). --precision bf16 runs the network's GEMM convolutions in
 bfloat16 with FP32 accumulation (AVX512_BF16). --winograd lean: less memory for Winograd's weights, a few per
-cent slower; off: the im2col GEMM; --int8-linear: the linear layers on INT8 weights (see omniloc infer --help).)";
+cent slower; off: the im2col GEMM; --int8-linear: the linear layers in INT8 (see omniloc infer --help).)";
 
 int run_localize(const std::vector<std::string>& args) {
   cli::ArgParser a(args, {"model", "map", "threads", "precision", "winograd"}, {"global", "json", "int8-linear"});
