@@ -96,6 +96,8 @@ void plain_rows(const int8_t* q, int64_t in, int64_t j0, int64_t j1, const Quant
     }
 }
 
+QuantiseFn quantise_for(Isa isa) { return isa == Isa::Avx512 ? avx512_quantise() : quantise_inputs; }
+
 }  // namespace linear_int8_detail
 
 void linear_forward_int8(const LinearWeightsInt8& w, const float* x, int64_t batch, const float* bias, float* y) {
@@ -116,7 +118,7 @@ void linear_forward_int8(const LinearWeightsInt8& w, const float* x, int64_t bat
   int8_t* p = p_buffer.get(kLinearMaxBatch * padded);
   float* t = t_buffer.get(kLinearMaxBatch * padded / kInputGroup);
   int32_t* offset = offset_buffer.get(kLinearMaxBatch * padded / 4);
-  const QuantiseFn quantise = rows == avx512_vnni_rows() ? avx512_vnni_quantise() : quantise_inputs;
+  const QuantiseFn quantise = quantise_for(isa);
   const auto inputs = [&](int64_t b0, int64_t images) {
     quantise(x + b0 * in, images, in, p, t, offset);
     return QuantisedInputs{p, t, offset, padded};

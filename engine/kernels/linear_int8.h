@@ -22,6 +22,8 @@
 #include <cstdint>
 #include <vector>
 
+#include "engine/kernels/cpu_features.h"
+
 namespace omniloc::kernels {
 
 // Whether inference Linear layers run on INT8 weights (layers/linear.cpp); off unless OMNILOC_LINEAR_INT8=1.
@@ -68,7 +70,9 @@ struct QuantisedInputs {
 // 0.08 ms of AlexNet's query).
 void quantise_inputs(const float* x, int64_t batch, int64_t in, int8_t* p, float* t, int32_t* offset);
 using QuantiseFn = void (*)(const float* x, int64_t batch, int64_t in, int8_t* p, float* t, int32_t* offset);
-QuantiseFn avx512_vnni_quantise();  // needs AVX512_VNNI, as avx512_vnni_rows
+QuantiseFn avx512_quantise();
+// The quantisation an ISA's kernels use: the AVX-512 one there, the plain loops otherwise.
+QuantiseFn quantise_for(Isa isa);
 
 // Raw sums for outputs [j0, j1) of images [0, batch) (batch <= linear_rows_detail::kLinearMaxBatch), before the
 // row scale: y[b * ldy + j] = sum_g t[b][g] sum_{k in g} q[j][k] p[b][k].

@@ -9,6 +9,7 @@
 // the FP32 layer.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -116,12 +117,11 @@ TEST(LinearInt8, InputsArePerGroupOf64SymmetricWithOffsetsAndPadding) {
     }
 }
 
-// The AVX-512 quantisation (the one the VNNI rows use) gives the plain loops' bits: scales, bytes and offsets, for
-// widths around the 16- and 64-wide steps, several images, an all-zero group, values on rounding ties, and
-// non-finite inputs.
-TEST(LinearInt8, VectorQuantisationGivesThePlainBits) {
+// Every ISA's quantisation (AVX-512's vectors, the plain loops elsewhere) gives the plain loops' bits: scales, bytes
+// and offsets, for widths around the 16- and 64-wide steps, several images, an all-zero group, values on rounding
+// ties, and non-finite inputs.
+TEST(LinearInt8, EveryIsaQuantisesToThePlainBits) {
   using namespace linear_int8_detail;
-  if (!cpu_features().avx512_vnni) GTEST_SKIP() << "this CPU has no AVX512_VNNI";
   Rng rng(9);
   for (const int64_t in : {1, 15, 16, 17, 63, 64, 65, 150, 4096, 9216})
     for (const int64_t batch : {1, 3}) {
@@ -142,12 +142,16 @@ TEST(LinearInt8, VectorQuantisationGivesThePlainBits) {
       std::vector<float> t0(static_cast<size_t>(batch * padded / 64)), t1(t0.size(), -1.0f);
       std::vector<int32_t> o0(static_cast<size_t>(batch * padded / 4)), o1(o0.size(), 7);
       quantise_inputs(x.data(), batch, in, p0.data(), t0.data(), o0.data());
-      avx512_vnni_quantise()(x.data(), batch, in, p1.data(), t1.data(), o1.data());
-      EXPECT_EQ(p1, p0) << "in " << in << " batch " << batch;
-      EXPECT_EQ(o1, o0) << "in " << in << " batch " << batch;
-      for (size_t i = 0; i < t0.size(); ++i) {
-        if (std::isnan(t0[i])) EXPECT_TRUE(std::isnan(t1[i])) << "in " << in << " group " << i;
-        else EXPECT_EQ(t1[i], t0[i]) << "in " << in << " group " << i;
+      for (Isa isa : supported_isas()) {
+        SCOPED_TRACE(std::string(isa_name(isa)) + " in " + std::to_string(in) + " batch " + std::to_string(batch));
+        quantise_for(isa)(x.data(), batch, in, p1.data(), t1.data(), o1.data());
+        EXPECT_EQ(p1, p0);
+        EXPECT_EQ(o1, o0);
+        for (size_t i = 0; i < t0.size(); ++i) {
+          if (std::isnan(t0[i])) EXPECT_TRUE(std::isnan(t1[i])) << "group " << i;
+          else EXPECT_EQ(t1[i], t0[i]) << "group " << i;
+        }
+        std::fill(p1.begin(), p1.end(), 99), std::fill(t1.begin(), t1.end(), -1.0f), std::fill(o1.begin(), o1.end(), 7);
       }
     }
 }
