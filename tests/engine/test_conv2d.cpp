@@ -18,6 +18,7 @@
 #include "engine/random.h"
 #include "engine/safetensors.h"
 #include "engine/threading.h"
+#include "conv_test_util.h"
 
 namespace omniloc {
 namespace {
@@ -37,11 +38,7 @@ ConvGeometry geom(int64_t n, int64_t cin, int64_t h, int64_t w, int64_t cout, in
   return g;
 }
 
-std::vector<float> small_ints(int64_t n, Rng& rng) {
-  std::vector<float> v(static_cast<size_t>(n));
-  for (auto& x : v) x = static_cast<float>(rng.uniform_int(7) - 3);  // -3..3: every sum below is exact in float
-  return v;
-}
+using test::small_ints;  // -3..3: every sum below is exact in float
 
 // Shapes that reach every path and every leftover: odd channel counts, widths around the vector widths (8, 16)
 // and the 4-vector blocks (64), strides 1..3, dilation, padding 0..3, groups 1..64, depthwise 3/5/7.
@@ -101,15 +98,12 @@ TEST(ConvKernels, EveryFastPathEqualsTheReferenceExactlyOnSmallIntegers) {
   Rng rng(11);
   for (const ConvGeometry& g : exact_cases()) {
     ASSERT_NO_THROW(g.validate()) << g.to_string();
-    const int64_t nx = g.batch * g.in_channels * g.in_h * g.in_w;
-    const int64_t nw = g.out_channels * g.in_per_group() * g.kernel_area();
-    const int64_t ny = g.batch * g.out_channels * g.out_h() * g.out_w();
+    const int64_t nx = test::input_size(g), nw = test::weight_size(g), ny = test::output_size(g);
     const auto x = small_ints(nx, rng), w = small_ints(nw, rng), b = small_ints(g.out_channels, rng);
     const auto gy = small_ints(ny, rng);
-    std::vector<float> y_ref(ny), gx_ref(nx), gw_ref(nw), gb_ref(g.out_channels);
-    kernels::conv2d_forward_reference<float>(g, x.data(), w.data(), b.data(), y_ref.data());
-    kernels::conv2d_backward_input_reference<float>(g, gy.data(), w.data(), gx_ref.data());
-    kernels::conv2d_backward_weight_reference<float>(g, x.data(), gy.data(), gw_ref.data());
+    const test::ReferencePasses ref = test::reference_passes(g, x, w, b, gy);
+    const std::vector<float>&y_ref = ref.y, &gx_ref = ref.grad_x, &gw_ref = ref.grad_w;
+    std::vector<float> gb_ref(g.out_channels);
     kernels::conv2d_backward_bias_reference<float>(g, gy.data(), gb_ref.data());
     std::vector<float> relu_ref = y_ref;
     for (auto& v : relu_ref) v = v > 0 ? v : 0;
@@ -216,14 +210,10 @@ TEST(ConvKernels, GroupedKernelsOnResNeXtGroupWidthsEqualTheReferenceExactly) {
   };
   for (const ConvGeometry& g : cases) {
     ASSERT_EQ(kernels::choose_conv_algorithm(g), ConvAlgorithm::Grouped) << g.to_string();
-    const int64_t nx = g.batch * g.in_channels * g.in_h * g.in_w;
-    const int64_t nw = g.out_channels * g.in_per_group() * g.kernel_area();
-    const int64_t ny = g.batch * g.out_channels * g.out_h() * g.out_w();
+    const int64_t nx = test::input_size(g), nw = test::weight_size(g), ny = test::output_size(g);
     const auto x = small_ints(nx, rng), w = small_ints(nw, rng), gy = small_ints(ny, rng);
-    std::vector<float> y_ref(ny), gx_ref(nx), gw_ref(nw);
-    kernels::conv2d_forward_reference<float>(g, x.data(), w.data(), nullptr, y_ref.data());
-    kernels::conv2d_backward_input_reference<float>(g, gy.data(), w.data(), gx_ref.data());
-    kernels::conv2d_backward_weight_reference<float>(g, x.data(), gy.data(), gw_ref.data());
+    const test::ReferencePasses ref = test::reference_passes(g, x, w, {}, gy);
+    const std::vector<float>&y_ref = ref.y, &gx_ref = ref.grad_x, &gw_ref = ref.grad_w;
     for (kernels::Isa isa : kernels::supported_isas()) {
       kernels::ScopedIsa scoped(isa);
       for (int threads : {1, 2}) {

@@ -79,11 +79,9 @@ TEST(SpaceToDepth, PackedPathWithinTheWinogradBoundFp32AndExactInBf16) {
   double worst = 0;
   for (const ConvGeometry& g : cases()) {
     const int64_t ny = output_size(g);
-    const auto x = small_ints(input_size(g), rng), w = small_ints(weight_size(g), rng);
-    const auto b = small_ints(g.out_channels, rng), residual = small_ints(ny, rng);
-    const test::ConvReferenceBound bound_terms = test::conv_reference_relu_residual(g, x, w, b, residual);
-    const std::vector<double>& ref = bound_terms.y;
-    const std::vector<double>& mag = bound_terms.magnitude;
+    const test::SmallIntLayer layer = test::small_int_layer(g, rng);
+    const std::vector<float>&x = layer.x, &w = layer.w, &b = layer.b, &residual = layer.residual;
+    const std::vector<double>&ref = layer.reference.y, &mag = layer.reference.magnitude;
     for (const kernels::Precision precision : {kernels::Precision::Fp32, kernels::Precision::Bf16}) {
       kernels::ScopedPackingPrecision scoped_precision(precision);
       const kernels::PackedConvWeights packed = kernels::pack_conv_weights(g, w.data());

@@ -282,11 +282,9 @@ double inexact_winograd_worst(const std::vector<ConvGeometry>& cases, int tile, 
   double worst = 0;
   for (const ConvGeometry& g : cases) {
     const int64_t ny = output_size(g);
-    const auto x = small_ints(input_size(g), rng), w = small_ints(weight_size(g), rng);
-    const auto b = small_ints(g.out_channels, rng), residual = small_ints(ny, rng);
-    const test::ConvReferenceBound bound_terms = test::conv_reference_relu_residual(g, x, w, b, residual);
-    const std::vector<double>& ref = bound_terms.y;
-    const std::vector<double>& mag = bound_terms.magnitude;
+    const test::SmallIntLayer layer = test::small_int_layer(g, rng);
+    const std::vector<float>&x = layer.x, &w = layer.w, &b = layer.b, &residual = layer.residual;
+    const std::vector<double>&ref = layer.reference.y, &mag = layer.reference.magnitude;
     const std::vector<kernels::PackedA> u =
         kernels::winograd_pack_weights(g, w.data(), kernels::Precision::Fp32, tile);
     EXPECT_EQ(u.size(), 36u);
@@ -584,10 +582,8 @@ TEST(Winograd, TrainingPassesEqualTheReferenceExactlyOnSmallIntegers) {
     const int64_t ny = output_size(g), nx = input_size(g), nw = weight_size(g);
     const auto x = small_ints(nx, rng), w = small_ints(nw, rng), b = small_ints(g.out_channels, rng);
     const auto gy = small_ints(ny, rng);
-    std::vector<float> y_ref(ny), gx_ref(nx), gw_ref(nw);
-    kernels::conv2d_forward_reference<float>(g, x.data(), w.data(), b.data(), y_ref.data());
-    kernels::conv2d_backward_input_reference<float>(g, gy.data(), w.data(), gx_ref.data());
-    kernels::conv2d_backward_weight_reference<float>(g, x.data(), gy.data(), gw_ref.data());
+    const test::ReferencePasses ref = test::reference_passes(g, x, w, b, gy);
+    const std::vector<float>&y_ref = ref.y, &gx_ref = ref.grad_x, &gw_ref = ref.grad_w;
     for (kernels::Isa isa : kernels::supported_isas()) {
       kernels::ScopedIsa scoped(isa);
       for (int threads : {1, 2}) {
