@@ -6,11 +6,10 @@
 #include <omp.h>
 
 #include <atomic>
-#include <cstdlib>
-#include <cstring>
 #include <sstream>
 #include <stdexcept>
 
+#include "engine/env_switch.h"
 #include "engine/kernels/conv2d_depthwise.h"
 #include "engine/kernels/conv2d_gemm.h"
 #include "engine/kernels/conv2d_im2col.h"
@@ -97,21 +96,9 @@ bool conv_algorithm_supports(ConvAlgorithm a, const ConvGeometry& g) {
 }
 
 namespace {
-bool winograd_from_environment() {
-  const char* v = std::getenv("OMNILOC_WINOGRAD");
-  return !(v && (std::string(v) == "0" || std::string(v) == "off" || std::string(v) == "false"));
-}
-std::atomic<bool> winograd_enabled{winograd_from_environment()};
-bool lean_from_environment() {
-  const char* v = std::getenv("OMNILOC_WINOGRAD_LEAN");
-  return v && (std::string(v) == "1" || std::string(v) == "on" || std::string(v) == "true");
-}
-std::atomic<bool> winograd_lean{lean_from_environment()};
-bool winograd_training_from_environment() {
-  const char* v = std::getenv("OMNILOC_WINOGRAD_TRAINING");
-  return !(v && (std::string(v) == "0" || std::string(v) == "off" || std::string(v) == "false"));
-}
-std::atomic<bool> winograd_training{winograd_training_from_environment()};
+std::atomic<bool> winograd_enabled{env_switch("OMNILOC_WINOGRAD", true)};
+std::atomic<bool> winograd_lean{env_switch("OMNILOC_WINOGRAD_LEAN", false)};
+std::atomic<bool> winograd_training{env_switch("OMNILOC_WINOGRAD_TRAINING", true)};
 
 // Winograd's 16 GEMMs have K = Cin and M = Cout: with fewer than 16 channels they cannot fill the
 // micro-kernel's tile, and the im2col GEMM (K = 9 Cin) is faster.
@@ -291,8 +278,7 @@ PackedConvWeights pack_conv_weights(const ConvGeometry& g, const float* w) {
   // AlexNet's 11x11 stride-4 stem as a 3x3 layer of 48 channels on Winograd (conv2d_space_to_depth.h).
   if (p.algorithm == ConvAlgorithm::Im2colGemm && space_to_depth_supports(g) && conv_space_to_depth_enabled() &&
       conv_winograd_enabled()) {
-    ConvGeometry g2 = space_to_depth_geometry(g);
-    g2.batch = 1;
+    const ConvGeometry g2 = space_to_depth_geometry(g);  // no map is packed: g is the packing's probe
     auto inner = std::make_shared<PackedConvWeights>(pack_conv_weights(g2, space_to_depth_weights(g, w).data()));
     if (inner->algorithm == ConvAlgorithm::Winograd && inner->holds_weights()) {
       p.space_to_depth = std::move(inner);

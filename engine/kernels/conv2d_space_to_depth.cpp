@@ -4,19 +4,15 @@
 #include <omp.h>
 
 #include <atomic>
-#include <cstdlib>
 #include <cstring>
 
+#include "engine/env_switch.h"
 #include "engine/threading.h"
 
 namespace omniloc::kernels {
 
 namespace {
-bool enabled_from_environment() {
-  const char* v = std::getenv("OMNILOC_SPACE_TO_DEPTH");
-  return !(v && (std::strcmp(v, "0") == 0 || std::strcmp(v, "off") == 0 || std::strcmp(v, "false") == 0));
-}
-std::atomic<bool> space_to_depth_enabled{enabled_from_environment()};
+std::atomic<bool> space_to_depth_enabled{env_switch("OMNILOC_SPACE_TO_DEPTH", true)};
 
 constexpr int64_t kTaps = 3;  // the rewritten kernel's side
 }  // namespace

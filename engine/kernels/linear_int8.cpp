@@ -5,12 +5,11 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
-#include <cstdlib>
-#include <cstring>
 #include <limits>
 #include <stdexcept>
 #include <string>
 
+#include "engine/env_switch.h"
 #include "engine/kernels/cpu_features.h"
 #include "engine/kernels/linear_rows.h"
 #include "engine/kernels/scratch_buffer.h"
@@ -19,11 +18,7 @@
 namespace omniloc::kernels {
 
 namespace {
-bool int8_from_environment() {
-  const char* v = std::getenv("OMNILOC_LINEAR_INT8");
-  return v && (std::strcmp(v, "1") == 0 || std::strcmp(v, "on") == 0 || std::strcmp(v, "true") == 0);
-}
-std::atomic<bool> int8_enabled{int8_from_environment()};
+std::atomic<bool> int8_enabled{env_switch("OMNILOC_LINEAR_INT8", false)};
 }  // namespace
 
 bool linear_int8_enabled() { return int8_enabled.load(); }
