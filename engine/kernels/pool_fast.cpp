@@ -43,31 +43,25 @@ struct MaxPoolScratch {
   std::vector<float> out_row;   // one output row, rounded up
 };
 
+// The planes the vector plane (pool_simd.h) does not take: the scalar ISA, and strides other than 1 and 2 (rows
+// in plain loops, the vertical step vectorised when kern is set).
 void max_pool_plane(const PoolGeometry& g, const PoolKernels* kern, const float* in, float* out, MaxPoolScratch& s) {
   const float neg_inf = -std::numeric_limits<float>::infinity();
   const int64_t width = round_up(g.out_w, kVectorFloats);  // outputs computed per row, past out_w into slack
-  // Output ow reads padded[ow * stride_w + j], j < kernel_w; the stride-2 vector body reads 2 vectors from
-  // there, so a vector's worth beyond the last window is kept in bounds too.
+  // Output ow reads padded[ow * stride_w + j], j < kernel_w.
   const int64_t padded_len = (width - 1) * g.stride_w + g.kernel_w + 2 * kVectorFloats;
   s.padded.assign(static_cast<size_t>(padded_len), neg_inf);
   s.row_maxima.resize(static_cast<size_t>(g.in_h * width));
   s.out_row.resize(static_cast<size_t>(width));
   const int64_t copy = std::min(g.in_w, padded_len - g.pad_w);
-  const bool vector_rows = kern && (g.stride_w == 1 || g.stride_w == 2);
   for (int64_t ih = 0; ih < g.in_h; ++ih) {
     std::copy(in + ih * g.in_w, in + ih * g.in_w + copy, s.padded.begin() + g.pad_w);
     float* maxima = s.row_maxima.data() + ih * width;
     const float* row = s.padded.data();
-    if (vector_rows && g.stride_w == 1) {
-      kern->row_max_stride1(row, static_cast<int>(g.kernel_w), width, maxima);
-    } else if (vector_rows) {
-      kern->row_max_stride2(row, static_cast<int>(g.kernel_w), width, maxima);
-    } else {
-      for (int64_t ow = 0; ow < g.out_w; ++ow) {
-        float best = neg_inf;
-        for (int64_t j = 0; j < g.kernel_w; ++j) best = max_step(best, row[ow * g.stride_w + j]);
-        maxima[ow] = best;
-      }
+    for (int64_t ow = 0; ow < g.out_w; ++ow) {
+      float best = neg_inf;
+      for (int64_t j = 0; j < g.kernel_w; ++j) best = max_step(best, row[ow * g.stride_w + j]);
+      maxima[ow] = best;
     }
   }
   for (int64_t oh = 0; oh < g.out_h; ++oh) {

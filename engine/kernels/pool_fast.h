@@ -33,12 +33,9 @@ constexpr int64_t kVectorFloats = 16;  // rows are padded to a multiple of this 
 
 // Each is the vector form of the reference's step max_step(best, v) = (v > best || isnan(v)) ? v : best.
 struct PoolKernels {
-  // out[o] = max over j < kw of row[o * stride + j] (stride 1 or 2), o < n
-  void (*row_max_stride1)(const float* row, int kw, int64_t n, float* out);
-  void (*row_max_stride2)(const float* row, int kw, int64_t n, float* out);
-  // acc[i] = max_step(acc[i], row[i]), i < n
+  // acc[i] = max_step(acc[i], row[i]), i < n (the vertical step of the other strides' planes)
   void (*accumulate_max)(float* acc, const float* row, int64_t n);
-  // A whole plane for stride_w 1 or 2 (pool_simd.h's max_pool_plane).
+  // A whole plane for stride_w 1 or 2 (pool_simd.h's max_pool_plane, with its row maxima).
   void (*max_pool_plane)(const PoolGeometry& g, const float* in, float* out, int64_t width, int64_t padded_len,
                          float* scratch);
   // sum of x[0 .. n / width * width); *done = that count

@@ -35,8 +35,6 @@ struct Vec {
   }
 };
 
-void row_max_stride1(const float* row, int kw, int64_t n, float* out) { pool_simd::row_max_stride1<Vec>(row, kw, n, out); }
-void row_max_stride2(const float* row, int kw, int64_t n, float* out) { pool_simd::row_max_stride2<Vec>(row, kw, n, out); }
 void accumulate_max(float* acc, const float* row, int64_t n) { pool_simd::accumulate_max<Vec>(acc, row, n); }
 void max_pool_plane(const PoolGeometry& g, const float* in, float* out, int64_t width, int64_t padded_len,
                     float* scratch) {
@@ -48,8 +46,7 @@ float plane_sum(const float* x, int64_t n, int64_t* done) { return pool_simd::pl
 }  // namespace avx512
 
 const PoolKernels& avx512_pool_kernels() {
-  static const PoolKernels k{avx512::row_max_stride1, avx512::row_max_stride2, avx512::accumulate_max,
-                             avx512::max_pool_plane, avx512::plane_sum};
+  static const PoolKernels k{avx512::accumulate_max, avx512::max_pool_plane, avx512::plane_sum};
   return k;
 }
 
