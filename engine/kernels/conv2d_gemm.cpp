@@ -31,9 +31,12 @@ const float* input_panel(const ConvGeometry& g, const float* x, int64_t n, int64
 
 // Below this many output pixels per image, a per-image gradient GEMM has a short side (HoWo: the reduction of
 // grad_W, the columns of grad_X's panel) that keeps it far from the kernel's peak (MobileNetV3's and ResNet's
-// late layers have 64 to 512). Their gradients then gather the batch side by side, [rows, N x HoWo], and run
-// one GEMM per group; the copies cost rows x N x HoWo floats against GEMMs of that times the other side.
-constexpr int64_t kGatherBelowPixels = 1024;
+// 4x16 layers have 64). Their gradients then gather the batch side by side, [rows, N x HoWo], and run one GEMM
+// per group; the copies cost rows x N x HoWo floats against GEMMs of that times the other side. At 256 pixels
+// (the 8x32 maps) the per-image GEMMs already win: batch 16, two threads, ResNet-152's layer3 1x1s
+// 1024 -> 256 input gradient 6.3 -> 5.3 ms and weight gradient 6.2 -> 5.9 ms, MobileNetV3-L's 112 -> 672
+// 2.30 -> 1.62 and 2.35 -> 2.11 ms; the 4x16 maps split (960 -> 160 gains, 160 -> 960 loses) and stay gathered.
+constexpr int64_t kGatherBelowPixels = 256;
 
 bool gather_batch(const ConvGeometry& g) { return g.batch > 1 && g.out_h() * g.out_w() < kGatherBelowPixels; }
 
