@@ -181,8 +181,17 @@ void accumulate_grad(const GradTarget& t, const Tensor& g) {
     return;
   }
   const Tensor src = g.is_contiguous() ? g : g.clone();
-  // Vectorised and threaded: a ResNet block's input collects its two gradients here (16 MB at batch 16).
-  kernels::add_same_shape(current.data(), src.data(), current.data(), current.numel());
+  // Vectorised and threaded: a ResNet block's input collects its two gradients here (16 MB at batch 16). In
+  // place only into a buffer t.grad alone holds (`current` is one more handle to the same tensor); a buffer
+  // another tensor also sees (add's gradient, passed on to both operands) gets the sum in a new buffer instead.
+  if (current.has_storage() && current.storage().use_count() == 1 && current.is_contiguous()) {
+    kernels::add_same_shape(current.data(), src.data(), current.data(), current.numel());
+    return;
+  }
+  Tensor sum = Tensor::empty(t.shape());
+  const Tensor old = current.contiguous();
+  kernels::add_same_shape(old.data(), src.data(), sum.data(), sum.numel());
+  t.set_grad(sum);
 }
 
 void accumulate_grad_passed_on(const GradTarget& t, const Tensor& g) {
@@ -191,7 +200,8 @@ void accumulate_grad_passed_on(const GradTarget& t, const Tensor& g) {
     accumulate_grad(t, g);
     return;
   }
-  t.set_grad(g);
+  // A handle of its own over g's buffer: the buffer's owner count then says it is shared (accumulate_grad).
+  t.set_grad(g.detach());
 }
 
 void accumulate_grad_owned(const Tensor& t, Tensor&& g) { accumulate_grad_owned(GradTarget(t), std::move(g)); }

@@ -125,7 +125,7 @@ void record_op(const char* name, const Tensor& output, BackwardFn backward);
 void record_op(const char* name, std::vector<Tensor> inputs, const Tensor& output, BackwardFn backward);
 
 // t.grad += g, allocating t.grad on first use. Does nothing when t is empty (undefined or not requiring grad).
-// g must have t's shape.
+// g must have t's shape. The sum goes into t.grad's buffer when t.grad alone holds it, else into a new one.
 void accumulate_grad(const GradTarget& t, const Tensor& g);
 void accumulate_grad(const Tensor& t, const Tensor& g);
 
@@ -135,11 +135,10 @@ void accumulate_grad(const Tensor& t, const Tensor& g);
 void accumulate_grad_owned(const GradTarget& t, Tensor&& g);
 void accumulate_grad_owned(const Tensor& t, Tensor&& g);
 
-// accumulate_grad for an op that passes its output's gradient on unchanged (add): on t's first gradient t.grad
-// shares g's buffer, no copy. Only for g = the gradient backward() handed the closure, passed to one operand:
-// the tape drops the output's gradient right after the closure (non-leaf tensors keep none), so t.grad is then
-// the buffer's only owner; any other operand must take a copy (accumulate_grad), which reads g before t.grad
-// is next updated in place (an op on x + x: t.grad doubles in place, still right).
+// accumulate_grad for an op that passes its output's gradient on unchanged (add, to both operands): on t's first
+// gradient t.grad shares g's buffer, no copy. While another tensor still sees that buffer (the output's gradient
+// until the tape drops it right after the closure, the other operand's), a later accumulate_grad into t writes
+// its sum to a new buffer, so no one else's gradient changes (an op on x + x: t.grad = g + g, still right).
 void accumulate_grad_passed_on(const GradTarget& t, const Tensor& g);
 
 // Runs the tape backwards from `root`. With no `grad_root`, root must hold one element and is seeded with 1.

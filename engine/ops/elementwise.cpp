@@ -75,13 +75,11 @@ Shape broadcast_strides(const Shape& t_shape, const Shape& out) {
 }
 
 template <class F>
-void broadcast_general(const Tensor& a, const Tensor& b, Tensor& y, F f) {
-  const Shape& out = y.shape();
+void broadcast_general(const Tensor& a, const Tensor& b, const Shape& out, float* py, F f) {
   const Shape sa = broadcast_strides(a.shape(), out), sb = broadcast_strides(b.shape(), out);
   const float* pa = a.data();
   const float* pb = b.data();
-  float* py = y.data();
-  const int64_t n = y.numel();
+  const int64_t n = shape_numel(out);
   Shape idx(out.size(), 0);  // inline: no heap allocation
   int64_t oa = 0, ob = 0;
   for (int64_t i = 0; i < n; ++i) {
@@ -102,27 +100,31 @@ void broadcast_general(const Tensor& a, const Tensor& b, Tensor& y, F f) {
 enum class Binary { Add, Mul };
 
 // The forward of a op b with broadcasting, on contiguous operands.
-Tensor binary_forward(Binary op, const Tensor& a, const Tensor& b) {
-  const char* name = op == Binary::Add ? "add" : "mul";
-  Tensor y = Tensor::empty(broadcast_shapes(a.shape(), b.shape(), name));
+// Into y, of the broadcast shape `out`: the forward's own arithmetic, so a recompute gives its bits.
+void binary_forward_into(Binary op, const Tensor& a, const Tensor& b, const Shape& out, float* y) {
   if (a.shape() == b.shape()) {
-    if (op == Binary::Add) kernels::add_same_shape(a.data(), b.data(), y.data(), y.numel());
-    else kernels::mul_same_shape(a.data(), b.data(), y.data(), y.numel());
-    return y;
+    if (op == Binary::Add) kernels::add_same_shape(a.data(), b.data(), y, shape_numel(out));
+    else kernels::mul_same_shape(a.data(), b.data(), y, shape_numel(out));
+    return;
   }
   // Both + and * are commutative in IEEE arithmetic, so the channel operand may be either side.
   for (int side = 0; side < 2; ++side) {
     const Tensor& big = side == 0 ? a : b;
     const Tensor& small = side == 0 ? b : a;
-    if (big.shape() != y.shape()) continue;
-    if (auto s = channel_block(y.shape(), small.shape())) {
-      if (op == Binary::Add) kernels::channel_affine(*s, big.data(), nullptr, small.data(), y.data());
-      else kernels::channel_affine(*s, big.data(), small.data(), nullptr, y.data());
-      return y;
+    if (big.shape() != out) continue;
+    if (auto s = channel_block(out, small.shape())) {
+      if (op == Binary::Add) kernels::channel_affine(*s, big.data(), nullptr, small.data(), y);
+      else kernels::channel_affine(*s, big.data(), small.data(), nullptr, y);
+      return;
     }
   }
-  if (op == Binary::Add) broadcast_general(a, b, y, [](float u, float v) { return u + v; });
-  else broadcast_general(a, b, y, [](float u, float v) { return u * v; });
+  if (op == Binary::Add) broadcast_general(a, b, out, y, [](float u, float v) { return u + v; });
+  else broadcast_general(a, b, out, y, [](float u, float v) { return u * v; });
+}
+
+Tensor binary_forward(Binary op, const Tensor& a, const Tensor& b) {
+  Tensor y = Tensor::empty(broadcast_shapes(a.shape(), b.shape(), op == Binary::Add ? "add" : "mul"));
+  binary_forward_into(op, a, b, y.shape(), y.data());
   return y;
 }
 
@@ -178,15 +180,14 @@ Tensor add(const Tensor& a_in, const Tensor& b_in) {
     const GradTarget ta(a), tb(b);
     record_op("add", y, [ta, tb](const Tensor& grad_output) {
       const Tensor gy = grad_output.contiguous();
-      // The first operand's gradient is gy itself (no copy of it, see accumulate_grad_passed_on), the second's a copy.
+      // Both operands' gradients are gy itself, one buffer (see accumulate_grad_passed_on): no copy of it.
       if (ta.requires_grad()) accumulate_grad_passed_on(ta, reduce_to_shape(gy, ta.shape()));
-      if (tb.requires_grad()) accumulate_grad(tb, reduce_to_shape(gy, tb.shape()));
+      if (tb.requires_grad()) accumulate_grad_passed_on(tb, reduce_to_shape(gy, tb.shape()));
     });
     // The sum again from its operands (kept or recomputable): a residual block's output need not be kept.
     const SavedTensor sa(a), sb(b);
-    register_recompute(y, sa.depth() + sb.depth() + 1, [sa, sb](float* out) {
-      const Tensor u = binary_forward(Binary::Add, sa.values(), sb.values());
-      std::copy_n(u.data(), u.numel(), out);
+    register_recompute(y, sa.depth() + sb.depth() + 1, [sa, sb, shape = y.shape()](float* out) {
+      binary_forward_into(Binary::Add, sa.values(), sb.values(), shape, out);
     });
   }
   return y;
@@ -211,10 +212,10 @@ Tensor mul(const Tensor& a_in, const Tensor& b_in) {
     });
     // When the backward keeps both operands (the SE gate times a recomputable activation), y is recomputable.
     if (a_values.defined() && b_values.defined())
-      register_recompute(y, a_values.depth() + b_values.depth() + 1, [a_values, b_values](float* out) {
-        const Tensor u = binary_forward(Binary::Mul, a_values.values(), b_values.values());
-        std::copy_n(u.data(), u.numel(), out);
-      });
+      register_recompute(y, a_values.depth() + b_values.depth() + 1,
+                         [a_values, b_values, shape = y.shape()](float* out) {
+                           binary_forward_into(Binary::Mul, a_values.values(), b_values.values(), shape, out);
+                         });
   }
   return y;
 }
