@@ -60,6 +60,10 @@ struct BatchNormOptions {
   bool training = false;
   float momentum = 0.1f;  // PyTorch's convention: running = (1 - momentum) * running + momentum * batch
   float eps = 1e-5f;
+  // relu(batch_norm(x)) as one op (a conv-BN-ReLU in training): one pass for the affine map and the ReLU, and a
+  // backward that masks the gradient row by row instead of a ReLU backward reading and writing it whole. The
+  // same values as ops::relu of the plain op, bit for bit forward; the gradients within float rounding.
+  bool relu = false;
 };
 
 // x [N, C, H, W] (or [N, C]); weight, bias, running_mean, running_var [C].
@@ -67,6 +71,13 @@ struct BatchNormOptions {
 // place (unbiased variance), as torch.nn.BatchNorm2d does. Eval: uses the running statistics.
 Tensor batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, Tensor& running_mean,
                   Tensor& running_var, const BatchNormOptions& options);
+
+// relu(batch_norm(x) + residual) as one op (a ResNet block's end in training): residual has x's shape; one pass
+// forward (affine, sum and ReLU), and a backward that masks the gradient row by row and hands the masked gradient
+// to the residual, instead of a ReLU backward and an add. options.relu is implied. The same values as
+// ops::relu(ops::add(batch_norm(x), residual)) bit for bit forward; the same gradients (tests/engine).
+Tensor batch_norm_add_relu(const Tensor& x, const Tensor& weight, const Tensor& bias, Tensor& running_mean,
+                           Tensor& running_var, const Tensor& residual, const BatchNormOptions& options);
 
 // ConvNeXt's LayerNorm2d: x [N, C, H, W] normalised over C at every pixel; weight, bias [C].
 Tensor layer_norm_channels(const Tensor& x, const Tensor& weight, const Tensor& bias, float eps);

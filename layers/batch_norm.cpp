@@ -23,14 +23,31 @@ BatchNorm2d::BatchNorm2d(int64_t channels, const BatchNormConfig& config) : chan
   register_buffer("num_batches_tracked", num_batches_tracked);
 }
 
-Tensor BatchNorm2d::forward(const Tensor& x) {
+Tensor BatchNorm2d::run(const Tensor& x, bool relu, const Tensor& identity) {
   if (x.dim() < 2 || x.size(1) != channels_)
     throw std::invalid_argument("BatchNorm2d(" + std::to_string(channels_) + "): input of shape " +
                                 shape_to_string(x.shape()));
   if (is_training()) num_batches_tracked.data()[0] += 1.0f;
-  Tensor y = ops::batch_norm(x, weight, bias, running_mean, running_var,
-                             {.training = is_training(), .momentum = config_.momentum, .eps = config_.eps});
+  const ops::BatchNormOptions options{
+      .training = is_training(), .momentum = config_.momentum, .eps = config_.eps, .relu = relu};
+  Tensor y = identity.defined()
+                 ? ops::batch_norm_add_relu(x, weight, bias, running_mean, running_var, identity, options)
+                 : ops::batch_norm(x, weight, bias, running_mean, running_var, options);
   layer_trace::record_layer(*this, "BatchNorm2d", x, y);
+  return y;
+}
+
+Tensor BatchNorm2d::forward(const Tensor& x) { return run(x, /*relu=*/false); }
+
+Tensor BatchNorm2d::forward_relu(const Tensor& x, const Module& owner) {
+  Tensor y = run(x, /*relu=*/true);
+  layer_trace::record_layer(owner, "ReLU", y, y);
+  return y;
+}
+
+Tensor BatchNorm2d::forward_add_relu(const Tensor& x, const Tensor& identity, const Module& owner) {
+  Tensor y = run(x, /*relu=*/true, identity);
+  layer_trace::record_layer(owner, "ReLU", y, y);
   return y;
 }
 

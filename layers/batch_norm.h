@@ -20,6 +20,12 @@ class BatchNorm2d : public Layer {
  public:
   explicit BatchNorm2d(int64_t channels, const BatchNormConfig& config = {});
   Tensor forward(const Tensor& x) override;
+  // relu(forward(x)) as one op (ops::BatchNormOptions::relu: one pass forward, no ReLU backward), reported to the
+  // layer trace as this BatchNorm2d and then a ReLU of `owner`'s, as apply_activation would.
+  Tensor forward_relu(const Tensor& x, const Module& owner);
+  // relu(forward(x) + identity) as one op (ops::batch_norm_add_relu: a residual block's end), reported as
+  // forward_relu is (the sum, as ops::add, is not reported).
+  Tensor forward_add_relu(const Tensor& x, const Tensor& identity, const Module& owner);
   void reset_default();  // weight 1, bias 0, running mean 0, var 1, counter 0
 
   // scale = weight / sqrt(running_var + eps), shift = bias - running_mean * scale, computed in double.
@@ -34,6 +40,7 @@ class BatchNorm2d : public Layer {
   Tensor weight, bias, running_mean, running_var, num_batches_tracked;
 
  private:
+  Tensor run(const Tensor& x, bool relu, const Tensor& identity = Tensor());
   int64_t channels_;
   BatchNormConfig config_;
 };

@@ -69,7 +69,7 @@ Tensor ConvBnFold::forward(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn)
 }
 
 Tensor ConvBnFold::forward_relu(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn, const Module& owner) {
-  if (!can_fold(x, conv, bn)) return apply_activation(Activation::ReLU, bn.forward(const_cast<Conv2d&>(conv).forward(x)), owner);
+  if (!can_fold(x, conv, bn)) return bn.forward_relu(const_cast<Conv2d&>(conv).forward(x), owner);
   Tensor y = run_folded(x, conv, bn, /*relu=*/true, Tensor());
   layer_trace::record_layer(owner, "ReLU", y, y);
   return y;
@@ -77,7 +77,8 @@ Tensor ConvBnFold::forward_relu(const Tensor& x, const Conv2d& conv, BatchNorm2d
 
 Tensor ConvBnFold::forward_add_relu(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn, const Tensor& identity,
                                     const Module& owner) {
-  if (!can_fold(x, conv, bn) || any_requires_grad({&identity}))
+  if (!can_fold(x, conv, bn)) return bn.forward_add_relu(const_cast<Conv2d&>(conv).forward(x), identity, owner);
+  if (any_requires_grad({&identity}))
     return apply_activation(Activation::ReLU, ops::add(forward(x, conv, bn), identity), owner);
   Tensor y = run_folded(x, conv, bn, /*relu=*/true, identity);
   layer_trace::record_layer(owner, "ReLU", y, y);
@@ -93,6 +94,8 @@ Tensor ConvBnFold::forward_fused(const Tensor& x, const Conv2d& conv, BatchNorm2
                                  const Tensor& identity, const Module& owner) {
   const bool with_identity = identity.defined();
   if (!fusable(activation) || !can_fold(x, conv, bn) || (with_identity && any_requires_grad({&identity}))) {
+    if (activation == Activation::ReLU && !with_identity)  // here only unfoldable: the BatchNorm takes the ReLU
+      return bn.forward_relu(const_cast<Conv2d&>(conv).forward(x), owner);
     Tensor y = forward(x, conv, bn);
     if (with_identity) y = ops::add(y, identity);
     return apply_activation(activation, y, owner);

@@ -20,7 +20,8 @@ class ConvBnFold {
   // relu(bn(conv(x))); when folded, the ReLU runs in the convolution's epilogue. The ReLU is reported to the
   // layer trace as `owner`'s, as apply_activation(ReLU, ., owner) would.
   Tensor forward_relu(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn, const Module& owner);
-  // relu(bn(conv(x)) + identity): a residual block's end, in the epilogue when folded (the sum is not reported
+  // relu(bn(conv(x)) + identity): a residual block's end, in the epilogue when folded, else in the BatchNorm
+  // (BatchNorm2d::forward_add_relu) while the identity needs no folded path (the sum is not reported
   // to the trace, as ops::add is not; the ReLU is, as `owner`'s).
   Tensor forward_add_relu(const Tensor& x, const Conv2d& conv, BatchNorm2d& bn, const Tensor& identity,
                           const Module& owner);

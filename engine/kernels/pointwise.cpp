@@ -94,6 +94,12 @@ void channel_affine(const ChannelAffineShape& s, const float* x, const float* sc
     const float* xr = x + r * s.inner;
     float* yr = y + r * s.inner;
     int64_t done = 0;
+    if (s.relu) {
+      if (isa == Isa::Avx512) done = avx512::affine_relu(xr, a, b, yr, s.inner);
+      else if (isa == Isa::Avx2) done = avx2::affine_relu(xr, a, b, yr, s.inner);
+      for (int64_t i = done; i < s.inner; ++i) yr[i] = unary_reference(Unary::Relu, xr[i] * a + b);
+      return;
+    }
     if (isa == Isa::Avx512) done = avx512::affine(xr, a, b, yr, s.inner);
     else if (isa == Isa::Avx2) done = avx2::affine(xr, a, b, yr, s.inner);
     for (int64_t i = done; i < s.inner; ++i) yr[i] = xr[i] * a + b;
@@ -104,6 +110,63 @@ void channel_affine(const ChannelAffineShape& s, const float* x, const float* sc
   }
 #pragma omp parallel for schedule(static) num_threads(num_threads())
   for (int64_t r = 0; r < rows; ++r) row(r);
+}
+
+namespace {
+// The mask of a row's tail from element `done` on.
+BatchNormRowMask shifted(BatchNormRowMask m, int64_t done) {
+  if (m.residual) m.residual += done;
+  if (m.masked) m.masked += done;
+  return m;
+}
+}  // namespace
+
+void channel_affine_add_relu(const ChannelAffineShape& s, const float* x, const float* scale, const float* shift,
+                             const float* residual, float* y) {
+  const Isa isa = active_isa();
+  const int64_t rows = s.outer * s.channels;
+  auto row = [&](int64_t r) {
+    const int64_t k = s.per_outer ? r : r % s.channels;
+    const float a = scale ? scale[k] : 1.0f;
+    const float b = shift ? shift[k] : 0.0f;
+    const float* xr = x + r * s.inner;
+    const float* rr = residual + r * s.inner;
+    float* yr = y + r * s.inner;
+    int64_t done = 0;
+    if (isa == Isa::Avx512) done = avx512::affine_add_relu(xr, a, b, rr, yr, s.inner);
+    else if (isa == Isa::Avx2) done = avx2::affine_add_relu(xr, a, b, rr, yr, s.inner);
+    for (int64_t i = done; i < s.inner; ++i) yr[i] = unary_reference(Unary::Relu, (xr[i] * a + b) + rr[i]);
+  };
+  if (rows * s.inner < kParallelMin || num_threads() <= 1) {
+    for (int64_t r = 0; r < rows; ++r) row(r);
+    return;
+  }
+#pragma omp parallel for schedule(static) num_threads(num_threads())
+  for (int64_t r = 0; r < rows; ++r) row(r);
+}
+
+// The vector prefix on the active ISA, the tail by the reference: the same split as channel_affine's rows, so the
+// ReLU mask is recomputed by the arithmetic that made each element.
+void batch_norm_row_sums(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,
+                         double* sum_gy, double* sum_gy_xc) {
+  const Isa isa = active_isa();
+  int64_t done = 0;
+  double g = 0.0, gx = 0.0;
+  if (isa == Isa::Avx512) done = avx512::batch_norm_row_sums(x, gy, n, mf, mask, &g, &gx);
+  else if (isa == Isa::Avx2) done = avx2::batch_norm_row_sums(x, gy, n, mf, mask, &g, &gx);
+  double tail_g = 0.0, tail_x = 0.0;
+  batch_norm_row_sums_reference(x + done, gy + done, n - done, mf, shifted(mask, done), &tail_g, &tail_x);
+  *sum_gy = g + tail_g;
+  *sum_gy_xc = gx + tail_x;
+}
+
+void batch_norm_row_apply(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,
+                          float kf, float bf, float cf, float* gx) {
+  const Isa isa = active_isa();
+  int64_t done = 0;
+  if (isa == Isa::Avx512) done = avx512::batch_norm_row_apply(x, gy, n, mf, mask, kf, bf, cf, gx);
+  else if (isa == Isa::Avx2) done = avx2::batch_norm_row_apply(x, gy, n, mf, mask, kf, bf, cf, gx);
+  batch_norm_row_apply_reference(x + done, gy + done, n - done, mf, shifted(mask, done), kf, bf, cf, gx + done);
 }
 
 namespace {

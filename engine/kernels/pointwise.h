@@ -8,6 +8,7 @@
 // the math at the edges.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 
@@ -114,9 +115,11 @@ void unary_backward_reference(Unary op, const T* x, const T* gy, T* gx, int64_t 
 // y[o, c, i] = x[o, c, i] * scale[c] + shift[c] for o < outer, c < channels, i < inner.
 // scale or shift may be null (1 and 0). With outer_broadcast, scale and shift are [outer, channels]
 // (one row per sample, as squeeze-excitation's [N, C, 1, 1] gate) instead of [channels].
+// With relu, y = relu(x * scale[c] + shift[c]): a training BatchNorm and the ReLU after it in one pass.
 struct ChannelAffineShape {
   int64_t outer = 1, channels = 1, inner = 1;
   bool per_outer = false;  // scale/shift indexed by (o, c) instead of c
+  bool relu = false;
 };
 
 template <class T>
@@ -127,8 +130,62 @@ void channel_affine_reference(const ChannelAffineShape& s, const T* x, const T* 
       const T a = scale ? scale[k] : T(1);
       const T b = shift ? shift[k] : T(0);
       const int64_t base = (o * s.channels + c) * s.inner;
-      for (int64_t i = 0; i < s.inner; ++i) y[base + i] = x[base + i] * a + b;
+      for (int64_t i = 0; i < s.inner; ++i) {
+        const T v = x[base + i] * a + b;
+        y[base + i] = s.relu ? unary_reference(Unary::Relu, v) : v;
+      }
     }
+  }
+}
+
+// The two per-row passes of a training BatchNorm's backward (ops::batch_norm), on one row of n elements (one
+// image's plane of one channel), optionally through the ReLU that followed it: with mask.relu, gy counts only
+// where the forward's y = x * a + b, recomputed with channel_affine's own arithmetic (so on the same elements),
+// is > 0.
+//   sums:   *sum_gy = sum gy,  *sum_gy_xc = sum gy (x - mf)   (float within blocks of kBatchNormSumBlock, double
+//           across them: the rounding error of a 256-term float sum, not of an n-term one)
+//   apply:  gx = kf gy + bf (x - mf) + cf
+// The scalar loops (batch_norm_row_*_reference, float arithmetic as written) are the oracle; the dispatched ones
+// run whole vectors on the active ISA (FMAs) and the tail through the reference. Not threaded (the op splits
+// channels).
+struct BatchNormRowMask {
+  bool relu = false;
+  float a = 1.0f, b = 0.0f;  // the forward's scale and shift of this row's channel
+  // relu(x a + b + residual) instead (a ResNet block's end, channel_affine_add_relu): this row of the residual,
+  // and where the sums pass stores the masked gy (the residual's gradient, and apply's gy after it).
+  const float* residual = nullptr;
+  float* masked = nullptr;
+};
+constexpr int64_t kBatchNormSumBlock = 256;
+
+inline bool batch_norm_row_passes(const BatchNormRowMask& m, const float* x, int64_t i) {
+  if (!m.relu) return true;
+  return m.residual ? (x[i] * m.a + m.b) + m.residual[i] > 0.0f : x[i] * m.a + m.b > 0.0f;
+}
+
+inline void batch_norm_row_sums_reference(const float* x, const float* gy, int64_t n, float mf,
+                                          const BatchNormRowMask& mask, double* sum_gy, double* sum_gy_xc) {
+  double total_g = 0.0, total_x = 0.0;
+  for (int64_t i0 = 0; i0 < n; i0 += kBatchNormSumBlock) {
+    float block_g = 0.0f, block_x = 0.0f;
+    for (int64_t i = i0; i < std::min(n, i0 + kBatchNormSumBlock); ++i) {
+      const float g = batch_norm_row_passes(mask, x, i) ? gy[i] : 0.0f;
+      if (mask.masked) mask.masked[i] = g;
+      block_g += g;
+      block_x += g * (x[i] - mf);
+    }
+    total_g += block_g;
+    total_x += block_x;
+  }
+  *sum_gy = total_g;
+  *sum_gy_xc = total_x;
+}
+
+inline void batch_norm_row_apply_reference(const float* x, const float* gy, int64_t n, float mf,
+                                           const BatchNormRowMask& mask, float kf, float bf, float cf, float* gx) {
+  for (int64_t i = 0; i < n; ++i) {
+    const float g = batch_norm_row_passes(mask, x, i) ? gy[i] : 0.0f;
+    gx[i] = kf * g + bf * (x[i] - mf) + cf;
   }
 }
 
@@ -139,6 +196,14 @@ void unary_backward(Unary op, const float* x, const float* gy, float* gx, int64_
 void add_same_shape(const float* a, const float* b, float* y, int64_t n);
 void mul_same_shape(const float* a, const float* b, float* y, int64_t n);
 void channel_affine(const ChannelAffineShape& s, const float* x, const float* scale, const float* shift, float* y);
+// y = relu((x * scale[c] + shift[c]) + residual), the affine part as channel_affine computes it (s.relu ignored):
+// a training BatchNorm, the residual sum and the ReLU of a ResNet block's end in one pass.
+void channel_affine_add_relu(const ChannelAffineShape& s, const float* x, const float* scale, const float* shift,
+                             const float* residual, float* y);
+void batch_norm_row_sums(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,
+                         double* sum_gy, double* sum_gy_xc);
+void batch_norm_row_apply(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,
+                          float kf, float bf, float cf, float* gx);
 
 // LayerNorm over C at positions [i0, i1) of row o of [outer, C, inner] (ConvNeXt's LayerNorm2d on NCHW): the
 // outputs of layer_norm_tile_forward (y, and mean and invstd per position), computed in float by the corrected
@@ -160,6 +225,14 @@ int64_t unary_backward(Unary op, const float* x, const float* gy, float* gx, int
 int64_t add(const float* a, const float* b, float* y, int64_t n);
 int64_t mul(const float* a, const float* b, float* y, int64_t n);
 int64_t affine(const float* x, float a, float b, float* y, int64_t n);  // y = x * a + b
+int64_t affine_relu(const float* x, float a, float b, float* y, int64_t n);  // y = relu(x * a + b)
+int64_t affine_add_relu(const float* x, float a, float b, const float* r, float* y, int64_t n);  // relu(x a + b + r)
+// The whole-block prefix of batch_norm_row_sums (its length, a multiple of kBatchNormSumBlock or of the vector
+// width at the end; the sums of that prefix) and the whole-vector prefix of batch_norm_row_apply.
+int64_t batch_norm_row_sums(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,
+                            double* sum_gy, double* sum_gy_xc);
+int64_t batch_norm_row_apply(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,
+                             float kf, float bf, float cf, float* gx);
 }  // namespace avx2
 namespace avx512 {
 int64_t layer_norm_row(int64_t channels, int64_t inner, const float* x, const float* w, const float* b, float eps,
@@ -169,6 +242,14 @@ int64_t unary_backward(Unary op, const float* x, const float* gy, float* gx, int
 int64_t add(const float* a, const float* b, float* y, int64_t n);
 int64_t mul(const float* a, const float* b, float* y, int64_t n);
 int64_t affine(const float* x, float a, float b, float* y, int64_t n);
+int64_t affine_relu(const float* x, float a, float b, float* y, int64_t n);  // y = relu(x * a + b)
+int64_t affine_add_relu(const float* x, float a, float b, const float* r, float* y, int64_t n);  // relu(x a + b + r)
+// The whole-block prefix of batch_norm_row_sums (its length, a multiple of kBatchNormSumBlock or of the vector
+// width at the end; the sums of that prefix) and the whole-vector prefix of batch_norm_row_apply.
+int64_t batch_norm_row_sums(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,
+                            double* sum_gy, double* sum_gy_xc);
+int64_t batch_norm_row_apply(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,
+                             float kf, float bf, float cf, float* gx);
 }  // namespace avx512
 
 }  // namespace omniloc::kernels

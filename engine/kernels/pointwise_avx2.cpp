@@ -52,6 +52,20 @@ int64_t unary_backward(Unary op, const float* x, const float* gy, float* gx, int
 int64_t add(const float* a, const float* b, float* y, int64_t n) { return simd::add<Vec>(a, b, y, n); }
 int64_t mul(const float* a, const float* b, float* y, int64_t n) { return simd::mul<Vec>(a, b, y, n); }
 int64_t affine(const float* x, float a, float b, float* y, int64_t n) { return simd::affine<Vec>(x, a, b, y, n); }
+int64_t affine_relu(const float* x, float a, float b, float* y, int64_t n) {
+  return simd::affine_relu<Vec>(x, a, b, y, n);
+}
+int64_t affine_add_relu(const float* x, float a, float b, const float* r, float* y, int64_t n) {
+  return simd::affine_add_relu<Vec>(x, a, b, r, y, n);
+}
+int64_t batch_norm_row_sums(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,
+                            double* sum_gy, double* sum_gy_xc) {
+  return simd::batch_norm_row_sums<Vec>(x, gy, n, mf, mask, sum_gy, sum_gy_xc);
+}
+int64_t batch_norm_row_apply(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,
+                             float kf, float bf, float cf, float* gx) {
+  return simd::batch_norm_row_apply<Vec>(x, gy, n, mf, mask, kf, bf, cf, gx);
+}
 int64_t layer_norm_row(int64_t channels, int64_t inner, const float* x, const float* w, const float* b, float eps,
                        int64_t n, float* y, float* mean, float* invstd) {
   return simd::layer_norm_row<Vec>(channels, inner, x, w, b, eps, n, y, mean, invstd);

@@ -12,6 +12,7 @@
 // only by the polynomial exp (a few ulp), GELU by the piecewise-polynomial normal CDF (~1e-7 |x|).
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 
 #include "engine/kernels/pointwise.h"
@@ -182,6 +183,83 @@ int64_t affine(const float* x, float a, float b, float* y, int64_t n) {
   const int64_t w = V::kWidth, full = n / w * w;
   const auto va = V::set1(a), vb = V::set1(b);
   for (int64_t i = 0; i < full; i += w) V::store(y + i, V::fmadd(V::load(x + i), va, vb));
+  return full;
+}
+
+template <class V>
+int64_t affine_relu(const float* x, float a, float b, float* y, int64_t n) {
+  const int64_t w = V::kWidth, full = n / w * w;
+  const auto va = V::set1(a), vb = V::set1(b), zero = V::set1(0.0f);
+  for (int64_t i = 0; i < full; i += w) {
+    const auto v = V::fmadd(V::load(x + i), va, vb);
+    V::store(y + i, V::select_gt(v, zero, v, zero));
+  }
+  return full;
+}
+
+template <class V>
+int64_t affine_add_relu(const float* x, float a, float b, const float* r, float* y, int64_t n) {
+  const int64_t w = V::kWidth, full = n / w * w;
+  const auto va = V::set1(a), vb = V::set1(b), zero = V::set1(0.0f);
+  for (int64_t i = 0; i < full; i += w) {
+    const auto v = V::add(V::fmadd(V::load(x + i), va, vb), V::load(r + i));
+    V::store(y + i, V::select_gt(v, zero, v, zero));
+  }
+  return full;
+}
+
+// gy, or 0 where the ReLU after the BatchNorm blocked it: the mask from y = x * a + b (+ residual) as affine,
+// affine_relu and affine_add_relu compute it (one FMA, then the add), so it is the forward's own.
+template <class V>
+typename V::type batch_norm_masked(const BatchNormRowMask& mask, const float* x, const float* gy, int64_t i) {
+  const auto g = V::load(gy + i);
+  if (!mask.relu) return g;
+  const auto zero = V::set1(0.0f);
+  auto y = V::fmadd(V::load(x + i), V::set1(mask.a), V::set1(mask.b));
+  if (mask.residual) y = V::add(y, V::load(mask.residual + i));
+  return V::select_gt(y, zero, g, zero);
+}
+
+// Whole vectors only; blocks of kBatchNormSumBlock summed lane-wise in float, each block's lanes in double.
+template <class V>
+int64_t batch_norm_row_sums(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,
+                            double* sum_gy, double* sum_gy_xc) {
+  const int64_t w = V::kWidth, full = n / w * w;
+  const auto vm = V::set1(mf);
+  double total_g = 0.0, total_x = 0.0;
+  for (int64_t i0 = 0; i0 < full; i0 += kBatchNormSumBlock) {
+    const int64_t i1 = std::min(full, i0 + kBatchNormSumBlock);
+    auto acc_g = V::set1(0.0f), acc_x = V::set1(0.0f);
+    for (int64_t i = i0; i < i1; i += w) {
+      const auto xv = V::load(x + i);
+      const auto g = batch_norm_masked<V>(mask, x, gy, i);
+      if (mask.masked) V::store(mask.masked + i, g);
+      acc_g = V::add(acc_g, g);
+      acc_x = V::fmadd(g, V::sub(xv, vm), acc_x);
+    }
+    alignas(64) float lanes_g[V::kWidth], lanes_x[V::kWidth];
+    V::store(lanes_g, acc_g);
+    V::store(lanes_x, acc_x);
+    for (int64_t l = 0; l < w; ++l) {
+      total_g += lanes_g[l];
+      total_x += lanes_x[l];
+    }
+  }
+  *sum_gy = total_g;
+  *sum_gy_xc = total_x;
+  return full;
+}
+
+template <class V>
+int64_t batch_norm_row_apply(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,
+                             float kf, float bf, float cf, float* gx) {
+  const int64_t w = V::kWidth, full = n / w * w;
+  const auto vm = V::set1(mf), vk = V::set1(kf), vb = V::set1(bf), vc = V::set1(cf);
+  for (int64_t i = 0; i < full; i += w) {
+    const auto xv = V::load(x + i);
+    const auto g = batch_norm_masked<V>(mask, x, gy, i);
+    V::store(gx + i, V::fmadd(vk, g, V::fmadd(vb, V::sub(xv, vm), vc)));
+  }
   return full;
 }
 

@@ -85,15 +85,24 @@ void channel_stats_fast(const kernels::NormShape& s, const float* x, int64_t c, 
 // kernels::batch_norm_channel_backward's math: gw = sum gy xhat, gb = sum gy, and
 // gx = k (gy - [mean gy] - xhat [mean gy xhat]) with k = w invstd (brackets only through the statistics),
 // here as gx = k gy + B (x - mf) + C in float, with sum gy (x - mean) = sum gy (x - mf) - (mean - mf) sum gy.
+// With mask.relu, gy is the gradient of the ReLU after the BatchNorm, masked row by row (kernels::batch_norm_row_*).
+// With a residual (relu(bn(x) + residual)), the masked gy goes to `masked` (the residual's gradient) in the sums
+// pass, and the apply pass reads it from there.
 void channel_backward_fast(const kernels::NormShape& s, const float* x, const float* gy, int64_t c, double mean,
-                           double invstd, double w, bool through_stats, float* gx, double* gw, double* gb) {
+                           double invstd, double w, bool through_stats, kernels::BatchNormRowMask mask,
+                           const float* residual, float* masked, float* gx, double* gw, double* gb) {
   const float mf = static_cast<float>(mean);
   const double shift = mean - static_cast<double>(mf);
-  double sum_gy, sum_gy_xc;
-  channel_sums(s, c, &sum_gy, &sum_gy_xc, [x, gy, mf](int64_t i, float& a, float& b) {
-    a += gy[i];
-    b += gy[i] * (x[i] - mf);
-  });
+  double sum_gy = 0.0, sum_gy_xc = 0.0;
+  for (int64_t o = 0; o < s.outer; ++o) {
+    const int64_t base = (o * s.channels + c) * s.inner;
+    if (residual) mask.residual = residual + base, mask.masked = masked + base;
+    double row_gy, row_gy_xc;
+    kernels::batch_norm_row_sums(x + base, gy + base, s.inner, mf, mask, &row_gy, &row_gy_xc);
+    sum_gy += row_gy;
+    sum_gy_xc += row_gy_xc;
+  }
+  if (residual) gy = masked, mask = {};
   const double sum_gy_xhat = (sum_gy_xc - shift * sum_gy) * invstd;
   *gw = sum_gy_xhat;
   *gb = sum_gy;
@@ -107,18 +116,25 @@ void channel_backward_fast(const kernels::NormShape& s, const float* x, const fl
   const float cf = static_cast<float>(-k * mean_gy - bd * shift);
   for (int64_t o = 0; o < s.outer; ++o) {
     const int64_t base = (o * s.channels + c) * s.inner;
-#pragma omp simd
-    for (int64_t i = base; i < base + s.inner; ++i) gx[i] = kf * gy[i] + bf * (x[i] - mf) + cf;
+    kernels::batch_norm_row_apply(x + base, gy + base, s.inner, mf, mask, kf, bf, cf, gx + base);
   }
 }
 
 }  // namespace
 
-Tensor batch_norm(const Tensor& x_in, const Tensor& weight, const Tensor& bias, Tensor& running_mean,
-                  Tensor& running_var, const BatchNormOptions& options) {
+namespace {
+
+// batch_norm, and with a residual batch_norm_add_relu.
+Tensor batch_norm_impl(const Tensor& x_in, const Tensor& weight, const Tensor& bias, Tensor& running_mean,
+                       Tensor& running_var, const Tensor& residual_in, const BatchNormOptions& options) {
   if (x_in.dim() < 2)
     throw std::invalid_argument("batch_norm: input " + shape_to_string(x_in.shape()) + " needs at least [N, C]");
+  const bool with_residual = residual_in.defined();
+  if (with_residual && residual_in.shape() != x_in.shape())
+    throw std::invalid_argument("batch_norm_add_relu: residual " + shape_to_string(residual_in.shape()) +
+                                " for input " + shape_to_string(x_in.shape()));
   const Tensor x = x_in.contiguous();
+  const Tensor residual = with_residual ? residual_in.contiguous() : Tensor();
   kernels::NormShape s;
   s.outer = x.size(0);
   s.channels = x.size(1);
@@ -177,31 +193,48 @@ Tensor batch_norm(const Tensor& x_in, const Tensor& weight, const Tensor& bias, 
     shift[c] = static_cast<float>(bc - saved->mean[c] * wc * saved->invstd[c]);
   }
   Tensor y = Tensor::empty(x.shape());
-  kernels::channel_affine({s.outer, C, s.inner, false}, x.data(), scale.data(), shift.data(), y.data());
+  const kernels::ChannelAffineShape affine_shape{s.outer, C, s.inner, false, options.relu || with_residual};
+  if (with_residual)
+    kernels::channel_affine_add_relu(affine_shape, x.data(), scale.data(), shift.data(), residual.data(), y.data());
+  else
+    kernels::channel_affine(affine_shape, x.data(), scale.data(), shift.data(), y.data());
 
   // ---- backward
-  if (any_requires_grad({&x, &weight, &bias})) {
+  if (any_requires_grad({&x, &weight, &bias, &residual})) {
     // Kept: x (the backward's xhat comes from it and the per-channel mean / invstd), the weight's values (gx's
     // factor w invstd; a parameter, alive anyway) and the three gradient slots; not the output.
     const bool through_stats = options.training;
     const GradTarget tx(x), tw(weight), tb(bias);
     const Tensor w_values = weight.defined() ? weight.detach() : Tensor();
     const SavedTensor sx(x);
-    record_op("batch_norm", y, [sx, w_values, tx, tw, tb, saved, s, through_stats](const Tensor& g) {
+    // With a residual: its values (the ReLU's mask needs the sum) and its gradient slot.
+    const SavedTensor sr = with_residual ? SavedTensor(residual) : SavedTensor();
+    const GradTarget tr = with_residual ? GradTarget(residual) : GradTarget();
+    // The forward's scale and shift: the ReLU's mask in the backward, and y again for a recompute.
+    auto affine = std::make_shared<std::pair<std::vector<float>, std::vector<float>>>(std::move(scale), std::move(shift));
+    const bool relu = options.relu || with_residual;
+    record_op(with_residual ? "batch_norm_add_relu" : relu ? "batch_norm_relu" : "batch_norm", y,
+              [sx, sr, w_values, tx, tw, tb, tr, saved, s, through_stats, relu, affine](const Tensor& g) {
       const Tensor gy = g.contiguous();
       const Tensor x = sx.values();
+      const Tensor r = sr.defined() ? sr.values() : Tensor();
       const int64_t C = s.channels;
       Tensor gx = tx.requires_grad() ? Tensor::empty(x.shape()) : Tensor();
+      Tensor gr = r.defined() ? Tensor::empty(x.shape()) : Tensor();  // the masked gy: the residual's gradient
       std::vector<double> gw(static_cast<size_t>(C)), gb(static_cast<size_t>(C));
       const float* px = x.data();
       const float* pg = gy.data();
       float* pgx = gx.defined() ? gx.data() : nullptr;
       const float* w = w_values.defined() ? w_values.data() : nullptr;
 #pragma omp parallel for schedule(static) num_threads(num_threads()) if (x.numel() > (1 << 15))
-      for (int64_t c = 0; c < C; ++c)
-        channel_backward_fast(s, px, pg, c, saved->mean[c], saved->invstd[c], w ? w[c] : 1.0, through_stats, pgx,
-                              &gw[c], &gb[c]);
+      for (int64_t c = 0; c < C; ++c) {
+        const kernels::BatchNormRowMask mask{relu, affine->first[c], affine->second[c]};
+        channel_backward_fast(s, px, pg, c, saved->mean[c], saved->invstd[c], w ? w[c] : 1.0, through_stats, mask,
+                              r.defined() ? r.data() : nullptr, r.defined() ? gr.data() : nullptr, pgx, &gw[c],
+                              &gb[c]);
+      }
       if (gx.defined()) accumulate_grad_owned(tx, std::move(gx));
+      if (gr.defined()) accumulate_grad_owned(tr, std::move(gr));
       if (tw.requires_grad()) {
         Tensor t = Tensor::empty({C});
         for (int64_t c = 0; c < C; ++c) t.data()[c] = static_cast<float>(gw[c]);
@@ -213,16 +246,31 @@ Tensor batch_norm(const Tensor& x_in, const Tensor& weight, const Tensor& bias, 
         accumulate_grad_owned(tb, std::move(t));
       }
     });
-    // y is the same affine map of the saved x: recomputable in one pass by whoever needs it (the activation
-    // after it, the next convolution), so y itself need not be kept.
-    auto affine = std::make_shared<std::pair<std::vector<float>, std::vector<float>>>(std::move(scale), std::move(shift));
-    register_recompute(y, sx.depth() + 1, [sx, affine, s](float* out) {
+    // y is the same affine map (and ReLU) of the saved x: recomputable in one pass by whoever needs it (the
+    // activation after it, the next convolution), so y itself need not be kept.
+    register_recompute(y, sx.depth() + sr.depth() + 1, [sx, sr, affine, affine_shape](float* out) {
       const Tensor v = sx.values();
-      kernels::channel_affine({s.outer, s.channels, s.inner, false}, v.data(), affine->first.data(),
-                              affine->second.data(), out);
-    });
+      if (sr.defined())
+        kernels::channel_affine_add_relu(affine_shape, v.data(), affine->first.data(), affine->second.data(),
+                                         sr.values().data(), out);
+      else
+        kernels::channel_affine(affine_shape, v.data(), affine->first.data(), affine->second.data(), out);
+    }, /*shared=*/with_residual);
   }
   return y;
+}
+
+}  // namespace
+
+Tensor batch_norm(const Tensor& x, const Tensor& weight, const Tensor& bias, Tensor& running_mean,
+                  Tensor& running_var, const BatchNormOptions& options) {
+  return batch_norm_impl(x, weight, bias, running_mean, running_var, Tensor(), options);
+}
+
+Tensor batch_norm_add_relu(const Tensor& x, const Tensor& weight, const Tensor& bias, Tensor& running_mean,
+                           Tensor& running_var, const Tensor& residual, const BatchNormOptions& options) {
+  if (!residual.defined()) throw std::invalid_argument("batch_norm_add_relu: no residual");
+  return batch_norm_impl(x, weight, bias, running_mean, running_var, residual, options);
 }
 
 }  // namespace omniloc::ops

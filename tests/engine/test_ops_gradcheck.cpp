@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <functional>
+#include <string>
 #include <vector>
 
 #include "engine/kernels/cpu_features.h"
@@ -284,6 +285,68 @@ TEST(FastPath, AddMulAffineMatchTheReference) {
         const float a = sc[7 + (shape.per_outer ? o * shape.channels + c : c)];
         ASSERT_LE(std::fabs(double(y[i]) - ref[i]), std::ldexp(std::fabs(double(x[i]) * a), -24) + std::ldexp(std::fabs(ref[i]), -23))
             << kernels::isa_name(isa) << " at " << i;
+      }
+    }
+  }
+}
+
+// A training BatchNorm's backward row passes (kernels::batch_norm_row_*) on every ISA. The ReLU mask is the
+// forward's own: apply with kf = 1, bf = cf = 0 returns gy exactly where channel_affine's ReLU kept y > 0 and 0
+// elsewhere, bit for bit, also for x on and next to the kink (x a + b = 0). The sums are within the float
+// blocks' rounding of the reference's (both sum blocks of 256 terms in float, in different orders: 256 x 2^-24 of
+// the summed magnitudes, doubled), apply within two roundings of each of its three terms.
+TEST(FastPath, BatchNormRowPassesMatchTheReferenceAndTheForwardsMask) {
+  Rng rng(7);
+  const float a = 0.75f, b = -0.3f, mf = 0.1f, kf = 1.3f, bf = -0.2f, cf = 0.05f;
+  for (int64_t n : {1, 15, 16, 17, 100, 256, 257, 1000}) {
+    std::vector<float> x(n), gy(n);
+    for (int64_t i = 0; i < n; ++i) x[i] = rng.normal(), gy[i] = rng.normal();
+    // At the kink one rounding (the vector FMA) and two (the scalar reference) may disagree on the sign of y, so
+    // those inputs go to the mask check only, which compares each path with the forward on the same ISA.
+    std::vector<float> x_kink = x;
+    if (n > 8) {
+      const float kink = -b / a;
+      x_kink[3] = kink, x_kink[5] = std::nextafter(kink, 1.0f), x_kink[7] = std::nextafter(kink, -1.0f);
+    }
+    for (const bool relu : {false, true}) {
+      const kernels::BatchNormRowMask mask{relu, a, b};
+      double ref_g, ref_x, mag_g = 0, mag_x = 0, mag_apply = 0;
+      kernels::batch_norm_row_sums_reference(x.data(), gy.data(), n, mf, mask, &ref_g, &ref_x);
+      std::vector<float> ref_apply(n);
+      kernels::batch_norm_row_apply_reference(x.data(), gy.data(), n, mf, mask, kf, bf, cf, ref_apply.data());
+      for (int64_t i = 0; i < n; ++i) {
+        mag_g += std::fabs(gy[i]), mag_x += std::fabs(double(gy[i]) * (x[i] - mf));
+        mag_apply = std::max<double>(mag_apply, std::fabs(kf * gy[i]) + std::fabs(bf * (x[i] - mf)) + std::fabs(cf));
+      }
+      for (kernels::Isa isa : kernels::supported_isas()) {
+        kernels::ScopedIsa scoped(isa);
+        const std::string where = std::string(kernels::isa_name(isa)) + " n " + std::to_string(n) +
+                                  (relu ? " relu" : "");
+        double g, gx;
+        kernels::batch_norm_row_sums(x.data(), gy.data(), n, mf, mask, &g, &gx);
+        EXPECT_NEAR(g, ref_g, std::ldexp(mag_g, -15)) << where;
+        EXPECT_NEAR(gx, ref_x, std::ldexp(mag_x, -15)) << where;
+        std::vector<float> out(n), y(n);
+        kernels::batch_norm_row_apply(x.data(), gy.data(), n, mf, mask, kf, bf, cf, out.data());
+        for (int64_t i = 0; i < n; ++i)
+          ASSERT_NEAR(out[i], ref_apply[i], std::ldexp(mag_apply, -22)) << where << " at " << i;
+        kernels::channel_affine({1, 1, n, false, true}, x_kink.data(), &a, &b, y.data());
+        kernels::batch_norm_row_apply(x_kink.data(), gy.data(), n, mf, mask, 1.0f, 0.0f, 0.0f, out.data());
+        for (int64_t i = 0; i < n; ++i)
+          ASSERT_EQ(out[i], !relu || y[i] > 0.0f ? gy[i] : 0.0f) << where << " mask at " << i << " y " << y[i];
+        if (!relu) continue;
+        // relu(x a + b + r): channel_affine_add_relu's mask, and the masked gy the sums pass stores.
+        std::vector<float> r(n), masked(n, -7.0f);
+        for (int64_t i = 0; i < n; ++i) r[i] = 0.5f * gy[(i * 7) % n];
+        if (n > 8) r[3] = 0.0f, r[5] = 0.0f, r[7] = 0.0f;  // the kink elements stay on the kink
+        kernels::channel_affine_add_relu({1, 1, n, false, false}, x_kink.data(), &a, &b, r.data(), y.data());
+        const kernels::BatchNormRowMask with_residual{true, a, b, r.data(), masked.data()};
+        kernels::batch_norm_row_sums(x_kink.data(), gy.data(), n, mf, with_residual, &g, &gx);
+        kernels::batch_norm_row_apply(x_kink.data(), gy.data(), n, mf, with_residual, 1.0f, 0.0f, 0.0f, out.data());
+        for (int64_t i = 0; i < n; ++i) {
+          ASSERT_EQ(out[i], y[i] > 0.0f ? gy[i] : 0.0f) << where << " residual mask at " << i << " y " << y[i];
+          ASSERT_EQ(masked[i], out[i]) << where << " stored at " << i;
+        }
       }
     }
   }

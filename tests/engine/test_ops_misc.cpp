@@ -156,7 +156,7 @@ TEST(Activations, InPlaceMatchesOutOfPlaceAndRefusesTensorsThatNeedGrad) {
   EXPECT_NO_THROW(ops::relu_(g));
 }
 
-// add's backward hands its output's gradient to the first operand without a copy (accumulate_grad_passed_on):
+// add's backward hands its output's gradient to its operands without a copy (accumulate_grad_passed_on):
 // the gradients must stay right when that buffer is then doubled in place (z + z), passed on again (y + a),
 // and added into (a's second path), and the caller's grad_root must not change.
 TEST(Add, GradientPassedOnWithoutACopyStaysRight) {
@@ -173,6 +173,24 @@ TEST(Add, GradientPassedOnWithoutACopyStaysRight) {
   EXPECT_EQ(a.grad().to_vector(), four_g);
   EXPECT_EQ(b.grad().to_vector(), two_g);
   EXPECT_EQ(grad_root.to_vector(), g);
+}
+
+// add hands one buffer to both operands. Here it reaches three gradients (p's, a's and u's, through two adds);
+// a then collects 3g more while u's gradient is still to be read by its own backward: the sum must go to a new
+// buffer (a in-place sum would also turn u's gradient into 4g, and v's into 8g).
+TEST(Add, SharedGradientIsNotChangedByAnotherOperandsSum) {
+  Tensor a = Tensor::from_vector({2, 3}, {1, 2, 3, 4, 5, 6}).set_requires_grad(true);
+  Tensor v = Tensor::from_vector({2, 3}, {-1, 0, 1, 2, 3, 4}).set_requires_grad(true);
+  const std::vector<float> g = {0.5f, -1, 2, 3, -4, 0.25f};
+  Tensor u = ops::scale(v, 2.0f);
+  Tensor p = ops::scale(a, 3.0f);
+  Tensor y = ops::add(a, u);
+  Tensor s = ops::add(y, p);
+  backward(s, Tensor::from_vector({2, 3}, g));
+  std::vector<float> four_g, two_g;
+  for (float x : g) four_g.push_back(4 * x), two_g.push_back(2 * x);
+  EXPECT_EQ(a.grad().to_vector(), four_g);
+  EXPECT_EQ(v.grad().to_vector(), two_g);
 }
 
 TEST(Activations, NonContiguousInputGetsItsGradient) {
@@ -314,6 +332,59 @@ TEST(FastPath, LayerNormChannelsFloatMatchesDoubleReference) {
 // 256. Each float block sum of <= 256 terms errs by ~sqrt(256) 2^-24 of its scale (1e-6), so: mean / invstd
 // (seen through y) and y 1e-5 of max(1, max |y|); gw, gb 1e-5 of max(1, max |.|) (sums of up to 16 x 300
 // O(1) terms); gx 1e-5 of its scale (the three-term cancellation, as the torch test's 2e-5 absolute).
+// ops::batch_norm with the ReLU fused against ops::relu of the plain op (and ops::batch_norm_add_relu against
+// relu(add(plain op, residual))), train and eval, on every ISA: the same output and running statistics bit for
+// bit, and the same gradients (the same mask, from the forward's own arithmetic, and the same row kernels summing
+// the same terms), up to the sign of zeros.
+TEST(FastPath, BatchNormReluEqualsReluOfBatchNorm) {
+  Rng rng(44);
+  for (const Shape& shape : {Shape{4, 5, 6, 7}, Shape{2, 3, 3, 100}, Shape{8, 3}}) {
+    const int64_t C = shape[1];
+    const Tensor x = Tensor::uniform(shape, rng, -1.5f, 2.5f), gy = Tensor::uniform(shape, rng, -1.0f, 1.0f);
+    const Tensor residual = Tensor::uniform(shape, rng, -1.0f, 1.0f);
+    const Tensor w = Tensor::uniform({C}, rng, 0.5f, 1.5f), b = Tensor::uniform({C}, rng, -1.0f, 1.0f);
+    for (const bool training : {true, false})
+      for (kernels::Isa isa : kernels::supported_isas()) {
+        kernels::ScopedIsa scoped(isa);
+        const std::string where = shape_to_string(shape) + (training ? " train " : " eval ") + kernels::isa_name(isa);
+        struct Run {
+          Tensor x, w, b, r, rm, rv, y;
+        };
+        // with_residual: ops::batch_norm_add_relu against relu(add(batch_norm, r)).
+        auto run = [&](bool fused, bool with_residual) {
+          Run r{x.clone().set_requires_grad(true), w.clone().set_requires_grad(true),
+                b.clone().set_requires_grad(true), residual.clone().set_requires_grad(true),
+                Tensor::full({C}, 0.2f), Tensor::full({C}, 1.5f), Tensor()};
+          const ops::BatchNormOptions o{.training = training, .relu = fused && !with_residual};
+          if (with_residual)
+            r.y = fused ? ops::batch_norm_add_relu(r.x, r.w, r.b, r.rm, r.rv, r.r, o)
+                        : ops::relu(ops::add(ops::batch_norm(r.x, r.w, r.b, r.rm, r.rv, o), r.r));
+          else
+            r.y = fused ? ops::batch_norm(r.x, r.w, r.b, r.rm, r.rv, o)
+                        : ops::relu(ops::batch_norm(r.x, r.w, r.b, r.rm, r.rv, o));
+          backward(r.y, gy);
+          return r;
+        };
+        for (const bool with_residual : {false, true}) {
+          const std::string what = where + (with_residual ? " + residual" : "");
+          const Run fused = run(true, with_residual), plain = run(false, with_residual);
+          EXPECT_EQ(fused.y.to_vector(), plain.y.to_vector()) << what;
+          EXPECT_EQ(fused.rm.to_vector(), plain.rm.to_vector()) << what;
+          EXPECT_EQ(fused.rv.to_vector(), plain.rv.to_vector()) << what;
+          EXPECT_EQ(fused.x.grad().to_vector(), plain.x.grad().to_vector()) << what;
+          EXPECT_EQ(fused.w.grad().to_vector(), plain.w.grad().to_vector()) << what;
+          EXPECT_EQ(fused.b.grad().to_vector(), plain.b.grad().to_vector()) << what;
+          if (with_residual) {
+            EXPECT_EQ(fused.r.grad().to_vector(), plain.r.grad().to_vector()) << what;
+          }
+          int64_t zeros = 0;
+          for (float v : fused.y.to_vector()) zeros += v == 0.0f;
+          EXPECT_GT(zeros, 0) << what << ": the ReLU never cut";
+        }
+      }
+  }
+}
+
 TEST(FastPath, BatchNormTrainingMatchesDoubleReference) {
   Rng rng(43);
   struct Shape3 {

@@ -19,6 +19,13 @@
 namespace omniloc {
 namespace {
 
+// The batch-norm cases: five plain ones ("bn_0".."bn_4"), then those with the ReLU after it ("bn_relu_0"..).
+std::string bn_case_name(size_t k) { return k < 5 ? "bn_" + std::to_string(k) : "bn_relu_" + std::to_string(k - 5); }
+const struct {
+  Shape shape;
+  bool training;
+} kBnAddReluCases[] = {{{4, 5, 6, 7}, true}, {{2, 3, 3, 100}, true}, {{2, 7, 3, 17}, false}};
+
 struct Oracle {
   std::map<std::string, Tensor> in, out;
   nlohmann::json cases = nlohmann::json::array();
@@ -74,16 +81,21 @@ Oracle& oracle() {
     }
   }
   // BatchNorm: [N, C, H, W] with odd C, [N, C], N = 1 with spatial extent; train and eval; both momenta.
+  // With the ReLU after it (bn_relu_*): the same cases and one whose rows (3 x 100 pixels) are longer than the
+  // kernels' float summing block.
   struct BnCase {
     Shape shape;
     bool training;
     double momentum, eps;
+    bool relu = false;
   };
-  const std::vector<BnCase> bn = {{{4, 5, 6, 7}, true, 0.1, 1e-5}, {{8, 3}, true, 0.01, 1e-3},
-                                  {{1, 3, 5, 5}, true, 0.1, 1e-3}, {{4, 5, 6, 7}, false, 0.1, 1e-5},
-                                  {{2, 7, 3, 17}, false, 0.01, 1e-3}};
+  std::vector<BnCase> bn = {{{4, 5, 6, 7}, true, 0.1, 1e-5}, {{8, 3}, true, 0.01, 1e-3},
+                            {{1, 3, 5, 5}, true, 0.1, 1e-3}, {{4, 5, 6, 7}, false, 0.1, 1e-5},
+                            {{2, 7, 3, 17}, false, 0.01, 1e-3}};
+  for (size_t k = 0, n = bn.size(); k < n; ++k) bn.push_back({bn[k].shape, bn[k].training, bn[k].momentum, bn[k].eps, true});
+  bn.push_back({{2, 3, 3, 100}, true, 0.1, 1e-5, true});
   for (size_t k = 0; k < bn.size(); ++k) {
-    const std::string c = "bn_" + std::to_string(k);
+    const std::string c = bn_case_name(k);
     const int64_t C = bn[k].shape[1];
     Tensor x = r.random(bn[k].shape, -2, 4);  // a non-zero mean, as real activations have
     r.input(c, "x", x);
@@ -93,7 +105,22 @@ Oracle& oracle() {
     r.input(c, "running_var", r.random({C}, 0.5, 2));
     r.grad_output(c, x.numel());
     add_case({{"name", c}, {"op", "batch_norm"}, {"training", bn[k].training}, {"momentum", bn[k].momentum},
-              {"eps", bn[k].eps}});
+              {"eps", bn[k].eps}, {"relu", bn[k].relu}});
+  }
+  // relu(batch_norm(x) + residual): train (a row shorter and one longer than the summing block) and eval.
+  for (size_t k = 0; k < std::size(kBnAddReluCases); ++k) {
+    const std::string c = "bn_add_relu_" + std::to_string(k);
+    const Shape& shape = kBnAddReluCases[k].shape;
+    const int64_t C = shape[1];
+    r.input(c, "x", r.random(shape, -2, 4));
+    r.input(c, "weight", r.random({C}, 0.5, 1.5));
+    r.input(c, "bias", r.random({C}, -1, 1));
+    r.input(c, "running_mean", r.random({C}, -1, 1));
+    r.input(c, "running_var", r.random({C}, 0.5, 2));
+    r.input(c, "residual", r.random(shape, -1.5, 1.5));
+    r.grad_output(c, shape_numel(shape));
+    add_case({{"name", c}, {"op", "batch_norm"}, {"training", kBnAddReluCases[k].training}, {"momentum", 0.1},
+              {"eps", 1e-5}, {"residual", true}});
   }
   // LayerNorms: ConvNeXt's LayerNorm2d on NCHW (odd C, N = 1, 1x1 pixels after pooling) and nn.LayerNorm.
   const std::vector<std::pair<std::string, Shape>> ln = {
@@ -208,19 +235,39 @@ TEST(OpsVsTorch, ScaleSumMean) {
 
 TEST(OpsVsTorch, BatchNormTrainAndEvalWithRunningStats) {
   ASSERT_TRUE(test::have_torch());
-  const struct {
+  struct Mode {
     bool training;
     float momentum, eps;
-  } modes[] = {{true, 0.1f, 1e-5f}, {true, 0.01f, 1e-3f}, {true, 0.1f, 1e-3f}, {false, 0.1f, 1e-5f},
-               {false, 0.01f, 1e-3f}};
-  for (size_t k = 0; k < std::size(modes); ++k) {
-    const std::string c = "bn_" + std::to_string(k);
+    bool relu = false;
+  };
+  std::vector<Mode> modes = {{true, 0.1f, 1e-5f}, {true, 0.01f, 1e-3f}, {true, 0.1f, 1e-3f}, {false, 0.1f, 1e-5f},
+                             {false, 0.01f, 1e-3f}};
+  for (size_t k = 0, n = modes.size(); k < n; ++k)
+    modes.push_back({modes[k].training, modes[k].momentum, modes[k].eps, true});
+  modes.push_back({true, 0.1f, 1e-5f, true});
+  for (size_t k = 0; k < modes.size(); ++k) {
+    const std::string c = bn_case_name(k);
     Tensor rm = in(c, "running_mean"), rv = in(c, "running_var");
-    const ops::BatchNormOptions options{modes[k].training, modes[k].momentum, modes[k].eps};
+    const ops::BatchNormOptions options{modes[k].training, modes[k].momentum, modes[k].eps, modes[k].relu};
     // Statistics in double, the normalisation as one float multiply-add: 1e-5 relative + 1e-5 absolute on O(1)
     // values; the input gradient's three-term cancellation costs another order near zero, hence 2e-5.
     check_case(c, {"x", "weight", "bias"},
                [&](std::vector<Tensor>& v) { return ops::batch_norm(v[0], v[1], v[2], rm, rv, options); }, 2e-5, 1e-5);
+    EXPECT_TRUE(test::all_close(rm, expected(c, "running_mean"), 1e-6, 1e-6)) << c;
+    EXPECT_TRUE(test::all_close(rv, expected(c, "running_var"), 1e-6, 1e-6)) << c;
+  }
+}
+
+TEST(OpsVsTorch, BatchNormAddRelu) {
+  ASSERT_TRUE(test::have_torch());
+  for (size_t k = 0; k < std::size(kBnAddReluCases); ++k) {
+    const std::string c = "bn_add_relu_" + std::to_string(k);
+    Tensor rm = in(c, "running_mean"), rv = in(c, "running_var");
+    const ops::BatchNormOptions options{.training = kBnAddReluCases[k].training, .momentum = 0.1f, .eps = 1e-5f};
+    // As batch norm's (one more exact float add before the ReLU).
+    check_case(c, {"x", "weight", "bias", "residual"}, [&](std::vector<Tensor>& v) {
+      return ops::batch_norm_add_relu(v[0], v[1], v[2], rm, rv, v[3], options);
+    }, 2e-5, 1e-5);
     EXPECT_TRUE(test::all_close(rm, expected(c, "running_mean"), 1e-6, 1e-6)) << c;
     EXPECT_TRUE(test::all_close(rv, expected(c, "running_var"), 1e-6, 1e-6)) << c;
   }

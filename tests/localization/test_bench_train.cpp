@@ -49,7 +49,13 @@ TEST(BenchTrain, JsonReportsStepTimesAndMemory) {
     by_op_total += op["seconds"].get<double>();
   }
   EXPECT_EQ(count["conv2d"], 20);
-  EXPECT_EQ(count["batch_norm"], 20);
+  // Its 20 batch norms: the stem's and each block's first with their ReLU (9), each block's second with the sum
+  // and the ReLU (8), the three downsamples' alone; so no separate ReLU or add is left on the tape.
+  EXPECT_EQ(count["batch_norm_relu"], 9);
+  EXPECT_EQ(count["batch_norm_add_relu"], 8);
+  EXPECT_EQ(count["batch_norm"], 3);
+  EXPECT_EQ(count.count("relu"), 0u);
+  EXPECT_EQ(count.count("add"), 0u);
   EXPECT_EQ(count["linear"], 1);
   EXPECT_EQ(count["cross_entropy"], 1);
   EXPECT_LE(by_op_total, j["backward_s"].get<double>() * 1.5 + 1e-3);  // medians vs sums: loose, not above

@@ -57,9 +57,15 @@ def run_case(case, tin, out):
         rv = torch.from_numpy(get('running_var')).double()
         y = F.batch_norm(x, rm, rv, w, b, training=bool(case['training']), momentum=float(case['momentum']),
                          eps=float(case['eps']))
+        if 'residual' in case:  # ops::batch_norm_add_relu: relu(batch_norm(x) + residual) as one op
+            r = leaf(get('residual'))
+            y = torch.relu(y + r)
+            grads.append(('residual', r))
+        elif case.get('relu', False):  # ops::BatchNormOptions::relu: relu(batch_norm(x)) as one op
+            y = torch.relu(y)
         out[name + '.running_mean'] = rm.float()
         out[name + '.running_var'] = rv.float()
-        grads = [('x', x), ('weight', w), ('bias', b)]
+        grads = [('x', x), ('weight', w), ('bias', b)] + grads
     elif op == 'layer_norm_channels':
         x, w, b = leaf(get('x')), leaf(get('weight')), leaf(get('bias'))
         # torchvision's LayerNorm2d: permute to NHWC, layer_norm over C, permute back.
