@@ -142,17 +142,22 @@ ConvAlgorithm resolve(const ConvGeometry& g, ConvAlgorithm a) {
 // GEMM it saves, 12 ms for a 256 x 256 layer whose batch-16 GEMM takes 14). Not from kLeanGemmMinInChannels input
 // channels on: on their small maps (ResNet-152's layer4, 4x16) U made at each call costs what the GEMM saves.
 // g already validated (resolve).
+bool training_winograd_shape(const ConvGeometry& g, ConvAlgorithm requested) {
+  return requested == ConvAlgorithm::Auto && conv_winograd_training() && conv_winograd_enabled() && winograd_pays(g);
+}
 bool training_winograd(const ConvGeometry& g, ConvAlgorithm requested) {
-  return requested == ConvAlgorithm::Auto && conv_winograd_training() && conv_winograd_enabled() &&
-         winograd_pays(g) && g.in_channels < kLeanGemmMinInChannels;
+  return training_winograd_shape(g, requested) && g.in_channels < kLeanGemmMinInChannels;
 }
 
 // The weight gradient's 16 GEMMs ([Cout, T] x [T, Cin], T the tiles) pack (Cout + Cin) T floats for Cout Cin T
 // multiply-adds: below Cout Cin / (Cout + Cin) = 128 the packing and the transforms cost what the 2.25x fewer
 // products save (batch 16, two threads, GEMM / Winograd: 64 -> 64 on 32x128 18.0 / 18.3 ms, 128 -> 128 on 16x64
-// 15.0 / 14.6, 256 -> 256 on 8x32 15.0 / 9.6-10.2).
+// 15.0 / 14.6, 256 -> 256 on 8x32 15.0 / 9.6-10.2). It makes no U, so the input-channel bound of the other two
+// passes does not apply: ResNet-152's layer4 512 -> 512 on 4x16 13.1 -> 8.4 ms (where the forward and the input
+// gradient, making U at each call, went 14.6 -> 15.4 and 13.4 -> 16.8 ms and stay on the GEMM).
 bool training_winograd_weight_gradient(const ConvGeometry& g, ConvAlgorithm requested) {
-  return training_winograd(g, requested) && g.in_channels * g.out_channels >= 128 * (g.in_channels + g.out_channels);
+  return training_winograd_shape(g, requested) &&
+         g.in_channels * g.out_channels >= 128 * (g.in_channels + g.out_channels);
 }
 
 void winograd_training_forward(const ConvGeometry& g, const float* x, const float* w, const float* bias, float* y,

@@ -81,7 +81,8 @@ constexpr int64_t kLeanGemmMinInChannels = 512;
 // run the 3x3, stride-1 layers with 16 to 511 input and at least 16 output channels (ResNet's bottleneck 3x3s,
 // EfficientNetV2's fused-MBConv 3x3s) through it: the forward with U made from the current weights at each call,
 // the input gradient as the forward convolution of grad_y with the kernels flipped and Cin, Cout swapped, the
-// weight gradient as 16 GEMMs in the transform domain (winograd_backward_weight). F(2x2) only: exact on small
+// weight gradient as 16 GEMMs in the transform domain (winograd_backward_weight; it makes no U, so it also takes
+// 512 input channels and up, where the wide 3x3s of the other passes stay on the GEMM). F(2x2) only: exact on small
 // integers like the GEMM, its rounding below the GEMM's (conv2d_winograd.h). On by default (with
 // conv_winograd_enabled()); OMNILOC_WINOGRAD_TRAINING=0, or set_conv_winograd_training(false), keeps the im2col
 // GEMM. docs/training.md has the measurements.

@@ -619,7 +619,8 @@ TEST(Winograd, TrainingPassesEqualTheReferenceExactlyOnSmallIntegers) {
 
 // Random floats: the training path's forward, input and weight gradients against the reference in double, within
 // 4x the im2col GEMM's largest error on the same data (as the inference path's bound above); switched off, and for
-// layers it does not take (512 input channels, stride 2, 8 channels), Auto gives the GEMM's bits.
+// layers it does not take (512 input channels, stride 2, 8 channels), Auto gives the GEMM's bits; the weight
+// gradient alone takes it from 512 input channels.
 TEST(Winograd, TrainingPathWithinAFewTimesTheGemmErrorAndOffGivesTheGemm) {
   Rng rng(32);
   const ConvGeometry g = geom3x3(2, 256, 8, 16, 384, 1);
@@ -679,6 +680,19 @@ TEST(Winograd, TrainingPathWithinAFewTimesTheGemmErrorAndOffGivesTheGemm) {
     kernels::conv2d_forward(other, x.data(), w.data(), nullptr, c.data(), ConvAlgorithm::Im2colGemm);
     EXPECT_EQ(a, c);
   }
+  // The weight gradient takes Winograd from 512 input channels too (it makes no U): different bits from the
+  // GEMM's, within 4x its error against the double reference.
+  const ConvGeometry wide = geom3x3(1, 512, 4, 16, 512, 1);
+  const RandomLayer wl = random_layer(wide, rng);
+  std::vector<float> wide_gy(output_size(wide));
+  for (auto& v : wide_gy) v = static_cast<float>(rng.uniform(-1.0, 1.0));
+  std::vector<double> wxd(wl.x.begin(), wl.x.end()), wgyd(wide_gy.begin(), wide_gy.end()), wide_ref(weight_size(wide));
+  kernels::conv2d_backward_weight_reference<double>(wide, wxd.data(), wgyd.data(), wide_ref.data());
+  std::vector<float> wide_auto(weight_size(wide)), wide_gemm(weight_size(wide));
+  kernels::conv2d_backward_weight(wide, wl.x.data(), wide_gy.data(), wide_auto.data());
+  kernels::conv2d_backward_weight(wide, wl.x.data(), wide_gy.data(), wide_gemm.data(), ConvAlgorithm::Im2colGemm);
+  EXPECT_NE(wide_auto, wide_gemm);
+  EXPECT_LE(error_against(wide_auto, wide_ref), 4.0 * error_against(wide_gemm, wide_ref));
 }
 
 }  // namespace
