@@ -387,15 +387,18 @@ TEST(FastPath, BatchNormReluEqualsReluOfBatchNorm) {
 
 TEST(FastPath, BatchNormTrainingMatchesDoubleReference) {
   Rng rng(43);
+  // x = mean + std N(0, 1): the last two shapes with a mean 100 std from 0 (statistics summed about 0 would lose
+  // ~13 bits of the variance to cancellation; the running variance checks it).
   struct Shape3 {
     int64_t outer, channels, inner;
+    float mean = 5.0f, std = 2.0f;
   };
-  for (const Shape3 sh :
-       {Shape3{2, 5, 21}, Shape3{4, 3, 256}, Shape3{3, 7, 300}, Shape3{16, 2, 1}, Shape3{2, 40, 64}}) {
+  for (const Shape3 sh : {Shape3{2, 5, 21}, Shape3{4, 3, 256}, Shape3{3, 7, 300}, Shape3{16, 2, 1},
+                          Shape3{2, 40, 64}, Shape3{4, 3, 320, 100.0f, 1.0f}, Shape3{16, 3, 1, 100.0f, 1.0f}}) {
     const kernels::NormShape s{sh.outer, sh.channels, sh.inner};
     const int64_t n = sh.outer * sh.channels * sh.inner;
     std::vector<float> x(n), gy(n), w(sh.channels), b(sh.channels);
-    for (float& v : x) v = 5.0f + 2.0f * rng.normal();
+    for (float& v : x) v = sh.mean + sh.std * rng.normal();
     for (float& v : gy) v = rng.normal();
     for (float& v : w) v = rng.uniform(0.5f, 1.5f);
     for (float& v : b) v = rng.uniform(-1.0f, 1.0f);
@@ -430,6 +433,12 @@ TEST(FastPath, BatchNormTrainingMatchesDoubleReference) {
       for (double& v : m) v *= 0.1;
       return m;
     }(), "running_mean");
+    check(rv.to_vector(), [&] {  // 0.9 x 1 + 0.1 x the unbiased batch variance
+      const double count = static_cast<double>(sh.outer * sh.inner);
+      std::vector<double> v(ref.invstd);
+      for (double& u : v) u = 0.9 + 0.1 * (1.0 / (u * u) - 1e-5) * count / (count - 1.0);
+      return v;
+    }(), "running_var");
   }
 }
 
