@@ -30,6 +30,24 @@ inline int64_t pool_output_size(int64_t in, int64_t kernel, int64_t stride, int6
 // Max over each window (padding counts as -inf, so it never wins); argmax gets the flat index ih * W + iw of
 // the first maximum in row-major window order, as PyTorch; a NaN wins over every number (the last NaN of the
 // window is the argmax), exactly as PyTorch's CPU kernel.
+// One window of plane `in`: its maximum and argmax as above (the fast path's border windows run this too).
+template <class T>
+void max_pool_window(const PoolGeometry& g, const T* in, int64_t oh, int64_t ow, T* best_out, int32_t* argmax_out) {
+  const int64_t h0 = oh * g.stride_h - g.pad_h, w0 = ow * g.stride_w - g.pad_w;
+  T best = -std::numeric_limits<T>::infinity();
+  int64_t best_i = -1;
+  for (int64_t ih = h0 < 0 ? 0 : h0; ih < h0 + g.kernel_h && ih < g.in_h; ++ih)
+    for (int64_t iw = w0 < 0 ? 0 : w0; iw < w0 + g.kernel_w && iw < g.in_w; ++iw) {
+      const T v = in[ih * g.in_w + iw];
+      if (best_i < 0 || v > best || std::isnan(v)) {
+        best = v;
+        best_i = ih * g.in_w + iw;
+      }
+    }
+  *best_out = best;
+  *argmax_out = static_cast<int32_t>(best_i);
+}
+
 template <class T>
 void max_pool2d_forward(const PoolGeometry& g, const T* x, T* y, int32_t* argmax) {
 #pragma omp parallel for schedule(static) if (!omp_in_parallel() && g.planes * g.out_h * g.out_w > (1 << 14))
@@ -37,20 +55,8 @@ void max_pool2d_forward(const PoolGeometry& g, const T* x, T* y, int32_t* argmax
     const T* in = x + p * g.in_h * g.in_w;
     for (int64_t oh = 0; oh < g.out_h; ++oh)
       for (int64_t ow = 0; ow < g.out_w; ++ow) {
-        const int64_t h0 = oh * g.stride_h - g.pad_h, w0 = ow * g.stride_w - g.pad_w;
-        T best = -std::numeric_limits<T>::infinity();
-        int64_t best_i = -1;
-        for (int64_t ih = h0 < 0 ? 0 : h0; ih < h0 + g.kernel_h && ih < g.in_h; ++ih)
-          for (int64_t iw = w0 < 0 ? 0 : w0; iw < w0 + g.kernel_w && iw < g.in_w; ++iw) {
-            const T v = in[ih * g.in_w + iw];
-            if (best_i < 0 || v > best || std::isnan(v)) {
-              best = v;
-              best_i = ih * g.in_w + iw;
-            }
-          }
         const int64_t o = (p * g.out_h + oh) * g.out_w + ow;
-        y[o] = best;
-        argmax[o] = static_cast<int32_t>(best_i);
+        max_pool_window(g, in, oh, ow, &y[o], &argmax[o]);
       }
   }
 }

@@ -106,6 +106,45 @@ void max_pool2d_forward_fast(const PoolGeometry& g, const float* x, float* y) {
   }
 }
 
+// Rows whose windows lie inside the plane run their inside columns in whole kVectorFloats runs on the vector
+// kernel; every other output (padding in its window, the run's tail) through the reference's window loop.
+void max_pool2d_forward_argmax_fast(const PoolGeometry& g, const float* x, float* y, int32_t* argmax) {
+  const PoolKernels* kern = kernels_for(active_isa());
+  if (!kern || (g.stride_w != 1 && g.stride_w != 2)) return max_pool2d_forward(g, x, y, argmax);
+  const int64_t in_plane = g.in_h * g.in_w, out_plane = g.out_h * g.out_w;
+  // Columns whose windows start at or after column 0 and end inside the row.
+  const int64_t col_begin = std::min(g.out_w, (g.pad_w + g.stride_w - 1) / g.stride_w);
+  const int64_t col_end = g.in_w < g.kernel_w - g.pad_w
+                              ? 0
+                              : std::min(g.out_w, (g.in_w - g.kernel_w + g.pad_w) / g.stride_w + 1);
+  const bool parallel = !omp_in_parallel() && num_threads() > 1 && g.planes * out_plane > (1 << 14);
+#pragma omp parallel for schedule(static) num_threads(num_threads()) if (parallel)
+  for (int64_t p = 0; p < g.planes; ++p) {
+    const float* in = x + p * in_plane;
+    float* yp = y + p * out_plane;
+    int32_t* ap = argmax + p * out_plane;
+    for (int64_t oh = 0; oh < g.out_h; ++oh) {
+      const int64_t h0 = oh * g.stride_h - g.pad_h;
+      int64_t run_end = col_begin;
+      if (h0 >= 0 && h0 + g.kernel_h <= g.in_h && col_end > col_begin) {
+        run_end = col_begin + (col_end - col_begin) / kVectorFloats * kVectorFloats;
+        // The furthest read of a run ending at e: its last window's last element, one more for stride 2's pairs.
+        auto last_read = [&](int64_t e) {
+          return (h0 + g.kernel_h - 1) * g.in_w + (e - 1) * g.stride_w - g.pad_w + g.kernel_w - 1 + (g.stride_w - 1);
+        };
+        while (run_end > col_begin && last_read(run_end) >= in_plane) run_end -= kVectorFloats;
+        if (run_end > col_begin)
+          kern->max_argmax_run(g, in, oh, col_begin, run_end, yp + oh * g.out_w, ap + oh * g.out_w);
+      }
+      for (int64_t ow = 0; ow < g.out_w; ++ow) {
+        if (ow == col_begin && run_end > col_begin) ow = run_end;
+        if (ow >= g.out_w) break;
+        max_pool_window(g, in, oh, ow, &yp[oh * g.out_w + ow], &ap[oh * g.out_w + ow]);
+      }
+    }
+  }
+}
+
 void global_avg_pool2d_fast(const PoolGeometry& g, const float* x, float* y) {
   if (g.out_h != 1 || g.out_w != 1)
     throw std::invalid_argument("global_avg_pool2d_fast: output must be 1x1, got " + std::to_string(g.out_h) + "x" +

@@ -9,6 +9,10 @@
 //                             is its first maximal element and the vertical step keeps the first maximal row, so
 //                             ties (-0 vs +0) resolve to the same element, and a NaN (the last one in window order)
 //                             wins as in PyTorch. Padding is -inf, which never changes a window's result.
+//   max_pool2d_forward_argmax_fast   max_pool2d_forward, y and argmax bit for bit (the training forward): the
+//                             windows inside the plane vectorised across output columns (stride_w 1 or 2), each
+//                             lane taking the reference's steps in its order and keeping the index with the value;
+//                             the border windows (padding) and other strides by the reference's own window loop.
 //   global_avg_pool2d_fast    adaptive_avg_pool2d to 1x1 (squeeze-excitation, every backbone's head): the plane's
 //                             mean with a vectorised sum (4 vectors of float lanes, i.e. 64 or 32 partial sums,
 //                             instead of the reference's one running sum: a different rounding, in general a smaller
@@ -22,6 +26,7 @@
 namespace omniloc::kernels {
 
 void max_pool2d_forward_fast(const PoolGeometry& g, const float* x, float* y);
+void max_pool2d_forward_argmax_fast(const PoolGeometry& g, const float* x, float* y, int32_t* argmax);
 void global_avg_pool2d_fast(const PoolGeometry& g, const float* x, float* y);  // needs g.out_h == g.out_w == 1
 
 // The per-ISA whole-vector bodies (pool_fast_avx2.cpp, pool_fast_avx512.cpp). `n` is a multiple of
@@ -40,6 +45,10 @@ struct PoolKernels {
                          float* scratch);
   // sum of x[0 .. n / width * width); *done = that count
   float (*plane_sum)(const float* x, int64_t n, int64_t* done);
+  // Outputs [ow0, ow1) of row oh of plane `in` with their argmax, ow1 - ow0 a multiple of kVectorFloats, every
+  // window inside the plane and every read (the windows' elements, stride 2 one float further) inside it too.
+  void (*max_argmax_run)(const PoolGeometry& g, const float* in, int64_t oh, int64_t ow0, int64_t ow1, float* y,
+                         int32_t* argmax);
 };
 
 const PoolKernels& avx2_pool_kernels();

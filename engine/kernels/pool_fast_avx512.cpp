@@ -33,6 +33,19 @@ struct Vec {
     const __m512i idx = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
     return _mm512_permutex2var_ps(_mm512_loadu_ps(p), idx, _mm512_loadu_ps(p + 16));
   }
+  // The argmax path: int32 lanes, and the reference's step as a lane mask (v > best or v is NaN).
+  using itype = __m512i;
+  static itype lane_index(int64_t pos, int64_t stride) {
+    const __m512i lanes = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    return _mm512_add_epi32(_mm512_set1_epi32(static_cast<int32_t>(pos)),
+                            _mm512_mullo_epi32(lanes, _mm512_set1_epi32(static_cast<int32_t>(stride))));
+  }
+  static __mmask16 replaces(type best, type v) {
+    return _mm512_cmp_ps_mask(v, best, _CMP_GT_OQ) | _mm512_cmp_ps_mask(v, v, _CMP_UNORD_Q);
+  }
+  static type pick(__mmask16 take, type v, type keep) { return _mm512_mask_blend_ps(take, keep, v); }
+  static itype pick_index(__mmask16 take, itype v, itype keep) { return _mm512_mask_blend_epi32(take, keep, v); }
+  static void store_index(int32_t* p, itype v) { _mm512_storeu_si512(p, v); }
 };
 
 void accumulate_max(float* acc, const float* row, int64_t n) { pool_simd::accumulate_max<Vec>(acc, row, n); }
@@ -41,12 +54,17 @@ void max_pool_plane(const PoolGeometry& g, const float* in, float* out, int64_t 
   pool_simd::max_pool_plane<Vec>(g, in, out, width, padded_len, scratch);
 }
 float plane_sum(const float* x, int64_t n, int64_t* done) { return pool_simd::plane_sum<Vec>(x, n, done); }
+void max_argmax_run(const PoolGeometry& g, const float* in, int64_t oh, int64_t ow0, int64_t ow1, float* y,
+                    int32_t* argmax) {
+  pool_simd::max_argmax_run<Vec>(g, in, oh, ow0, ow1, y, argmax);
+}
 
 }  // namespace
 }  // namespace avx512
 
 const PoolKernels& avx512_pool_kernels() {
-  static const PoolKernels k{avx512::accumulate_max, avx512::max_pool_plane, avx512::plane_sum};
+  static const PoolKernels k{avx512::accumulate_max, avx512::max_pool_plane, avx512::plane_sum,
+                             avx512::max_argmax_run};
   return k;
 }
 

@@ -92,6 +92,30 @@ void accumulate_max(float* acc, const float* row, int64_t n) {
   for (int64_t i = 0; i < n; i += W) V::store(acc + i, V::max_step(V::load(acc + i), V::load(row + i)));
 }
 
+// Each lane one window, its taps in the reference's row-major order: the first taken as it is, then each replaces
+// best when greater or NaN (V::replaces), its flat index riding along.
+template <class V>
+void max_argmax_run(const PoolGeometry& g, const float* in, int64_t oh, int64_t ow0, int64_t ow1, float* y,
+                    int32_t* argmax) {
+  constexpr int64_t W = V::kWidth;
+  const int64_t h0 = oh * g.stride_h - g.pad_h;
+  for (int64_t o = ow0; o < ow1; o += W) {
+    const int64_t w0 = o * g.stride_w - g.pad_w;
+    typename V::type best = g.stride_w == 1 ? V::load(in + h0 * g.in_w + w0) : V::evens(in + h0 * g.in_w + w0);
+    typename V::itype best_i = V::lane_index(h0 * g.in_w + w0, g.stride_w);
+    for (int64_t kh = 0; kh < g.kernel_h; ++kh)
+      for (int64_t kw = kh == 0 ? 1 : 0; kw < g.kernel_w; ++kw) {
+        const int64_t pos = (h0 + kh) * g.in_w + w0 + kw;
+        const typename V::type v = g.stride_w == 1 ? V::load(in + pos) : V::evens(in + pos);
+        const auto take = V::replaces(best, v);
+        best = V::pick(take, v, best);
+        best_i = V::pick_index(take, V::lane_index(pos, g.stride_w), best_i);
+      }
+    V::store(y + o, best);
+    V::store_index(argmax + o, best_i);
+  }
+}
+
 // Four accumulators: four independent add chains, and a pairwise-like split of the rounding error.
 template <class V>
 float plane_sum(const float* x, int64_t n, int64_t* done) {

@@ -43,7 +43,7 @@ Tensor max_pool2d(const Tensor& x_in, const MaxPool2dOptions& o) {
     return y;
   }
   auto argmax = std::make_shared<std::vector<int32_t>>(static_cast<size_t>(y.numel()));
-  kernels::max_pool2d_forward<float>(g, x.data(), y.data(), argmax->data());
+  kernels::max_pool2d_forward_argmax_fast(g, x.data(), y.data(), argmax->data());
   // The argmax indices and x's slot: the backward reads no values of x.
   record_op("max_pool2d", y, [tx = GradTarget(x), g, argmax](const Tensor& grad_out) {
     const Tensor gy = grad_out.contiguous();

@@ -219,6 +219,38 @@ TEST(PoolFastPath, MaxPoolEqualsReferenceBitForBitOnEveryIsa) {
   }
 }
 
+// The training forward's fast path: the reference's values bit for bit and its argmax index for index (the first
+// of tied maxima, the last NaN), for the same awkward values and shapes, on every ISA and thread count.
+TEST(PoolFastPath, MaxPoolWithArgmaxEqualsReferenceOnEveryIsa) {
+  Rng rng(33);
+  for (const PoolCase& c : max_pool_cases()) {
+    kernels::PoolGeometry g;
+    g.planes = c.planes, g.in_h = c.in_h, g.in_w = c.in_w, g.kernel_h = c.kh, g.kernel_w = c.kw;
+    g.stride_h = c.sh, g.stride_w = c.sw, g.pad_h = c.ph, g.pad_w = c.pw;
+    g.out_h = kernels::pool_output_size(c.in_h, c.kh, c.sh, c.ph, c.ceil);
+    g.out_w = kernels::pool_output_size(c.in_w, c.kw, c.sw, c.pw, c.ceil);
+    const std::vector<float> x = awkward_values(g.planes * g.in_h * g.in_w, rng);
+    std::vector<float> want(static_cast<size_t>(g.planes * g.out_h * g.out_w));
+    std::vector<int32_t> want_index(want.size());
+    kernels::max_pool2d_forward<float>(g, x.data(), want.data(), want_index.data());
+    for (kernels::Isa isa : kernels::supported_isas())
+      for (int threads : {1, 2}) {
+        kernels::ScopedIsa scoped(isa);
+        ScopedNumThreads nt(threads);
+        std::vector<float> got(want.size(), 123.0f);
+        std::vector<int32_t> index(want.size(), -7);
+        kernels::max_pool2d_forward_argmax_fast(g, x.data(), got.data(), index.data());
+        const std::string where = std::string(kernels::isa_name(isa)) + " " + std::to_string(threads) +
+                                  " threads, " + std::to_string(c.planes) + "x" + std::to_string(c.in_h) + "x" +
+                                  std::to_string(c.in_w) + " k" + std::to_string(c.kh) + "x" + std::to_string(c.kw) +
+                                  " s" + std::to_string(c.sh) + "x" + std::to_string(c.sw) + " p" +
+                                  std::to_string(c.ph) + "x" + std::to_string(c.pw) + " ceil " + std::to_string(c.ceil);
+        EXPECT_TRUE(same_bits(got, want)) << where;
+        EXPECT_EQ(index, want_index) << where;
+      }
+  }
+}
+
 // The op takes the fast path under NoGradGuard or for an input that needs no gradient, the argmax path otherwise;
 // both outputs are the reference's.
 TEST(PoolFastPath, MaxPoolOpWithAndWithoutGradientAgree) {
