@@ -4,6 +4,7 @@
 #include <string>
 
 #include "engine/autograd.h"
+#include "engine/kernels/gemm_bf16.h"
 #include "layers/init.h"
 #include "layers/layer_trace.h"
 
@@ -59,6 +60,16 @@ Tensor Conv2d::forward_with(const Tensor& x, const Tensor& w, const Tensor& b, P
   const bool inference = packed != nullptr && !any_requires_grad({&x, &w, &b, &residual});
   if ((activation != kernels::ConvActivation::None || residual.defined()) && !inference)
     throw std::logic_error("Conv2d: a fused activation or residual needs the inference path");
+  // A pooled vector in BF16 inference: the GEMV on bfloat16 weight rows (the squeeze-excitation layers).
+  if (inference && config_.vector_input && kernels::packing_precision() == kernels::Precision::Bf16 &&
+      activation == kernels::ConvActivation::None && !residual.defined() && x.size(2) == 1 && x.size(3) == 1) {
+    const Tensor xc = x.contiguous();
+    Tensor y = Tensor::empty({x.size(0), config_.out_channels, 1, 1});
+    kernels::linear_forward_bf16(packed->gemv_bf16(w), xc.data(), x.size(0), b.defined() ? b.data() : nullptr,
+                                 y.data());
+    layer_trace::record_conv(*this, x, y, weight, o.groups, config_.bias);
+    return y;
+  }
   static const kernels::PackedConvWeights kPlainWeights;  // nothing packed: the kernels read `w` itself
   Tensor y = inference ? ops::conv2d_inference(x, w, config_.vector_input ? kPlainWeights : packed->get(w, o), b, o,
                                                activation, residual)

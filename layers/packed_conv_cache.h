@@ -5,6 +5,7 @@
 #pragma once
 
 #include "engine/kernels/conv2d.h"
+#include "engine/kernels/linear_bf16.h"
 #include "engine/ops.h"
 
 namespace omniloc {
@@ -20,12 +21,21 @@ class PackedConvCache {
   }
   // Packed, and the panels are all the forward pass needs (the plain weights may be released).
   bool holds_weights() const { return valid_ && packed_.holds_weights(); }
+  // A vector-input layer's [Cout, Cin] weights as bfloat16 rows for the BF16 GEMV (linear_bf16.h), made on first
+  // use: BF16 inference reads half the bytes (EfficientNetV2-L's squeeze-excitation layers read 90 MB of FP32
+  // weights per image).
+  const kernels::LinearWeightsBf16& gemv_bf16(const Tensor& weight) {
+    if (gemv_bf16_.empty()) gemv_bf16_ = kernels::LinearWeightsBf16(weight.data(), weight.size(0), weight.numel() / weight.size(0));
+    return gemv_bf16_;
+  }
   void invalidate() {
     valid_ = false;
     packed_ = {};
+    gemv_bf16_ = {};
   }
 
  private:
+  kernels::LinearWeightsBf16 gemv_bf16_;
   kernels::PackedConvWeights packed_;
   bool valid_ = false;
 };

@@ -6,6 +6,8 @@
 #include <cmath>
 
 #include "engine/autograd.h"
+#include "engine/kernels/gemm_bf16.h"
+#include "engine/kernels/linear_bf16.h"
 #include "engine/random.h"
 #include "layers/cn_block.h"
 #include "layers/conv2d.h"
@@ -84,6 +86,29 @@ TEST(PrepareInference, ConvNeXtBlockReleasesBothLinears) {
   EXPECT_TRUE(block.dwconv().weight.has_storage());
   EXPECT_EQ(eval_forward(block, x).to_vector(), before.to_vector());
   expect_refuses_training(block, block.pwconv2().weight);
+}
+
+// In BF16 inference a vector-input conv (a squeeze-excitation's) runs the BF16 GEMV on its weights rounded to
+// bfloat16: exactly kernels::linear_forward_bf16 on the same rows, for a batch of pooled vectors; back in FP32
+// the plain GEMV's bits again.
+TEST(PrepareInference, VectorInputConvRunsTheBf16GemvInBf16Inference) {
+  Rng rng(9);
+  Conv2d fc(Conv2dConfig{.in_channels = 480, .out_channels = 120, .vector_input = true});
+  fc.weight.copy_(Tensor::randn(fc.weight.shape(), rng, 0.0f, 0.1f));
+  fc.bias.copy_(Tensor::randn(fc.bias.shape(), rng, 0.0f, 0.1f));
+  fc.eval();
+  const Tensor v = Tensor::randn({3, 480, 1, 1}, rng);
+  const Tensor fp32 = eval_forward(fc, v);
+  {
+    const kernels::ScopedPackingPrecision bf16(kernels::Precision::Bf16);
+    const kernels::LinearWeightsBf16 rows(fc.weight.data(), 120, 480);
+    std::vector<float> want(3 * 120);
+    kernels::linear_forward_bf16(rows, v.data(), 3, fc.bias.data(), want.data());
+    const std::vector<float> got = eval_forward(fc, v).to_vector();
+    EXPECT_EQ(got, want);
+    EXPECT_NE(got, fp32.to_vector());  // the weights were rounded
+  }
+  EXPECT_EQ(eval_forward(fc, v).to_vector(), fp32.to_vector());
 }
 
 // A squeeze-excitation's 1x1 convs see one pixel per image: they keep their plain weights for the
