@@ -62,7 +62,8 @@ Tensor Conv2d::forward_with(const Tensor& x, const Tensor& w, const Tensor& b, P
     throw std::logic_error("Conv2d: a fused activation or residual needs the inference path");
   // A pooled vector in BF16 inference: the GEMV on bfloat16 weight rows (the squeeze-excitation layers).
   if (inference && config_.vector_input && kernels::packing_precision() == kernels::Precision::Bf16 &&
-      activation == kernels::ConvActivation::None && !residual.defined() && x.size(2) == 1 && x.size(3) == 1) {
+      activation == kernels::ConvActivation::None && !residual.defined() && x.size(2) == 1 && x.size(3) == 1 &&
+      o.groups == 1 && weight.size(2) == 1 && weight.size(3) == 1) {
     const Tensor xc = x.contiguous();
     Tensor y = Tensor::empty({x.size(0), config_.out_channels, 1, 1});
     kernels::linear_forward_bf16(packed->gemv_bf16(w), xc.data(), x.size(0), b.defined() ? b.data() : nullptr,

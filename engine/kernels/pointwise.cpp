@@ -84,7 +84,11 @@ void mul_same_shape(const float* a, const float* b, float* y, int64_t n) {
   });
 }
 
-void channel_affine(const ChannelAffineShape& s, const float* x, const float* scale, const float* shift, float* y) {
+namespace {
+// channel_affine's rows, and with a residual channel_affine_add_relu's: each row's whole vectors on the active
+// ISA, its tail by the scalar expression (the split batch_norm_row_* repeat to recompute the ReLU's mask).
+void channel_affine_rows(const ChannelAffineShape& s, const float* x, const float* scale, const float* shift,
+                         const float* residual, float* y) {
   const Isa isa = active_isa();
   const int64_t rows = s.outer * s.channels;
   auto row = [&](int64_t r) {
@@ -94,15 +98,20 @@ void channel_affine(const ChannelAffineShape& s, const float* x, const float* sc
     const float* xr = x + r * s.inner;
     float* yr = y + r * s.inner;
     int64_t done = 0;
-    if (s.relu) {
+    if (residual) {
+      const float* rr = residual + r * s.inner;
+      if (isa == Isa::Avx512) done = avx512::affine_add_relu(xr, a, b, rr, yr, s.inner);
+      else if (isa == Isa::Avx2) done = avx2::affine_add_relu(xr, a, b, rr, yr, s.inner);
+      for (int64_t i = done; i < s.inner; ++i) yr[i] = unary_reference(Unary::Relu, (xr[i] * a + b) + rr[i]);
+    } else if (s.relu) {
       if (isa == Isa::Avx512) done = avx512::affine_relu(xr, a, b, yr, s.inner);
       else if (isa == Isa::Avx2) done = avx2::affine_relu(xr, a, b, yr, s.inner);
       for (int64_t i = done; i < s.inner; ++i) yr[i] = unary_reference(Unary::Relu, xr[i] * a + b);
-      return;
+    } else {
+      if (isa == Isa::Avx512) done = avx512::affine(xr, a, b, yr, s.inner);
+      else if (isa == Isa::Avx2) done = avx2::affine(xr, a, b, yr, s.inner);
+      for (int64_t i = done; i < s.inner; ++i) yr[i] = xr[i] * a + b;
     }
-    if (isa == Isa::Avx512) done = avx512::affine(xr, a, b, yr, s.inner);
-    else if (isa == Isa::Avx2) done = avx2::affine(xr, a, b, yr, s.inner);
-    for (int64_t i = done; i < s.inner; ++i) yr[i] = xr[i] * a + b;
   };
   if (rows * s.inner < kParallelMin || num_threads() <= 1) {
     for (int64_t r = 0; r < rows; ++r) row(r);
@@ -112,7 +121,6 @@ void channel_affine(const ChannelAffineShape& s, const float* x, const float* sc
   for (int64_t r = 0; r < rows; ++r) row(r);
 }
 
-namespace {
 // The mask of a row's tail from element `done` on.
 BatchNormRowMask shifted(BatchNormRowMask m, int64_t done) {
   if (m.residual) m.residual += done;
@@ -121,28 +129,13 @@ BatchNormRowMask shifted(BatchNormRowMask m, int64_t done) {
 }
 }  // namespace
 
+void channel_affine(const ChannelAffineShape& s, const float* x, const float* scale, const float* shift, float* y) {
+  channel_affine_rows(s, x, scale, shift, nullptr, y);
+}
+
 void channel_affine_add_relu(const ChannelAffineShape& s, const float* x, const float* scale, const float* shift,
                              const float* residual, float* y) {
-  const Isa isa = active_isa();
-  const int64_t rows = s.outer * s.channels;
-  auto row = [&](int64_t r) {
-    const int64_t k = s.per_outer ? r : r % s.channels;
-    const float a = scale ? scale[k] : 1.0f;
-    const float b = shift ? shift[k] : 0.0f;
-    const float* xr = x + r * s.inner;
-    const float* rr = residual + r * s.inner;
-    float* yr = y + r * s.inner;
-    int64_t done = 0;
-    if (isa == Isa::Avx512) done = avx512::affine_add_relu(xr, a, b, rr, yr, s.inner);
-    else if (isa == Isa::Avx2) done = avx2::affine_add_relu(xr, a, b, rr, yr, s.inner);
-    for (int64_t i = done; i < s.inner; ++i) yr[i] = unary_reference(Unary::Relu, (xr[i] * a + b) + rr[i]);
-  };
-  if (rows * s.inner < kParallelMin || num_threads() <= 1) {
-    for (int64_t r = 0; r < rows; ++r) row(r);
-    return;
-  }
-#pragma omp parallel for schedule(static) num_threads(num_threads())
-  for (int64_t r = 0; r < rows; ++r) row(r);
+  channel_affine_rows(s, x, scale, shift, residual, y);
 }
 
 // The vector prefix on the active ISA, the tail by the reference: the same split as channel_affine's rows, so the

@@ -202,7 +202,8 @@ Tensor batch_norm_impl(const Tensor& x_in, const Tensor& weight, const Tensor& b
   // ---- backward
   if (any_requires_grad({&x, &weight, &bias, &residual})) {
     // Kept: x (the backward's xhat comes from it and the per-channel mean / invstd), the weight's values (gx's
-    // factor w invstd; a parameter, alive anyway) and the three gradient slots; not the output.
+    // factor w invstd; a parameter, alive anyway), the residual's values (the mask) and the gradient slots; not
+    // the output.
     const bool through_stats = options.training;
     const GradTarget tx(x), tw(weight), tb(bias);
     const Tensor w_values = weight.defined() ? weight.detach() : Tensor();
@@ -247,7 +248,9 @@ Tensor batch_norm_impl(const Tensor& x_in, const Tensor& weight, const Tensor& b
       }
     });
     // y is the same affine map (and ReLU) of the saved x: recomputable in one pass by whoever needs it (the
-    // activation after it, the next convolution), so y itself need not be kept.
+    // activation after it, the next convolution), so y itself need not be kept. A block output (with a residual)
+    // is a shared recipe, made once for its readers (the next block's conv1, downsample and residual mask): each
+    // recomputing it would also recompute the chain of earlier block outputs it is made from.
     register_recompute(y, sx.depth() + sr.depth() + 1, [sx, sr, affine, affine_shape](float* out) {
       const Tensor v = sx.values();
       if (sr.defined())

@@ -194,14 +194,27 @@ std::vector<PoolCase> max_pool_cases() {
           {3, 9, 45, 3, 3, 1, 1, 0, 0, false},   {2, 5, 33, 2, 2, 1, 1, 0, 0, true}};
 }
 
+kernels::PoolGeometry geometry_of(const PoolCase& c) {
+  kernels::PoolGeometry g;
+  g.planes = c.planes, g.in_h = c.in_h, g.in_w = c.in_w, g.kernel_h = c.kh, g.kernel_w = c.kw;
+  g.stride_h = c.sh, g.stride_w = c.sw, g.pad_h = c.ph, g.pad_w = c.pw;
+  g.out_h = kernels::pool_output_size(c.in_h, c.kh, c.sh, c.ph, c.ceil);
+  g.out_w = kernels::pool_output_size(c.in_w, c.kw, c.sw, c.pw, c.ceil);
+  return g;
+}
+
+std::string describe(const PoolCase& c, kernels::Isa isa, int threads) {
+  return std::string(kernels::isa_name(isa)) + " " + std::to_string(threads) + " threads, " +
+         std::to_string(c.planes) + "x" + std::to_string(c.in_h) + "x" + std::to_string(c.in_w) + " k" +
+         std::to_string(c.kh) + "x" + std::to_string(c.kw) + " s" + std::to_string(c.sh) + "x" +
+         std::to_string(c.sw) + " p" + std::to_string(c.ph) + "x" + std::to_string(c.pw) + " ceil " +
+         std::to_string(c.ceil);
+}
+
 TEST(PoolFastPath, MaxPoolEqualsReferenceBitForBitOnEveryIsa) {
   Rng rng(31);
   for (const PoolCase& c : max_pool_cases()) {
-    kernels::PoolGeometry g;
-    g.planes = c.planes, g.in_h = c.in_h, g.in_w = c.in_w, g.kernel_h = c.kh, g.kernel_w = c.kw;
-    g.stride_h = c.sh, g.stride_w = c.sw, g.pad_h = c.ph, g.pad_w = c.pw;
-    g.out_h = kernels::pool_output_size(c.in_h, c.kh, c.sh, c.ph, c.ceil);
-    g.out_w = kernels::pool_output_size(c.in_w, c.kw, c.sw, c.pw, c.ceil);
+    const kernels::PoolGeometry g = geometry_of(c);
     const std::vector<float> x = awkward_values(g.planes * g.in_h * g.in_w, rng);
     std::vector<float> want(static_cast<size_t>(g.planes * g.out_h * g.out_w));
     std::vector<int32_t> argmax(want.size());
@@ -212,9 +225,7 @@ TEST(PoolFastPath, MaxPoolEqualsReferenceBitForBitOnEveryIsa) {
         ScopedNumThreads nt(threads);
         std::vector<float> got(want.size(), 123.0f);
         kernels::max_pool2d_forward_fast(g, x.data(), got.data());
-        EXPECT_TRUE(same_bits(got, want)) << kernels::isa_name(isa) << " " << threads << " threads, " << c.planes
-                                          << "x" << c.in_h << "x" << c.in_w << " k" << c.kh << "x" << c.kw << " s"
-                                          << c.sh << "x" << c.sw << " p" << c.ph << "x" << c.pw << " ceil " << c.ceil;
+        EXPECT_TRUE(same_bits(got, want)) << describe(c, isa, threads);
       }
   }
 }
@@ -224,11 +235,7 @@ TEST(PoolFastPath, MaxPoolEqualsReferenceBitForBitOnEveryIsa) {
 TEST(PoolFastPath, MaxPoolWithArgmaxEqualsReferenceOnEveryIsa) {
   Rng rng(33);
   for (const PoolCase& c : max_pool_cases()) {
-    kernels::PoolGeometry g;
-    g.planes = c.planes, g.in_h = c.in_h, g.in_w = c.in_w, g.kernel_h = c.kh, g.kernel_w = c.kw;
-    g.stride_h = c.sh, g.stride_w = c.sw, g.pad_h = c.ph, g.pad_w = c.pw;
-    g.out_h = kernels::pool_output_size(c.in_h, c.kh, c.sh, c.ph, c.ceil);
-    g.out_w = kernels::pool_output_size(c.in_w, c.kw, c.sw, c.pw, c.ceil);
+    const kernels::PoolGeometry g = geometry_of(c);
     const std::vector<float> x = awkward_values(g.planes * g.in_h * g.in_w, rng);
     std::vector<float> want(static_cast<size_t>(g.planes * g.out_h * g.out_w));
     std::vector<int32_t> want_index(want.size());
@@ -240,13 +247,8 @@ TEST(PoolFastPath, MaxPoolWithArgmaxEqualsReferenceOnEveryIsa) {
         std::vector<float> got(want.size(), 123.0f);
         std::vector<int32_t> index(want.size(), -7);
         kernels::max_pool2d_forward_argmax_fast(g, x.data(), got.data(), index.data());
-        const std::string where = std::string(kernels::isa_name(isa)) + " " + std::to_string(threads) +
-                                  " threads, " + std::to_string(c.planes) + "x" + std::to_string(c.in_h) + "x" +
-                                  std::to_string(c.in_w) + " k" + std::to_string(c.kh) + "x" + std::to_string(c.kw) +
-                                  " s" + std::to_string(c.sh) + "x" + std::to_string(c.sw) + " p" +
-                                  std::to_string(c.ph) + "x" + std::to_string(c.pw) + " ceil " + std::to_string(c.ceil);
-        EXPECT_TRUE(same_bits(got, want)) << where;
-        EXPECT_EQ(index, want_index) << where;
+        EXPECT_TRUE(same_bits(got, want)) << describe(c, isa, threads);
+        EXPECT_EQ(index, want_index) << describe(c, isa, threads);
       }
   }
 }
