@@ -14,7 +14,10 @@ Columns: median s/step per peer, omniloc/PyTorch (below 1 = omniloc faster; wall
 per peer and omniloc/PyTorch. Issue 7's target: a ratio <= 0.5 in time and in peak memory.
 
   bench/compare --train [--archs mobilenet_v3_large,resnet152] [--threads 2] [--batch 16] [--runs 3]
-                        [--warmup 1] [--markdown] [--json FILE]
+                        [--warmup 3] [--markdown] [--json FILE]
+
+Three warm-up steps by default: omniloc's storage arena still grows in the second and third steps (their
+times 0.2-0.3 s above the later ones for ResNet-152), and PyTorch gets the same.
 """
 import argparse
 import datetime
@@ -81,7 +84,7 @@ def parse_args(argv):
     ap.add_argument('--height', type=int, default=128)
     ap.add_argument('--width', type=int, default=512)
     ap.add_argument('--batch', type=int, default=16)
-    ap.add_argument('--warmup', type=int, default=1)
+    ap.add_argument('--warmup', type=int, default=3)
     ap.add_argument('--runs', type=int, default=3)
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--markdown', action='store_true')

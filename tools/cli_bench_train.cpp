@@ -30,14 +30,15 @@ namespace omniloc::cli {
 
 const char* const kBenchTrainUsage =
     "usage: omniloc bench train --arch A [--batch 16 --height 128 --width 512 --threads T --classes 9]\n"
-    "                           [--warmup 1 --runs 3 --seed 1] [--json] [--profile [--top 15]]\n"
+    "                           [--warmup 3 --runs 3 --seed 1] [--json] [--profile [--top 15]]\n"
     "  Times full training steps of backbone A with random weights, inputs and labels, as `omniloc train` runs\n"
     "  them: zero_grad, train-mode forward (batch statistics), cross-entropy, backward, SGD step (momentum 0.9,\n"
     "  lr 1e-3). Prints min / median / max seconds per step (wall) and the median process CPU seconds,\n"
     "  images/s at the median, peak RSS (VmHWM) and the engine's storage peak over the timed steps (live plus\n"
     "  what the allocator keeps free, and live alone).\n"
     "  --profile: the median step split into forward / backward / optimizer, and the backward pass per tape\n"
-    "  op: summed by op name, then the --top slowest ops (name and output shape; 0: all).";
+    "  op: summed by op name, then the --top slowest ops (name and output shape; 0: all).\n"
+    "  Three warm-up steps by default: the storage arena still grows in the second and third steps.";
 
 namespace {
 
@@ -119,7 +120,7 @@ int run_bench_train(const std::vector<std::string>& args) {
   const int64_t height = p.get_int64("height", 128), width = p.get_int64("width", 512);
   const int64_t batch = p.get_int64("batch", 16);
   const int classes = p.get_int("classes", 9);
-  const int warmup = p.get_int("warmup", 1), runs = p.get_int("runs", 3), top = p.get_int("top", 15);
+  const int warmup = p.get_int("warmup", 3), runs = p.get_int("runs", 3), top = p.get_int("top", 15);
   const uint64_t seed = static_cast<uint64_t>(p.get_int64("seed", 1));
   if (height <= 0 || width <= 0 || batch <= 0 || classes <= 0 || warmup < 0 || runs <= 0 || top < 0)
     throw UsageError("--height, --width, --batch, --classes and --runs must be positive, --warmup and --top >= 0");
