@@ -62,7 +62,7 @@ struct BatchNormOptions {
   float eps = 1e-5f;
   // relu(batch_norm(x)) as one op (a conv-BN-ReLU in training): one pass for the affine map and the ReLU, and a
   // backward that masks the gradient row by row instead of a ReLU backward reading and writing it whole. The
-  // same values as ops::relu of the plain op, bit for bit forward; the gradients within float rounding.
+  // same output and gradients as ops::relu of the plain op, bit for bit (up to the sign of zeros; tests/engine).
   bool relu = false;
 };
 

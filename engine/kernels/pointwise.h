@@ -227,8 +227,8 @@ int64_t mul(const float* a, const float* b, float* y, int64_t n);
 int64_t affine(const float* x, float a, float b, float* y, int64_t n);  // y = x * a + b
 int64_t affine_relu(const float* x, float a, float b, float* y, int64_t n);  // y = relu(x * a + b)
 int64_t affine_add_relu(const float* x, float a, float b, const float* r, float* y, int64_t n);  // relu(x a + b + r)
-// The whole-block prefix of batch_norm_row_sums (its length, a multiple of kBatchNormSumBlock or of the vector
-// width at the end; the sums of that prefix) and the whole-vector prefix of batch_norm_row_apply.
+// The whole-vector prefixes of batch_norm_row_sums (its length, and the sums of that prefix) and of
+// batch_norm_row_apply.
 int64_t batch_norm_row_sums(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,
                             double* sum_gy, double* sum_gy_xc);
 int64_t batch_norm_row_apply(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,
@@ -244,8 +244,8 @@ int64_t mul(const float* a, const float* b, float* y, int64_t n);
 int64_t affine(const float* x, float a, float b, float* y, int64_t n);
 int64_t affine_relu(const float* x, float a, float b, float* y, int64_t n);  // y = relu(x * a + b)
 int64_t affine_add_relu(const float* x, float a, float b, const float* r, float* y, int64_t n);  // relu(x a + b + r)
-// The whole-block prefix of batch_norm_row_sums (its length, a multiple of kBatchNormSumBlock or of the vector
-// width at the end; the sums of that prefix) and the whole-vector prefix of batch_norm_row_apply.
+// The whole-vector prefixes of batch_norm_row_sums (its length, and the sums of that prefix) and of
+// batch_norm_row_apply.
 int64_t batch_norm_row_sums(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,
                             double* sum_gy, double* sum_gy_xc);
 int64_t batch_norm_row_apply(const float* x, const float* gy, int64_t n, float mf, const BatchNormRowMask& mask,

@@ -211,11 +211,11 @@ int64_t affine_add_relu(const float* x, float a, float b, const float* r, float*
 // gy, or 0 where the ReLU after the BatchNorm blocked it: the mask from y = x * a + b (+ residual) as affine,
 // affine_relu and affine_add_relu compute it (one FMA, then the add), so it is the forward's own.
 template <class V>
-typename V::type batch_norm_masked(const BatchNormRowMask& mask, const float* x, const float* gy, int64_t i) {
+typename V::type batch_norm_masked(const BatchNormRowMask& mask, typename V::type xv, const float* gy, int64_t i) {
   const auto g = V::load(gy + i);
   if (!mask.relu) return g;
   const auto zero = V::set1(0.0f);
-  auto y = V::fmadd(V::load(x + i), V::set1(mask.a), V::set1(mask.b));
+  auto y = V::fmadd(xv, V::set1(mask.a), V::set1(mask.b));
   if (mask.residual) y = V::add(y, V::load(mask.residual + i));
   return V::select_gt(y, zero, g, zero);
 }
@@ -232,7 +232,7 @@ int64_t batch_norm_row_sums(const float* x, const float* gy, int64_t n, float mf
     auto acc_g = V::set1(0.0f), acc_x = V::set1(0.0f);
     for (int64_t i = i0; i < i1; i += w) {
       const auto xv = V::load(x + i);
-      const auto g = batch_norm_masked<V>(mask, x, gy, i);
+      const auto g = batch_norm_masked<V>(mask, xv, gy, i);
       if (mask.masked) V::store(mask.masked + i, g);
       acc_g = V::add(acc_g, g);
       acc_x = V::fmadd(g, V::sub(xv, vm), acc_x);
@@ -257,7 +257,7 @@ int64_t batch_norm_row_apply(const float* x, const float* gy, int64_t n, float m
   const auto vm = V::set1(mf), vk = V::set1(kf), vb = V::set1(bf), vc = V::set1(cf);
   for (int64_t i = 0; i < full; i += w) {
     const auto xv = V::load(x + i);
-    const auto g = batch_norm_masked<V>(mask, x, gy, i);
+    const auto g = batch_norm_masked<V>(mask, xv, gy, i);
     V::store(gx + i, V::fmadd(vk, g, V::fmadd(vb, V::sub(xv, vm), vc)));
   }
   return full;

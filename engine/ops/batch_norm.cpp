@@ -193,7 +193,8 @@ Tensor batch_norm_impl(const Tensor& x_in, const Tensor& weight, const Tensor& b
     shift[c] = static_cast<float>(bc - saved->mean[c] * wc * saved->invstd[c]);
   }
   Tensor y = Tensor::empty(x.shape());
-  const kernels::ChannelAffineShape affine_shape{s.outer, C, s.inner, false, options.relu || with_residual};
+  const bool relu = options.relu || with_residual;
+  const kernels::ChannelAffineShape affine_shape{s.outer, C, s.inner, false, relu};
   if (with_residual)
     kernels::channel_affine_add_relu(affine_shape, x.data(), scale.data(), shift.data(), residual.data(), y.data());
   else
@@ -213,7 +214,6 @@ Tensor batch_norm_impl(const Tensor& x_in, const Tensor& weight, const Tensor& b
     const GradTarget tr = with_residual ? GradTarget(residual) : GradTarget();
     // The forward's scale and shift: the ReLU's mask in the backward, and y again for a recompute.
     auto affine = std::make_shared<std::pair<std::vector<float>, std::vector<float>>>(std::move(scale), std::move(shift));
-    const bool relu = options.relu || with_residual;
     record_op(with_residual ? "batch_norm_add_relu" : relu ? "batch_norm_relu" : "batch_norm", y,
               [sx, sr, w_values, tx, tw, tb, tr, saved, s, through_stats, relu, affine](const Tensor& g) {
       const Tensor gy = g.contiguous();
